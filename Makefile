@@ -1,0 +1,30 @@
+# Two entry points (see README): `make reproduce` and `make test`.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+PRESET ?= quick
+
+.PHONY: reproduce test install bench clean
+
+$(BIN)/plmr: pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	# CPU build of torch first (a loose range would pull a multi-GB CUDA build).
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(BIN)/plmr
+
+install: $(BIN)/plmr
+
+reproduce: install
+	$(BIN)/plmr reproduce all --preset $(PRESET) --out results
+
+test: install
+	$(BIN)/python -m pytest -q
+
+bench: install
+	$(BIN)/plmr bench env
+	$(BIN)/plmr bench train
+
+clean:
+	rm -rf $(VENV) build *.egg-info
