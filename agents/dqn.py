@@ -1,0 +1,178 @@
+"""DQN and DDQN for the master policy (Sect. 2.1 eq. 1–3, Sect. 2.2.2, hyperparameters of Sect. 4).
+
+* Acting (eq. 1): A = argmax_A Q(S, A | theta_Q); exploration is epsilon-greedy in the worker-side
+  :class:`EpsilonGreedyExplorer` (MATLAB ``EpsilonGreedyExploration`` semantics).
+* Loss (eq. 2): L = 1/K sum_i (y_i - Q(S_i, A_i))^2, with (eq. 3)
+
+  - DDQN: y = R + gamma * (1 - terminated) * Q'(S', argmax_A' Q(S', A'))  (online picks, target scores)
+  - DQN:  y = R + gamma * (1 - terminated) * max_A' Q'(S', A')
+
+* Every update: L2 (weights only), per-parameter "l2norm" clipping, Adam step, target smoothing with tau.
+
+Discrete spaces with ``start != 0`` (the master's Discrete(3, start=-1) for {-1, 0, 1}) are handled:
+network output i is env action ``start + i``; replay and explorers hold env actions.
+"""
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from agents.base import Batch, Explorer, OffPolicyAgent
+from agents.clipping import add_l2_to_grads_, clip_grad_per_parameter_
+from agents.config import DQNConfig
+from agents.networks import QNetwork, obs_to_tensor, soft_update_
+
+
+def td_targets(q_online_next: torch.Tensor, q_target_next: torch.Tensor, rewards: torch.Tensor,
+               terminated: torch.Tensor, gamma: float, double: bool) -> torch.Tensor:
+    """TD targets of eq. 3, shape (B,), from next-state Q values of shape (B, n_actions).
+
+    ``double=True`` (DDQN): the online network selects a* = argmax Q(S', .), the target network scores
+    Q'(S', a*). ``double=False`` (DQN): max_a Q'(S', a); ``q_online_next`` is then unused.
+    ``terminated`` (1.0 = true termination) stops the bootstrap; truncations must be passed as 0.
+    """
+    if double:
+        a_star = q_online_next.argmax(dim=1, keepdim=True)
+        q_next = q_target_next.gather(1, a_star).squeeze(1)
+    else:
+        q_next = q_target_next.max(dim=1).values
+    return rewards + gamma * (1.0 - terminated) * q_next
+
+
+def _check_spaces(obs_space: Any, action_space: Any) -> None:
+    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+        raise ValueError(f"DQN needs a 1-D Box observation space, got {obs_space!r}")
+    if not isinstance(action_space, gym.spaces.Discrete):
+        raise ValueError(f"DQN needs a Discrete action space, got {action_space!r}")
+
+
+class EpsilonGreedyExplorer(Explorer):
+    """Worker-side Q-network copy with epsilon-greedy exploration and its own rng.
+
+    After every ``act`` (a training step), if epsilon > epsilon_min: epsilon <- epsilon * (1 - decay)
+    (MATLAB semantics; epsilon is not reset between episodes).
+    """
+
+    def __init__(self, qnet: QNetwork, n: int, start: int, epsilon: float, epsilon_min: float,
+                 epsilon_decay: float, seed: int) -> None:
+        self.qnet = qnet
+        self.n = int(n)
+        self.start = int(start)
+        self.epsilon = float(epsilon)
+        self.epsilon_min = float(epsilon_min)
+        self.epsilon_decay = float(epsilon_decay)
+        self.rng = np.random.default_rng(seed)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> int:
+        x, single = obs_to_tensor(obs, self.qnet.body[0].in_features)
+        if not single:
+            raise ValueError("an explorer acts on one observation at a time")
+        if self.rng.random() < self.epsilon:
+            idx = int(self.rng.integers(self.n))
+        else:
+            idx = int(self.qnet(x)[0].argmax())
+        if self.epsilon > self.epsilon_min:
+            self.epsilon = max(self.epsilon * (1.0 - self.epsilon_decay), self.epsilon_min)
+        return self.start + idx
+
+    def reset(self) -> None:
+        """Nothing per episode: epsilon keeps decaying across episodes."""
+
+    def load_actor_state(self, state: dict[str, torch.Tensor]) -> None:
+        self.qnet.load_state_dict(state)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Q-network, epsilon and rng state (exact resume of a worker; not part of the base contract)."""
+        return {"qnet": copy.deepcopy(self.qnet.state_dict()), "epsilon": self.epsilon, "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.qnet.load_state_dict(state["qnet"])
+        self.epsilon = float(state["epsilon"])
+        self.rng.bit_generator.state = state["rng"]
+
+
+class DQN(OffPolicyAgent):
+    """The learner of the master policy; ``algo`` is "ddqn" when ``config.double`` else "dqn"."""
+
+    def __init__(self, obs_space: gym.spaces.Box, action_space: gym.spaces.Discrete, config: DQNConfig, seed: int) -> None:
+        _check_spaces(obs_space, action_space)
+        self.obs_space = obs_space
+        self.action_space = action_space
+        self.config = config
+        self.seed = int(seed)
+        self.obs_dim = int(obs_space.shape[0])
+        self.n_actions = int(action_space.n)
+        self.start = int(action_space.start)
+        with torch.random.fork_rng(devices=[]):  # seeded init without disturbing the global torch RNG
+            torch.manual_seed(self.seed)
+            self.qnet = QNetwork(self.obs_dim, self.n_actions, config.hidden)
+        self.qnet_target = copy.deepcopy(self.qnet).requires_grad_(False)
+        self.opt = torch.optim.Adam(self.qnet.parameters(), lr=config.lr)
+        self.n_updates = 0
+
+    @property
+    def algo(self) -> str:  # type: ignore[override]
+        return "ddqn" if self.config.double else "dqn"
+
+    @torch.no_grad()
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> int | np.ndarray:
+        """Greedy env action (``start + argmax Q``): an int for one observation, int64 array for a batch.
+
+        ``deterministic`` is accepted for the :class:`~agents.base.Policy` protocol and ignored;
+        exploration belongs to the explorer.
+        """
+        x, single = obs_to_tensor(obs, self.obs_dim)
+        a = self.qnet(x).argmax(dim=1).numpy().astype(np.int64) + self.start
+        return int(a[0]) if single else a
+
+    def make_explorer(self, seed: int) -> EpsilonGreedyExplorer:
+        c = self.config
+        qnet = copy.deepcopy(self.qnet).requires_grad_(False)
+        return EpsilonGreedyExplorer(qnet, self.n_actions, self.start, c.epsilon, c.epsilon_min, c.epsilon_decay, seed)
+
+    def actor_state(self) -> dict[str, torch.Tensor]:
+        return {k: v.detach().clone() for k, v in self.qnet.state_dict().items()}
+
+    @torch.no_grad()
+    def targets(self, batch: Batch) -> torch.Tensor:
+        """y of eq. 3 for a batch (DDQN or DQN according to ``config.double``)."""
+        q_online_next = self.qnet(batch.next_obs) if self.config.double else None
+        q_target_next = self.qnet_target(batch.next_obs)
+        return td_targets(q_online_next if q_online_next is not None else q_target_next, q_target_next,
+                          batch.rewards, batch.terminated, self.config.gamma, self.config.double)
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        c = self.config
+        idx = batch.actions.long().reshape(-1) - self.start
+        if bool((idx < 0).any()) or bool((idx >= self.n_actions).any()):
+            raise ValueError(f"batch holds actions outside {self.action_space!r}")
+        y = self.targets(batch)
+        q = self.qnet(batch.obs).gather(1, idx.unsqueeze(1)).squeeze(1)
+        loss = torch.mean((y - q) ** 2)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        add_l2_to_grads_(self.qnet, c.l2)
+        clip_grad_per_parameter_(self.qnet.parameters(), c.grad_threshold)
+        self.opt.step()
+        soft_update_(self.qnet_target, self.qnet, c.tau)
+        self.n_updates += 1
+        return {"q_loss": loss.item(), "q_mean": q.detach().mean().item()}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "qnet": self.qnet.state_dict(),
+            "qnet_target": self.qnet_target.state_dict(),
+            "opt": self.opt.state_dict(),
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.qnet.load_state_dict(state["qnet"])
+        self.qnet_target.load_state_dict(state["qnet_target"])
+        self.opt.load_state_dict(state["opt"])
+        self.n_updates = int(state["n_updates"])
