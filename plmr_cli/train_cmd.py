@@ -1,1 +1,199 @@
-"""Placeholder: commands are registered here by their owner."""
+"""``plmr train`` and ``plmr evaluate``: thin commands over :mod:`agents.trainer` and :mod:`agents.evaluate`."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from plmr_cli.errors import UserError, bad_value
+from plmr_cli.main import app
+
+
+class PolicyName(str, Enum):
+    global_ = "global"
+    approach = "approach"
+    tighten = "tighten"
+    single = "single"
+    master = "master"
+
+
+class DamperName(str, Enum):
+    fd5 = "FD-5"
+    fdz5f = "FDZ-5F"
+
+
+class DifficultyName(str, Enum):
+    low = "low"
+    high = "high"
+
+
+class AlgoName(str, Enum):
+    ddpg = "ddpg"
+    dqn = "dqn"
+    ddqn = "ddqn"
+
+
+class InitName(str, Enum):
+    none = "none"
+    imitation = "imitation"
+
+
+SUB_POLICIES = ("global", "approach", "tighten")
+
+
+def _value(option: Enum | None) -> str | None:
+    return None if option is None else option.value
+
+
+def _parse_sub_policies(items: list[str] | None) -> dict[str, str] | None:
+    if not items:
+        return None
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, path = item.partition("=")
+        if not sep or name not in SUB_POLICIES or not path:
+            raise bad_value("--sub-policy", item, f"NAME=PATH with NAME one of {', '.join(SUB_POLICIES)}")
+        if not Path(path).is_file():
+            raise UserError(f"--sub-policy {name}: checkpoint {path!r} does not exist")
+        out[name] = path
+    return out
+
+
+def _check_writable(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create output folder {str(folder)!r}: {exc.strerror or exc}") from None
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise UserError(f"output folder {str(folder)!r} is not writable")
+
+
+def _clean(obj: Any) -> Any:
+    """NaN/inf -> None so the output is strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def _fmt(x: Any, pct: bool = False) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    return f"{100 * x:.1f}%" if pct else f"{x:.3g}" if isinstance(x, float) else str(x)
+
+
+@app.command("train")
+def train(
+    policy: PolicyName | None = typer.Option(None, "--policy", help="Policy to train (default: global)."),
+    damper: DamperName | None = typer.Option(None, "--damper", help="Damper model (default: FD-5)."),
+    difficulty: DifficultyName | None = typer.Option(None, "--difficulty", help="Task difficulty (default: low)."),
+    algo: AlgoName | None = typer.Option(None, "--algo", help="Algorithm (default: ddqn for master, else ddpg)."),
+    steps: int | None = typer.Option(None, "--steps", min=1, help="Budget in env steps (default 100000)."),
+    episodes: int | None = typer.Option(None, "--episodes", min=1, help="Budget in training episodes."),
+    workers: int | None = typer.Option(None, "--workers", min=1, max=64, help="Parallel workers (1 = in-process, deterministic)."),
+    seed: int | None = typer.Option(None, "--seed", min=0, help="Run seed (default 0)."),
+    config: Path | None = typer.Option(None, "--config", help="TOML run config; command-line options override it."),
+    out: Path | None = typer.Option(None, "--out", help="Output folder (default runs/<policy>-<damper>-<difficulty>-s<seed>)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last checkpoint."),
+    sub_policy: list[str] | None = typer.Option(None, "--sub-policy", metavar="NAME=PATH", help="Master only: NAME=CHECKPOINT, for global, approach and tighten."),
+    init: InitName | None = typer.Option(None, "--init", help="Actor init: imitation (global only) or none."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
+) -> None:
+    """Train one policy (DDPG operation policy or DQN/DDQN master) with the APCE workers."""
+    from agents.checkpoint import CheckpointError
+    from agents.io import OutputLocked
+    from agents.trainer import ConfigError, ResumeError, build_trainer, make_config
+
+    overrides: dict[str, Any] = {
+        "policy": _value(policy), "damper": _value(damper), "difficulty": _value(difficulty), "algo": _value(algo),
+        "workers": workers, "seed": seed, "init": _value(init), "sub_policies": _parse_sub_policies(sub_policy),
+    }
+    overrides.update(steps=steps, episodes=episodes)  # a budget given here replaces the file's
+    try:
+        base = None
+        if resume and config is None and out is not None and (out / "config.json").is_file():
+            base = json.loads((out / "config.json").read_text())  # the run's own config
+        cfg = make_config(config, overrides, base=base)
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
+    if out is None:
+        if resume:
+            raise UserError("--resume needs --out FOLDER (the run to continue)")
+        out = Path("runs") / f"{cfg.policy}-{cfg.damper}-{cfg.difficulty}-s{cfg.seed}"
+    _check_writable(out)
+    try:
+        trainer = build_trainer(cfg, out, resume=resume, quiet=quiet)
+        summary = trainer.run()
+    except (ConfigError, ResumeError, OutputLocked, CheckpointError) as exc:
+        raise UserError(str(exc)) from None
+    except PermissionError as exc:
+        raise UserError(f"cannot write to {exc.filename or str(out)!r}: {exc.strerror}") from None
+    if not quiet:
+        last = summary.get("last_eval") or {}
+        typer.echo(
+            f"trained {summary['policy']} ({summary['algo']}, {summary['workers']} worker(s)) on {summary['env_id']}: "
+            f"{summary['env_steps']} env steps, {summary['episodes']} episodes, {summary['updates']} updates in "
+            f"{summary['wall_time_s']:.1f} s ({summary['steps_per_s']:.0f} steps/s); last eval return "
+            f"{_fmt(last.get('return_mean'))}, success {_fmt(last.get('success_rate'), pct=True)}; "
+            f"agent: {summary['agent_checkpoint']}"
+        )
+
+
+@app.command("evaluate")
+def evaluate(
+    checkpoint: Path = typer.Argument(..., help="Agent checkpoint (agent.pt of a training run)."),
+    episodes: int = typer.Option(20, "--episodes", min=1, max=100_000, help="Evaluation episodes."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Episode i is reset with seed + i."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object (aggregates and rows)."),
+) -> None:
+    """Evaluate a trained policy deterministically on separately seeded episodes."""
+    from agents.checkpoint import CheckpointError, load_agent
+    from agents.evaluate import evaluate_policy
+    try:
+        agent, meta = load_agent(checkpoint)
+    except CheckpointError as exc:
+        raise UserError(str(exc)) from None
+    factory = _factory_from_meta(meta, checkpoint)
+    try:
+        result = evaluate_policy(agent, factory, episodes, seed)
+    except CheckpointError as exc:  # a master's sub-policy checkpoint
+        raise UserError(str(exc)) from None
+    result = {"checkpoint": str(checkpoint), "policy": meta["policy"], "algo": meta["algo"],
+              "env_id": meta["env_id"], **result}
+    if as_json:
+        typer.echo(json.dumps(_clean(result)))
+        return
+    rows = [
+        ("episodes", _fmt(result["episodes"])), ("return", f"{_fmt(result['return_mean'])} ± {_fmt(result['return_std'])}"),
+        ("success rate", _fmt(result["success_rate"], pct=True)), ("collision rate", _fmt(result["collision_rate"], pct=True)),
+        ("physics-fault rate", _fmt(result["physics_fault_rate"], pct=True)),
+        ("path length (m, successes)", f"{_fmt(result['path_length_mean'])} ± {_fmt(result['path_length_std'])}"),
+        ("completion time (s, successes)", f"{_fmt(result['completion_time_mean'])} ± {_fmt(result['completion_time_std'])}"),
+    ]
+    typer.echo(f"{meta['policy']} ({meta['algo']}) on {meta['env_id']}, seeds {seed}..{seed + episodes - 1}")
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        typer.echo(f"  {key:<{width}}  {value}")
+
+
+def _factory_from_meta(meta: dict[str, Any], checkpoint: Path) -> Any:
+    """The env a checkpoint was trained on, from what the trainer stored in it."""
+    from agents.trainer import EnvFactory
+
+    kwargs = dict(meta.get("env_kwargs") or {})
+    if {"policy", "env_id", "env_kwargs"} <= set(kwargs):  # written by agents.trainer
+        try:
+            return EnvFactory(**kwargs)
+        except TypeError as exc:
+            raise UserError(f"checkpoint {str(checkpoint)!r} has an unreadable env description: {exc}") from None
+    if str(meta["env_id"]).startswith("plmr/"):
+        return EnvFactory(policy=str(meta["policy"]), env_kwargs=kwargs)
+    return EnvFactory(env_id=str(meta["env_id"]), env_kwargs=kwargs)

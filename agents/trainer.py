@@ -1,0 +1,753 @@
+"""Training runs: the typed run config, its TOML loader, env factories and the :class:`Trainer`.
+
+``Trainer.run()`` reads top to bottom (CleanRL style): seed -> build (replay buffer, logs, resume
+state) -> loop (poll the experience source -> store -> ``updates_per_step`` gradient updates per env
+step received -> broadcast actor parameters -> evaluate -> checkpoint) -> final checkpoint, evaluation
+and summary.
+
+Files written into ``out_dir`` (every write atomic, the folder locked for the run):
+
+=================  ==================================================================================
+``config.toml``    the run config actually used (all defaults filled in), re-loadable with ``--config``
+``config.json``    the same as JSON
+``manifest.json``  :func:`agents.io.manifest` (config, seed, versions, git commit, machine, wall time)
+``episodes.csv``   one row per finished training episode (:data:`EPISODE_FIELDS`)
+``eval.csv``       one row per evaluation (:data:`EVAL_FIELDS`), on separately seeded envs, no noise
+``agent.pt``       the latest agent (:func:`agents.checkpoint.save_agent`; ``plmr evaluate`` reads it)
+``resume.pt``      everything ``--resume`` needs, in one file (below)
+``summary.json``   the final summary
+=================  ==================================================================================
+
+**What resume restores** (``resume.pt``, written every ``checkpoint_every`` env steps and at the end):
+agent networks, targets and optimisers; the replay buffer with its sampling RNG (unless
+``save_buffer = false``: then the buffer restarts empty and refills for ``learning_starts`` steps);
+the trainer's counters and schedules; torch/numpy global RNG states; the log rows; the experience
+source's state. With ``workers = 1`` (:class:`~agents.parallel.InlineSource`) the source state holds
+the explorer (actor copy, OU noise state and RNG) and, mid-episode, the pickled env, so a resumed run
+is *identical* to an uninterrupted one (tested on Pendulum; the wall-clock columns differ, nothing
+else). If an env cannot be pickled, the interrupted episode is dropped and a fresh one starts.
+With ``workers > 1`` resume is *not* exact: episodes in flight are lost and the workers restart with
+fresh explorers (new seeds; the OU noise std starts again from ``ou_std``); counters, buffer and
+agent are restored. ``resume.pt`` contains pickled Python objects (the explorer): only resume from
+folders you wrote yourself. Agent checkpoints (``agent.pt``) are tensors-only.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from agents.base import OffPolicyAgent
+from agents.config import DDPGConfig, DQNConfig
+from agents.evaluate import evaluate_policy
+from agents.io import (
+    FORMAT_VERSION,
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    config_hash,
+    manifest,
+    output_lock,
+)
+from agents.parallel import EpisodeRecord, ExperienceSource, InlineSource, make_source
+
+POLICY_NAMES = ("global", "approach", "tighten", "single", "master")  #: mirrors sim2d.POLICIES
+SUB_POLICY_NAMES = ("global", "approach", "tighten")
+EVAL_SEED_OFFSET = 1_000_000  #: eval episode i of a run with seed s is reset with s + EVAL_SEED_OFFSET + i
+RESUME_FILE = "resume.pt"
+AGENT_FILE = "agent.pt"
+EPISODE_FIELDS = ("episode", "env_steps", "return", "success", "collision", "physics_fault", "wall_time_s",
+                  "worker", "length", "tool_path_length", "time_s", "terminated")
+EVAL_FIELDS = ("env_steps", "episodes", "wall_time_s", "return_mean", "return_std", "success_rate",
+               "collision_rate", "physics_fault_rate", "path_length_mean", "path_length_std",
+               "completion_time_mean", "completion_time_std", "length_mean", "eval_episodes")
+#: config keys that may change between a run and its ``--resume`` (budgets, schedules)
+RESUMABLE_KEYS = frozenset({"steps", "episodes", "eval_every", "eval_episodes", "checkpoint_every"})
+
+
+class ConfigError(ValueError):
+    """A bad run config: one line naming the file, the key, the value and what is allowed."""
+
+
+class ResumeError(RuntimeError):
+    """``--resume`` cannot continue from the given folder (one line)."""
+
+
+# --------------------------------------------------------------------------------------------------
+# The run config
+# --------------------------------------------------------------------------------------------------
+class TrainConfig(BaseModel):
+    """One training run. Budgets count environment steps delivered to the learner."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    policy: Literal["global", "approach", "tighten", "single", "master"] = Field(
+        "global", description="Which policy to train (sim2d env of that policy).")
+    damper: Literal["FD-5", "FDZ-5F"] = Field("FD-5", description="Damper model of the target (Table 2).")
+    difficulty: Literal["low", "high"] = Field("low", description="Task difficulty level (Sect. 4.3).")
+    algo: Literal["ddpg", "dqn", "ddqn"] | None = Field(
+        None, description="Learning algorithm; default ddqn for the master, ddpg otherwise.")
+    env_id: str | None = Field(
+        None, description="Train on this registered Gymnasium id instead of the sim2d env (tests, benchmarks).")
+    env_kwargs: dict[str, Any] = Field(default_factory=dict, description="Extra keyword arguments of the env.")
+    steps: int | None = Field(None, ge=1, le=10**10, description="Budget in env steps (default 100000 if no episodes).")
+    episodes: int | None = Field(None, ge=1, le=10**8, description="Budget in finished training episodes.")
+    workers: int = Field(1, ge=1, le=64, description="Parallel workers (APCE); 1 runs in-process, deterministically.")
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="Run seed: networks, noise, replay, worker and eval seeds.")
+    eval_every: int = Field(10_000, ge=0, description="Evaluate every this many env steps (0: only at the end).")
+    eval_episodes: int = Field(10, ge=0, le=100_000, description="Episodes per evaluation (0: no evaluation).")
+    checkpoint_every: int = Field(50_000, ge=0, description="Write resume.pt/agent.pt every this many env steps (0: only at the end).")
+    broadcast_every: int = Field(
+        10, ge=1, description="Send actor parameters to workers every this many env steps (10 = the paper's 1 s sampling period at 10 Hz).")
+    chunk_size: int = Field(64, ge=1, le=65_536, description="Transitions per worker message (workers > 1).")
+    save_buffer: bool = Field(True, description="Include the replay buffer in resume.pt (exact resume; can be large).")
+    init: Literal["none", "imitation"] = Field(
+        "none", description="Actor initialisation: imitation of the random-forest expert (global policy only, Sect. 2.2.3).")
+    sub_policies: dict[Literal["global", "approach", "tighten"], str] = Field(
+        default_factory=dict, description="Master only: checkpoint path of each frozen operation policy.")
+    ddpg: DDPGConfig = Field(default_factory=DDPGConfig, description="DDPG hyperparameters (operation policies).")
+    dqn: DQNConfig = Field(default_factory=DQNConfig, description="DQN/DDQN hyperparameters (master policy).")
+
+    @model_validator(mode="after")
+    def _check(self) -> TrainConfig:
+        if self.steps is not None and self.episodes is not None:
+            raise ValueError("set either steps or episodes, not both")
+        if self.steps is None and self.episodes is None:
+            self.steps = 100_000
+        if self.algo is None:
+            self.algo = "ddqn" if self.policy == "master" else "ddpg"
+        if self.env_id is None:
+            if self.policy == "master" and self.algo == "ddpg":
+                raise ValueError("the master policy is discrete: algo must be dqn or ddqn")
+            if self.policy != "master" and self.algo != "ddpg":
+                raise ValueError(f"policy {self.policy!r} has continuous torques: algo must be ddpg")
+            if self.policy == "master":
+                missing = [k for k in SUB_POLICY_NAMES if k not in self.sub_policies]
+                if missing:
+                    raise ValueError(f"the master needs sub-policy checkpoints for {', '.join(missing)} "
+                                     "(--sub-policy NAME=PATH or [sub_policies])")
+        if self.init == "imitation" and self.policy != "global":
+            raise ValueError(f"init 'imitation' is for the global policy only, not {self.policy!r}")
+        if self.algo in ("dqn", "ddqn"):
+            double = self.algo == "ddqn"
+            if "double" in self.dqn.model_fields_set and self.dqn.double != double:
+                raise ValueError(f"algo {self.algo!r} contradicts dqn.double = {str(self.dqn.double).lower()}")
+            if self.dqn.double != double:
+                self.dqn = self.dqn.model_copy(update={"double": double})
+        return self
+
+    @property
+    def agent_config(self) -> DDPGConfig | DQNConfig:
+        return self.ddpg if self.algo == "ddpg" else self.dqn
+
+
+def _fmt_loc(loc: tuple[Any, ...]) -> str:
+    return ".".join(str(p) for p in loc if p not in ("[key]",)) or "(config)"
+
+
+def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str]:
+    """The field names of the (nested) model that ``loc[:-1]`` points into."""
+    current: Any = model
+    for part in loc[:-1]:
+        fields = getattr(current, "model_fields", None)
+        if not fields or part not in fields:
+            return []
+        current = fields[part].annotation
+    return sorted(getattr(current, "model_fields", {}))
+
+
+def format_validation_error(exc: ValidationError, source: str, model: type[BaseModel] = TrainConfig) -> str:
+    """The first problem of a pydantic error as ONE line: source, key, value, what is allowed."""
+    errors = exc.errors(include_url=False)
+    err = errors[0]
+    loc = tuple(err.get("loc", ()))
+    key = _fmt_loc(loc)
+    more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
+    if err["type"] == "extra_forbidden":
+        allowed = _allowed_keys(model, loc)
+        return f"{source}: unknown key {key!r} (allowed: {', '.join(allowed)}){more}"
+    msg = str(err.get("msg", "invalid")).replace("Value error, ", "")
+    if not loc:
+        return f"{source}: {msg}{more}"
+    value = err.get("input")
+    return f"{source}: invalid value {value!r} for {key!r}: {msg}{more}"
+
+
+def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = _deep_merge(dict(out[key]), value)
+        else:
+            out[key] = value
+    return out
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The TOML file as a dict, or :class:`ConfigError` naming the file and the problem."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def make_config(
+    file: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    base: Mapping[str, Any] | None = None,
+) -> TrainConfig:
+    """Build a :class:`TrainConfig` from ``base`` <- TOML ``file`` <- command-line ``overrides``.
+
+    Any problem raises :class:`ConfigError` with one line naming where it came from (the file, or
+    "command line"), the key, the value and what is allowed.
+    """
+    data: dict[str, Any] = dict(base or {})
+    source = "config"
+    if file is not None:
+        data = _deep_merge(data, read_toml(file))
+        source = str(file)
+        try:
+            TrainConfig.model_validate(data)
+        except ValidationError as exc:
+            raise ConfigError(format_validation_error(exc, source)) from None
+    if overrides:
+        given = {k: v for k, v in overrides.items() if v is not None}
+        if "steps" in given or "episodes" in given:  # a budget given here replaces the file's budget
+            data.pop("steps", None)
+            data.pop("episodes", None)
+        data = _deep_merge(data, given)
+        source = f"{file} + command line" if file is not None else "command line"
+    try:
+        return TrainConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, source)) from None
+
+
+def load_train_config(path: str | Path) -> TrainConfig:
+    """A :class:`TrainConfig` from a TOML file (see :func:`make_config`)."""
+    return make_config(path)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value) if not (isinstance(value, float) and math.isinf(value)) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"cannot write {value!r} to TOML")
+
+
+def config_to_toml(config: TrainConfig) -> str:
+    """The config as TOML that :func:`load_train_config` reads back to an equal config (None omitted)."""
+    data = config.model_dump(mode="json")
+    lines = ["# plmr train config (all values, defaults filled in)"]
+    tables = {}
+    for key, value in data.items():
+        if value is None:
+            continue
+        if isinstance(value, dict) and key in ("ddpg", "dqn", "sub_policies", "env_kwargs"):
+            tables[key] = value
+        else:
+            lines.append(f"{key} = {_toml_value(value)}")
+    for name, table in tables.items():
+        lines.append("")
+        lines.append(f"[{name}]")
+        for key, value in table.items():
+            if value is not None:
+                lines.append(f"{json.dumps(key) if not key.isidentifier() else key} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------------
+# Env factories (picklable: they travel to worker processes)
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class EnvFactory:
+    """Builds the env of a run: ``gymnasium.make(env_id)`` or ``sim2d.make_env(policy, ...)``.
+
+    For the master the three frozen operation policies are loaded from their checkpoints inside the
+    process that builds the env (so only paths are pickled to workers).
+    """
+
+    policy: str = "global"
+    damper: str = "FD-5"
+    difficulty: str = "low"
+    env_id: str | None = None
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    sub_policies: dict[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def from_config(cls, config: TrainConfig) -> EnvFactory:
+        return cls(config.policy, config.damper, config.difficulty, config.env_id, dict(config.env_kwargs),
+                   dict(config.sub_policies))
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state.pop("_loaded", None)
+        return state
+
+    def registered_id(self) -> str:
+        """The Gymnasium id of the env this factory builds."""
+        if self.env_id is not None:
+            return self.env_id
+        import sim2d
+
+        return sim2d.POLICY_ENV_IDS[self.policy]
+
+    def __call__(self) -> gym.Env:
+        if self.env_id is not None:
+            return gym.make(self.env_id, **self.env_kwargs)
+        import sim2d
+
+        kwargs = dict(self.env_kwargs)
+        if self.policy == "master":
+            loaded = self.__dict__.get("_loaded")
+            if loaded is None:
+                from agents.checkpoint import load_policy
+
+                loaded = {name: load_policy(path, expect_policy=name) for name, path in self.sub_policies.items()}
+                self.__dict__["_loaded"] = loaded
+            kwargs["sub_policies"] = loaded
+        return sim2d.make_env(self.policy, damper=self.damper, difficulty=self.difficulty, **kwargs)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"policy": self.policy, "damper": self.damper, "difficulty": self.difficulty, "env_id": self.env_id,
+                "env_kwargs": dict(self.env_kwargs), "sub_policies": dict(self.sub_policies)}
+
+
+def build_agent(config: TrainConfig, env: gym.Env) -> OffPolicyAgent:
+    """The learner for ``config.algo`` on ``env``'s spaces, seeded with the run seed."""
+    if config.algo == "ddpg":
+        from agents.ddpg import DDPG
+
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise ConfigError(f"algo 'ddpg' needs a continuous (Box) action space, the env has {env.action_space}")
+        return DDPG(env.observation_space, env.action_space, config.ddpg, config.seed)
+    from agents.dqn import DQN
+
+    if not isinstance(env.action_space, gym.spaces.Discrete):
+        raise ConfigError(f"algo {config.algo!r} needs a Discrete action space, the env has {env.action_space}")
+    return DQN(env.observation_space, env.action_space, config.dqn, config.seed)
+
+
+def init_from_expert(agent: OffPolicyAgent, config: TrainConfig, env_factory: Callable[[], gym.Env],
+                     out_dir: Path) -> dict[str, Any] | None:
+    """``init = "imitation"``: call ``agents.imitation.init_actor_from_expert`` (Sect. 2.2.3)."""
+    try:
+        from agents.imitation import init_actor_from_expert  # type: ignore[import-not-found]
+    except ImportError as exc:
+        raise ConfigError("init 'imitation' needs agents.imitation.init_actor_from_expert, which is not "
+                          f"available in this installation ({exc})") from None
+    return init_actor_from_expert(agent, config, env_factory=env_factory, seed=config.seed, out_dir=out_dir)
+
+
+# --------------------------------------------------------------------------------------------------
+# Logs
+# --------------------------------------------------------------------------------------------------
+def _csv_text(fields: tuple[str, ...], rows: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(fields), extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    return buf.getvalue()
+
+
+class _Progress:
+    """A rich progress bar on stderr, or nothing when quiet / not a terminal."""
+
+    def __init__(self, enabled: bool, total: int, unit: str) -> None:
+        self.bar = None
+        if not enabled:
+            return
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.bar = Progress(
+            TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TextColumn(unit),
+            TextColumn("{task.fields[stats]}"), TimeElapsedColumn(),
+            console=Console(stderr=True), transient=False, refresh_per_second=4,
+        )
+        self.task = self.bar.add_task("train", total=total, stats="")
+        self.bar.start()
+
+    def update(self, completed: int, stats: str) -> None:
+        if self.bar is not None:
+            self.bar.update(self.task, completed=completed, stats=stats)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+            self.bar = None
+
+
+# --------------------------------------------------------------------------------------------------
+# The trainer
+# --------------------------------------------------------------------------------------------------
+class Trainer:
+    """Drives one off-policy agent from an :class:`~agents.parallel.ExperienceSource` (Sect. 2.2.2).
+
+    ``env_factory`` builds the *evaluation* envs (separately seeded: episode ``i`` of every evaluation
+    is reset with ``seed + EVAL_SEED_OFFSET + i``, deterministic actions, no noise); the source owns
+    the training envs.
+    """
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        env_factory: Callable[[], gym.Env],
+        agent: OffPolicyAgent,
+        source: ExperienceSource,
+        out_dir: str | Path,
+        *,
+        resume: bool = False,
+        quiet: bool = False,
+        progress: bool | None = None,
+        log_flush_s: float = 10.0,
+    ) -> None:
+        self.config = config
+        self.env_factory = env_factory
+        self.agent = agent
+        self.source = source
+        self.out_dir = Path(out_dir)
+        self.resume = resume
+        self.quiet = quiet
+        self.show_progress = (not quiet and sys.stderr.isatty()) if progress is None else progress
+        self.log_flush_s = log_flush_s
+        # counters (all restored on resume)
+        self.env_steps = 0
+        self.n_episodes = 0
+        self.n_updates = 0
+        self.update_debt = 0.0
+        self.last_broadcast = 0
+        self.next_eval = config.eval_every or math.inf
+        self.next_checkpoint = config.checkpoint_every or math.inf
+        self.wall_offset = 0.0
+        self.episode_rows: list[dict[str, Any]] = []
+        self.eval_rows: list[dict[str, Any]] = []
+        self.buffer: Any = None
+        self.extra_meta: dict[str, Any] = {}
+
+    # ---- top level ------------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        """Train to the budget; returns the summary (also written to ``summary.json``)."""
+        with output_lock(self.out_dir):
+            self._seed()
+            self._build()
+            self._write_config()
+            self._t0 = time.perf_counter()
+            self._last_flush = self._last_progress = self._t0
+            self._steps0 = self.env_steps
+            progress = _Progress(self.show_progress, self._budget_total(), self._budget_unit())
+            try:
+                self.source.start(self.agent.actor_state())
+                self._loop(progress)
+                progress.close()
+                final_eval = self._final_checkpoint()  # while the source still holds its state
+            finally:
+                progress.close()
+                self.source.close()
+            return self._finish(final_eval)
+
+    # ---- seed -----------------------------------------------------------------------------------
+    def _seed(self) -> None:
+        # One intra-op thread: tiny matmuls get *slower* with more threads on small CPUs (measured).
+        torch.set_num_threads(1)
+        torch.manual_seed(self.config.seed)
+        np.random.seed(self.config.seed % 2**32)
+
+    # ---- build ----------------------------------------------------------------------------------
+    def _build(self) -> None:
+        from agents.replay import ReplayBuffer
+
+        cfg = self.config.agent_config
+        probe = self.env_factory()
+        try:
+            replay_seed = int(np.random.SeedSequence([self.config.seed, 7]).generate_state(1)[0])
+            self.buffer = ReplayBuffer.for_spaces(probe.observation_space, probe.action_space, cfg.buffer_size,
+                                                  replay_seed)
+        finally:
+            probe.close()
+        resume_path = self.out_dir / RESUME_FILE
+        if self.resume:
+            if not resume_path.exists():
+                raise ResumeError(f"nothing to resume: {str(resume_path)!r} does not exist")
+            self._load_resume(resume_path)
+        elif resume_path.exists():
+            raise ResumeError(f"{str(self.out_dir)!r} already holds a run (resume.pt): use --resume or another --out")
+
+    def _write_config(self) -> None:
+        atomic_write_text(self.out_dir / "config.toml", config_to_toml(self.config))
+        atomic_write_json(self.out_dir / "config.json", self.config.model_dump(mode="json"))
+        self._write_manifest()
+
+    def _write_manifest(self, **extra: Any) -> None:
+        atomic_write_json(self.out_dir / "manifest.json", manifest(
+            self.config, seeds=[self.config.seed], kind="train", env_id=self._env_id(), resumed=self.resume,
+            **extra))
+
+    # ---- loop -----------------------------------------------------------------------------------
+    def _done(self) -> bool:
+        c = self.config
+        if c.steps is not None:
+            return self.env_steps >= c.steps
+        return self.n_episodes >= (c.episodes or 0)
+
+    def _loop(self, progress: _Progress) -> None:
+        c, cfg = self.config, self.config.agent_config
+        inline = isinstance(self.source, InlineSource)
+        # In-process: one env step, then its updates (classic DDPG interleaving, exactly reproducible).
+        # Workers: whatever has arrived, up to one chunk per worker, waiting at most 50 ms.
+        max_items = 1 if inline else c.chunk_size * self.source.num_workers
+        timeout = 0.0 if inline else 0.05
+        learn_after = max(cfg.learning_starts, cfg.batch_size - 1)
+        while not self._done():
+            k = max_items if c.steps is None else min(max_items, c.steps - self.env_steps)
+            polled = self.source.poll(k, timeout)
+            n = len(polled.transitions)
+            if n:
+                self.buffer.add_many(polled.transitions)
+                self.env_steps += n
+            for record in polled.episodes:
+                self._log_episode(record)
+            # Learn: updates_per_step gradient updates per env step received, once the buffer holds
+            # more than learning_starts transitions (SB3's convention, so benchmarks match).
+            if n and len(self.buffer) > learn_after:
+                self.update_debt += n * cfg.updates_per_step
+                while self.update_debt >= 1.0:
+                    self.agent.update(self.buffer.sample(cfg.batch_size))
+                    self.n_updates += 1
+                    self.update_debt -= 1.0
+            if self.env_steps - self.last_broadcast >= c.broadcast_every:
+                self.source.broadcast(self.agent.actor_state())
+                self.last_broadcast = self.env_steps
+            if self.env_steps >= self.next_eval:
+                self._evaluate()
+                while self.next_eval <= self.env_steps:
+                    self.next_eval += c.eval_every
+            if self.env_steps >= self.next_checkpoint:
+                self._checkpoint()
+                while self.next_checkpoint <= self.env_steps:
+                    self.next_checkpoint += c.checkpoint_every
+            now = time.perf_counter()
+            if now - self._last_flush >= self.log_flush_s:
+                self._flush_logs()
+            if progress.bar is not None and now - self._last_progress >= 0.25:
+                progress.update(self._budget_done(), self._stats_text())
+                self._last_progress = now
+        progress.update(self._budget_done(), self._stats_text())
+
+    def _log_episode(self, record: EpisodeRecord) -> None:
+        self.n_episodes += 1
+        self.episode_rows.append({
+            "episode": self.n_episodes, "env_steps": self.env_steps, "return": record.episode_return,
+            "success": int(record.success), "collision": int(record.collision),
+            "physics_fault": int(record.physics_fault), "wall_time_s": round(self._wall(), 3),
+            "worker": record.worker, "length": record.length, "tool_path_length": record.tool_path_length,
+            "time_s": record.time_s, "terminated": int(record.terminated),
+        })
+
+    def _evaluate(self) -> dict[str, Any] | None:
+        c = self.config
+        if c.eval_episodes <= 0:
+            return None
+        result = evaluate_policy(self.agent, self.env_factory, c.eval_episodes, c.seed + EVAL_SEED_OFFSET)
+        row = {k: result[k] for k in EVAL_FIELDS if k in result}
+        row.update(env_steps=self.env_steps, episodes=self.n_episodes, wall_time_s=round(self._wall(), 3),
+                   eval_episodes=result["episodes"])
+        self.eval_rows.append(row)
+        self._flush_logs()
+        return result
+
+    # ---- checkpoint / resume ----------------------------------------------------------------------
+    def _checkpoint(self) -> None:
+        """resume.pt first (one atomic file with everything), then agent.pt and the logs."""
+        state = {
+            "format_version": FORMAT_VERSION,
+            "config": self.config.model_dump(mode="json"),
+            "config_hash": config_hash(self.config),
+            "counters": {
+                "env_steps": self.env_steps, "n_episodes": self.n_episodes, "n_updates": self.n_updates,
+                "update_debt": self.update_debt, "last_broadcast": self.last_broadcast,
+                "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint, "wall_time_s": self._wall(),
+            },
+            "agent": self.agent.state_dict(),
+            "buffer": self.buffer.state_dict() if self.config.save_buffer else None,
+            "source": self.source.state_dict(),
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+            "episode_rows": self.episode_rows,
+            "eval_rows": self.eval_rows,
+            "extra_meta": self.extra_meta,
+        }
+        buf = io.BytesIO()
+        torch.save(state, buf)
+        atomic_write_bytes(self.out_dir / RESUME_FILE, buf.getvalue())
+        self._save_agent()
+        self._flush_logs()
+
+    def _save_agent(self) -> None:
+        from agents.checkpoint import save_agent
+
+        factory = self.env_factory
+        env_kwargs = factory.as_dict() if isinstance(factory, EnvFactory) else {}
+        save_agent(
+            self.out_dir / AGENT_FILE, self.agent, policy=self.config.policy, env_id=self._env_id(),
+            env_kwargs=env_kwargs, config=self.config.agent_config,
+            extra={"train_config": self.config.model_dump(mode="json"), "env_steps": self.env_steps,
+                   "episodes": self.n_episodes, "updates": self.n_updates, **self.extra_meta},
+        )
+
+    def _load_resume(self, path: Path) -> None:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as exc:  # noqa: BLE001
+            raise ResumeError(f"cannot read {str(path)!r}: {type(exc).__name__}: {exc}") from exc
+        if state.get("format_version") != FORMAT_VERSION:
+            raise ResumeError(f"{str(path)!r} has format_version {state.get('format_version')}, expected {FORMAT_VERSION}")
+        old, new = state["config"], self.config.model_dump(mode="json")
+        changed = sorted(k for k in set(old) | set(new) if k not in RESUMABLE_KEYS and old.get(k) != new.get(k))
+        if changed:
+            raise ResumeError(f"cannot resume {str(self.out_dir)!r} with a different config: {', '.join(changed)} "
+                              f"changed (only {', '.join(sorted(RESUMABLE_KEYS))} may change)")
+        counters = state["counters"]
+        self.env_steps = int(counters["env_steps"])
+        self.n_episodes = int(counters["n_episodes"])
+        self.n_updates = int(counters["n_updates"])
+        self.update_debt = float(counters["update_debt"])
+        self.last_broadcast = int(counters["last_broadcast"])
+        c = self.config
+        # Schedules: keep the saved ones unless their period was changed on resume.
+        self.next_eval = counters["next_eval"] if c.eval_every == old.get("eval_every") else (
+            (self.env_steps // c.eval_every + 1) * c.eval_every if c.eval_every else math.inf)
+        self.next_checkpoint = counters["next_checkpoint"] if c.checkpoint_every == old.get("checkpoint_every") else (
+            (self.env_steps // c.checkpoint_every + 1) * c.checkpoint_every if c.checkpoint_every else math.inf)
+        self.wall_offset = float(counters["wall_time_s"])
+        self.agent.load_state_dict(state["agent"])
+        if state["buffer"] is not None:
+            self.buffer.load_state_dict(state["buffer"])
+        try:
+            self.source.load_state_dict(state["source"])
+        except ValueError as exc:
+            raise ResumeError(f"cannot resume the experience source: {exc}") from None
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        self.episode_rows = list(state["episode_rows"])
+        self.eval_rows = list(state["eval_rows"])
+        self.extra_meta = dict(state.get("extra_meta", {}))
+
+    # ---- finish ---------------------------------------------------------------------------------
+    def _final_checkpoint(self) -> dict[str, Any] | None:
+        final_eval = None
+        if not self.eval_rows or self.eval_rows[-1]["env_steps"] != self.env_steps:
+            final_eval = self._evaluate()
+        self._checkpoint()
+        return final_eval
+
+    def _finish(self, final_eval: dict[str, Any] | None) -> dict[str, Any]:
+        wall = self._wall()
+        summary = {
+            "out_dir": str(self.out_dir),
+            "env_id": self._env_id(),
+            "policy": self.config.policy,
+            "algo": self.config.algo,
+            "workers": self.config.workers,
+            "seed": self.config.seed,
+            "env_steps": self.env_steps,
+            "episodes": self.n_episodes,
+            "updates": self.n_updates,
+            "wall_time_s": wall,
+            "steps_per_s": self.env_steps / wall if wall > 0 else math.nan,
+            "last_eval": self.eval_rows[-1] if self.eval_rows else None,
+            "final_eval_ran": final_eval is not None,
+            "agent_checkpoint": str(self.out_dir / AGENT_FILE),
+        }
+        if self.episode_rows:
+            last = self.episode_rows[-100:]
+            summary["train_return_last100"] = float(np.mean([r["return"] for r in last]))
+            summary["train_success_last100"] = float(np.mean([r["success"] for r in last]))
+        atomic_write_json(self.out_dir / "summary.json", summary)
+        self._write_manifest(wall_time_s=wall, env_steps=self.env_steps)
+        return summary
+
+    # ---- helpers --------------------------------------------------------------------------------
+    def _wall(self) -> float:
+        return self.wall_offset + (time.perf_counter() - self._t0)
+
+    def _flush_logs(self) -> None:
+        atomic_write_text(self.out_dir / "episodes.csv", _csv_text(EPISODE_FIELDS, self.episode_rows))
+        atomic_write_text(self.out_dir / "eval.csv", _csv_text(EVAL_FIELDS, self.eval_rows))
+        self._last_flush = time.perf_counter()
+
+    def _env_id(self) -> str:
+        factory = self.env_factory
+        if isinstance(factory, EnvFactory):
+            return factory.registered_id()
+        return str(getattr(factory, "env_id", "custom"))
+
+    def _budget_total(self) -> int:
+        return int(self.config.steps if self.config.steps is not None else self.config.episodes or 0)
+
+    def _budget_unit(self) -> str:
+        return "steps" if self.config.steps is not None else "episodes"
+
+    def _budget_done(self) -> int:
+        return self.env_steps if self.config.steps is not None else self.n_episodes
+
+    def _stats_text(self) -> str:
+        rows = self.episode_rows[-20:]
+        wall = time.perf_counter() - self._t0
+        rate = (self.env_steps - self._steps0) / wall if wall > 0 else 0.0
+        if not rows:
+            return f"ep 0  {rate:,.0f} steps/s"
+        ret = np.mean([r["return"] for r in rows])
+        succ = np.mean([r["success"] for r in rows])
+        return f"ep {self.n_episodes}  return {ret:,.1f}  success {succ:.0%}  {rate:,.0f} steps/s"
+
+
+def build_trainer(
+    config: TrainConfig,
+    out_dir: str | Path,
+    *,
+    resume: bool = False,
+    quiet: bool = False,
+    progress: bool | None = None,
+) -> Trainer:
+    """Wire a :class:`Trainer` from a config: env factory, agent, experience source (and imitation init)."""
+    factory = EnvFactory.from_config(config)
+    probe = factory()
+    try:
+        agent = build_agent(config, probe)
+    finally:
+        probe.close()
+    extra: dict[str, Any] = {}
+    if config.init == "imitation" and not resume:
+        info = init_from_expert(agent, config, factory, Path(out_dir))
+        extra["imitation"] = info if isinstance(info, dict) else {}
+    source = make_source(factory, agent, config.workers, config.seed, chunk_size=config.chunk_size)
+    trainer = Trainer(config, factory, agent, source, out_dir, resume=resume, quiet=quiet, progress=progress)
+    trainer.extra_meta.update(extra)
+    return trainer

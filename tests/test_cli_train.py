@@ -1,0 +1,80 @@
+"""``plmr train`` / ``plmr evaluate`` through the real entry point (exit codes, one-line errors)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from plmr_cli.main import main
+
+TOML = """env_id = "Pendulum-v1"
+steps = 250
+eval_every = 0
+eval_episodes = 1
+[ddpg]
+learning_starts = 100
+buffer_size = 2000
+"""
+
+
+def _one_line_error(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert err and "\n" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("command", ["train", "evaluate"])
+def test_help(command, capsys):
+    assert main([command, "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "Usage" in out and ("--workers" in out if command == "train" else "checkpoint" in out.lower())
+
+
+def test_tiny_train_then_evaluate(tmp_path, capsys):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(TOML)
+    out = tmp_path / "run"
+    assert main(["train", "--config", str(cfg), "--out", str(out), "--seed", "2", "--quiet"]) == 0
+    assert (out / "agent.pt").is_file() and (out / "episodes.csv").is_file()
+    assert json.loads((out / "config.json").read_text())["seed"] == 2
+    capsys.readouterr()
+    assert main(["train", "--out", str(out), "--resume", "--steps", "300", "--quiet"]) == 0
+    assert json.loads((out / "summary.json").read_text())["env_steps"] == 300
+    assert main(["evaluate", str(out / "agent.pt"), "--episodes", "2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["episodes"] == 2 and result["env_id"] == "Pendulum-v1" and len(result["rows"]) == 2
+    assert main(["evaluate", str(out / "resume.pt")]) == 2  # not an agent checkpoint
+    assert "not a plmr agent checkpoint" in _one_line_error(capsys)
+    assert main(["train", "--config", str(cfg), "--out", str(out), "--quiet"]) == 2  # already holds a run
+    assert "--resume" in _one_line_error(capsys)
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["train", "--workers", "65"], "--workers"),
+    (["train", "--policy", "walk"], "--policy"),
+    (["train", "--algo", "ppo"], "--algo"),
+    (["train", "--sub-policy", "bogus"], "--sub-policy"),
+    (["train", "--policy", "approach", "--init", "imitation", "--out", "{tmp}/x"], "global policy only"),
+    (["evaluate", "{tmp}/missing.pt"], "cannot be read"),
+])
+def test_bad_values_exit_2_with_one_line(argv, needle, tmp_path, capsys):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main(argv) == 2
+    assert needle in _one_line_error(capsys)
+
+
+def test_bad_config_file_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("workers = 0\n")
+    assert main(["train", "--config", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = _one_line_error(capsys)
+    assert "bad.toml" in err and "'workers'" in err and "0" in err
+
+
+def test_unwritable_output_folder_exit_2(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(TOML)
+    assert main(["train", "--config", str(cfg), "--out", str(blocker / "sub")]) == 2
+    assert "output folder" in _one_line_error(capsys)

@@ -1,0 +1,143 @@
+"""Trainer: reproducible logs, config refusal in one line, exact resume, evaluation aggregates."""
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from agents.evaluate import evaluate_policy, summarize
+from agents.trainer import (
+    ConfigError,
+    ResumeError,
+    TrainConfig,
+    build_trainer,
+    config_to_toml,
+    load_train_config,
+    make_config,
+)
+
+TINY = {"env_id": "Pendulum-v1", "eval_every": 200, "eval_episodes": 1, "checkpoint_every": 0,
+        "ddpg": {"learning_starts": 100, "buffer_size": 5000}}
+
+
+def _rows(path: Path, drop: tuple[str, ...] = ("wall_time_s",)) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(fh)]
+
+
+def _train(out: Path, steps: int, resume: bool = False, **over) -> dict:
+    cfg = make_config(overrides={**TINY, "steps": steps, **over})
+    return build_trainer(cfg, out, resume=resume, quiet=True).run()
+
+
+def test_same_seed_one_worker_identical_logs(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    sa, sb = _train(a, 420), _train(b, 420)
+    assert sa["env_steps"] == sb["env_steps"] == 420 and sa["updates"] == 320
+    assert _rows(a / "episodes.csv") == _rows(b / "episodes.csv")
+    assert len(_rows(a / "episodes.csv")) == 2
+    assert _rows(a / "eval.csv") == _rows(b / "eval.csv")
+    for name in ("config.toml", "config.json", "manifest.json", "agent.pt", "resume.pt", "summary.json"):
+        assert (a / name).is_file()
+    c = tmp_path / "c"
+    _train(c, 420, seed=1)
+    assert _rows(c / "episodes.csv") != _rows(a / "episodes.csv")
+
+
+def test_resume_continues_exactly(tmp_path):
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    _train(whole, 450)
+    _train(split, 250)  # stops mid-episode
+    with pytest.raises(ResumeError):
+        _train(split, 450)  # the folder holds a run: refused without --resume
+    summary = _train(split, 450, resume=True)
+    assert summary["env_steps"] == 450 and summary["updates"] == 350
+    assert _rows(split / "episodes.csv") == _rows(whole / "episodes.csv")
+    a = torch.load(whole / "resume.pt", weights_only=False)["agent"]["actor"]
+    b = torch.load(split / "resume.pt", weights_only=False)["agent"]["actor"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ResumeError, match="seed"):
+        _train(split, 500, resume=True, seed=3)
+    with pytest.raises(ResumeError, match="nothing to resume"):
+        _train(tmp_path / "empty", 100, resume=True)
+
+
+@pytest.mark.parametrize(("text", "needles"), [
+    ("workerz = 2\n", ["bad.toml", "unknown key 'workerz'", "allowed:", "workers"]),
+    ("workers = 65\n", ["bad.toml", "'workers'", "65", "less than or equal to 64"]),
+    ("[ddpg]\ngamma = 1.5\n", ["bad.toml", "'ddpg.gamma'", "1.5", "less than or equal to 1"]),
+    ("[ddpg]\ngama = 0.9\n", ["unknown key 'ddpg.gama'", "gamma"]),
+    ("algo = \"ppo\"\n", ["'algo'", "'ppo'", "'ddpg', 'dqn' or 'ddqn'"]),
+    ("steps = 10\nepisodes = 3\n", ["either steps or episodes"]),
+    ("policy = \"master\"\n", ["sub-policy"]),
+    ("policy = \"approach\"\ninit = \"imitation\"\n", ["global policy only"]),
+    ("steps = = 3\n", ["not valid TOML"]),
+])
+def test_bad_config_refused_in_one_line(tmp_path, text, needles):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_train_config(path)
+    message = str(info.value)
+    assert "\n" not in message
+    for needle in needles:
+        assert needle in message, message
+
+
+def test_config_defaults_and_toml_roundtrip(tmp_path):
+    cfg = TrainConfig()
+    assert cfg.algo == "ddpg" and cfg.steps == 100_000
+    master = TrainConfig(policy="master", sub_policies={"global": "g", "approach": "a", "tighten": "t"})
+    assert master.algo == "ddqn" and master.dqn.double
+    assert not TrainConfig(policy="master", algo="dqn", sub_policies=master.sub_policies).dqn.double
+    with pytest.raises(ValueError):
+        TrainConfig(policy="global", algo="ddqn")
+    cfg = make_config(overrides={**TINY, "steps": 123, "workers": 3, "seed": 9})
+    path = tmp_path / "config.toml"
+    path.write_text(config_to_toml(cfg))
+    assert load_train_config(path) == cfg
+    # a budget on the command line replaces the file's budget
+    assert make_config(path, {"episodes": 4}).episodes == 4
+
+
+class _ScriptedTask(gym.Env):
+    """Episode outcome decided by the reset seed: seed % 4 = 0 success, 1 collision, else time-out."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.kind, self.t = seed % 4, 0
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        done = self.t >= 3
+        info = {"success": done and self.kind == 0, "collision": done and self.kind == 1, "physics_fault": False,
+                "tool_path_length": 0.5 * self.t * (1 + self.kind), "time_s": 0.1 * self.t}
+        terminated = done and self.kind in (0, 1)
+        return np.zeros(2, np.float32), 1.0, terminated, done and not terminated, info
+
+
+class _Zero:
+    def predict(self, obs, deterministic=True):
+        return np.zeros(1, np.float32), None  # SB3-style tuple is accepted
+
+
+def test_evaluate_policy_aggregates():
+    result = evaluate_policy(_Zero(), _ScriptedTask, episodes=8, seed=0)
+    assert result["episodes"] == 8 and len(result["rows"]) == 8
+    assert [r["seed"] for r in result["rows"]] == list(range(8))
+    assert result["success_rate"] == 0.25 and result["collision_rate"] == 0.25
+    assert result["physics_fault_rate"] == 0.0 and result["return_mean"] == 3.0 and result["return_std"] == 0.0
+    assert result["path_length_mean"] == pytest.approx(1.5) and result["path_length_std"] == 0.0  # successes only
+    assert result["completion_time_mean"] == pytest.approx(0.3)
+    none = evaluate_policy(_Zero(), _ScriptedTask, episodes=1, seed=1)  # a collision only
+    assert math.isnan(none["path_length_mean"]) and none["success_rate"] == 0.0
+    assert summarize([])["episodes"] == 0
