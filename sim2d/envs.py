@@ -1,0 +1,344 @@
+"""Gymnasium environments of the planar power-line maintenance scene (registered on import of sim2d).
+
+====================  ======================================  =====================
+id                    task                                    action
+====================  ======================================  =====================
+plmr/GlobalAvoid-v0   global obstacle avoidance (eq. 13)      4 joint torques
+plmr/LocalApproach-v0 local approach (eq. 14)                 4 joint torques (half scale)
+plmr/LocalTighten-v0  local tightening (eq. 15)               4 joint torques (half scale)
+plmr/FullTask-v0      whole task, single-policy baseline      4 joint torques
+plmr/Master-v0        master policy (eq. 9, 12)               {-1, 0, 1} once per second
+====================  ======================================  =====================
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sim2d import tasks
+from sim2d.episode import Episode
+from sim2d.params import MASTER_PERIOD_STEPS, SceneParams
+
+#: the three operation sub-policies in the order of the master's action values -1, 0, 1 (eq. 9)
+SUB_POLICIES = ("global", "approach", "tighten")
+LOCAL_ACTION_SCALE = 0.5  # Sect. 2.2.2: local policies' outputs are scaled to half the global range
+
+
+class PlanarLineEnv(gym.Env):
+    """Base of the torque-level envs; see the subclasses' docstrings for each task's spec."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    task: str = "global"  #: sub-task whose reward, sub-goal and start state this env uses
+    policy: str = "global"  #: which Table 1 subset is observed
+    start: str = "free"
+    action_scale: float = 1.0
+
+    def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
+                 wind_angle: float | None = None, render_mode: str | None = None,
+                 params: SceneParams | None = None) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r}: allowed None or 'rgb_array'")
+        self.episode = Episode(damper, difficulty, wind, wind_angle, params)
+        self.render_mode = render_mode
+        self.damper, self.difficulty_name = damper, difficulty
+        self._index = tasks.policy_index(self.policy)
+        n = len(self._index)
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=(n,), dtype=np.float32)
+        limits = np.array(self.episode.params.robot.torque_limits, dtype=np.float32) * self.action_scale
+        self.action_space = spaces.Box(-limits, limits, dtype=np.float32)
+        self._obs_rng = None
+        self.active_policy = self.policy if self.policy in SUB_POLICIES else None
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        self.episode.reset(self.np_random, options.get("start", self.start), options.get("target"),
+                           options.get("heads"))
+        self._phase = 0
+        self._obs = self._observe()
+        return self._obs, self._info(False, False, [])
+
+    def step(self, action):
+        report = self.episode.step(np.asarray(action, dtype=float))
+        if report.physics_fault:
+            return self._obs, 0.0, False, True, self._info(False, False, [], fault=True)
+        rew = self.episode.params.rewards
+        th = self.episode.params.thresholds
+        _, e, m = self.episode.errors()
+        if report.collision:
+            self._obs = self._observe()
+            return self._obs, rew.collision, True, False, self._info(False, True, report.contacts)
+        reward, success = self._reward(e, m, report.effort)
+        self._obs = self._observe()
+        return self._obs, float(reward), success, False, self._info(success, False, [])
+
+    def _reward(self, e: tasks.Errors, m: tasks.Metrics, effort: float) -> tuple[float, bool]:
+        th, w = self.episode.params.thresholds, self.episode.params.rewards
+        if tasks.subgoal_reached(self.task, e, self.episode.progress, th):
+            return w.completion, True
+        return tasks.dense_reward(self.task, e, m, th, w), False
+
+    def _observe(self) -> np.ndarray:
+        return self.episode.full_state(self.np_random)[self._index]
+
+    def _info(self, success: bool, collision: bool, contacts: list[str], fault: bool = False) -> dict[str, Any]:
+        ep = self.episode
+        return {
+            "success": bool(success), "collision": bool(collision), "physics_fault": bool(fault),
+            "contacts": contacts, "tool_path_length": float(ep.path_length), "time_s": float(ep.time),
+            "progress": float(ep.progress), "active_policy": self.active_policy,
+            "target": int(ep.world.target), "head": ep.world.heads[ep.world.target],
+            "wind_speed": float(ep.wind_spec.mean_speed),
+        }
+
+    def snapshot(self):
+        """A drawing-ready :class:`~sim2d.snapshot.SceneSnapshot` of the current instant."""
+        from sim2d.snapshot_builder import build_snapshot
+
+        return build_snapshot(self.episode, self.active_policy)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from sim2d.render import render_rgb
+
+        return render_rgb(self.snapshot())
+
+
+class GlobalAvoidEnv(PlanarLineEnv):
+    """Global obstacle avoidance sub-policy (Sect. 3.3.2, eq. 13).
+
+    **Description.** The arm starts at rest in a random collision-free configuration between the
+    four sub-conductors and must bring its wrist and tool tip to the stand-off pose 0.10 m in front
+    of the target bolt head, on its axis, without touching conductors, dampers, bolts or itself,
+    while wind sways the line.
+
+    **Action** ``Box(-u_limit, u_limit, (4,), float32)``: torques (N·m) of base, shoulder, elbow,
+    wrist; limits (40, 40, 20, 5). **Observation** ``Box(-10, 10, (25,), float32)``: Table 1 subset
+    ``P_m, P_j, C, D, M_wp, M_tp`` (see :data:`sim2d.tasks.INDICATORS` for every index), with a
+    wind-driven Gaussian disturbance.
+
+    **Reward** (eq. 13): +100 on the sub-goal, -200 on collision, otherwise
+    ``a_g*M_wp + b_g*M_tp`` within 0.15 m of the stand-off point and half of it further away.
+    **Termination**: sub-goal reached or collision. **Truncation**: 200 steps (20 s) by the
+    registered TimeLimit, or a physics fault (``info["physics_fault"]``).
+    **Arguments**: ``damper`` (FD-5, FDZ-5F), ``difficulty`` (low, high), ``wind`` (mean speed m/s,
+    None draws it from the difficulty), ``wind_angle`` (rad, None draws it), ``render_mode``.
+    **Version** v0.
+    """
+
+    task = policy = "global"
+    start = "free"
+
+
+class LocalApproachEnv(PlanarLineEnv):
+    """Local approach sub-policy (Sect. 3.3.3, eq. 14).
+
+    **Description.** The arm starts near the stand-off pose (about where the global policy hands
+    over) and must put the socket on the bolt head with the tool axis on the bolt axis.
+    **Action** ``Box((4,))``: joint torques at half the global scale (20, 20, 10, 2.5 N·m).
+    **Observation** ``Box(-10, 10, (31,))``: ``P_m, V_m, P_j, V_j, C, D, M_tp, M_ta``.
+    **Reward** (eq. 14): +100 when the tip is within 8 mm of the head and the posture error is
+    below 0.08 rad, -200 on collision (the socket touching the head off-axis is a collision),
+    otherwise ``a_a*M_tp + b_a*M_ta``. **Termination**: sub-goal or collision. **Truncation**:
+    100 steps (10 s) or a physics fault. **Arguments** as :class:`GlobalAvoidEnv`. **Version** v0.
+    """
+
+    task = policy = "approach"
+    start = "standoff"
+    action_scale = LOCAL_ACTION_SCALE
+
+
+class LocalTightenEnv(PlanarLineEnv):
+    """Local tightening sub-policy (Sect. 3.3.4, eq. 15).
+
+    **Description.** The socket starts on the bolt head; feeding it along the bolt axis while
+    coaxial (eq. 11 error below 6 mm, posture below 0.15 rad) advances the bolt; the sub-task ends
+    when it is screwed to the bottom (the plane cannot show the wrench's spin: axial feed while
+    engaged stands for turning). **Action**: joint torques at half scale. **Observation**
+    ``Box(-10, 10, (32,))``: ``P_m, V_m, P_j, V_j, C, D, M_tp (head), M_tc, M_tp (bottom), progress``.
+    **Reward** (eq. 15): +100 when screwed down, -200 on collision (off-axis contact with the
+    bolt), otherwise ``a_t*M_tp + b_t*M_tc``. **Termination**: screwed down or collision.
+    **Truncation**: 100 steps (10 s) or a physics fault. **Arguments** as :class:`GlobalAvoidEnv`.
+    **Version** v0.
+    """
+
+    task = policy = "tighten"
+    start = "engaged"
+    action_scale = LOCAL_ACTION_SCALE
+
+
+class FullTaskEnv(PlanarLineEnv):
+    """The whole task at torque level for the single-policy baseline (Sect. 4.3).
+
+    **Description.** From a random collision-free start, reach, approach and tighten the target
+    bolt with one policy. **Action**: joint torques at the global scale. **Observation**
+    ``Box(-10, 10, (40,))``: all Table 1 indicators (as the master sees them). **Reward**: the
+    reward design of Sect. 3.3 staged by progress — the dense term of eq. 13, then 14, then 15 for
+    the current stage, +10 when a stage's sub-goal is passed, +100 when the bolt is screwed down,
+    -200 on collision, minus ``c_m*u^T u`` (normalised torques) as in eq. 12.
+    **Termination**: bolt screwed down or collision. **Truncation**: 1000 steps (100 s) or a
+    physics fault. **Arguments** as :class:`GlobalAvoidEnv`. **Version** v0.
+    """
+
+    task = policy = "single"
+    start = "free"
+
+    def _reward(self, e: tasks.Errors, m: tasks.Metrics, effort: float) -> tuple[float, bool]:
+        th, w = self.episode.params.thresholds, self.episode.params.rewards
+        stage = SUB_POLICIES[self._phase]
+        bonus = 0.0
+        if tasks.subgoal_reached(stage, e, self.episode.progress, th):
+            if self._phase == 2:
+                return w.completion, True
+            self._phase += 1
+            bonus = w.milestone
+            stage = SUB_POLICIES[self._phase]
+        return tasks.dense_reward(stage, e, m, th, w) + bonus - w.c_m * effort / 4.0, False
+
+    def _info(self, success, collision, contacts, fault=False):
+        info = super()._info(success, collision, contacts, fault)
+        info["stage"] = SUB_POLICIES[getattr(self, "_phase", 0)]
+        return info
+
+
+def _predict(policy: Any, obs: np.ndarray) -> np.ndarray:
+    """``policy.predict`` accepting both a bare array and SB3's ``(action, state)`` return."""
+    out = policy.predict(obs, deterministic=True)
+    return np.asarray(out[0] if isinstance(out, tuple) else out, dtype=float)
+
+
+
+class MasterEnv(gym.Env):
+    """Master policy: choose the operation sub-policy once per second (Sect. 3.2-3.3.1, eq. 9, 12).
+
+    **Description.** Every step the master picks -1 (global obstacle avoidance), 0 (local approach)
+    or 1 (local tightening); the chosen sub-policy then drives the joints for 10 control steps
+    (1 s at 10 Hz) from its own observation subset. The sub-policies are any objects with
+    ``predict(obs, deterministic)`` (ours, Stable-Baselines3 models, the scripted controller);
+    ``sub_policies=None`` uses the scripted controller's phases. **Action** ``Discrete(3, start=-1)``.
+    **Observation** ``Box(-10, 10, (40,))``: all Table 1 indicators. **Reward** (eq. 12) per
+    decision: +100 when the bolt is screwed down, -200 on collision, otherwise
+    ``a_m*M_tp + b_m*M_tc - c_m*u^T u`` near the bolt ("final goal approach") and
+    ``a_m*M_tp + b_m*M_ta - c_m*u^T u`` elsewhere, ``u^T u`` the mean normalised effort of the second.
+    **Termination**: bolt screwed down or collision. **Truncation**: 100 decisions (100 s) or a
+    physics fault. ``info["trace"]`` holds the per-control-step joint positions and the active
+    sub-policy of the last decision (for Fig. 5). **Arguments** as :class:`GlobalAvoidEnv` plus
+    ``sub_policies`` (mapping of "global", "approach", "tighten" to policies). **Version** v0.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
+
+    def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
+                 wind_angle: float | None = None, sub_policies: dict[str, Any] | None = None,
+                 render_mode: str | None = None, params: SceneParams | None = None) -> None:
+        self._inner = FullTaskEnv(damper, difficulty, wind, wind_angle, render_mode, params)
+        self.episode = self._inner.episode
+        self.render_mode = render_mode
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=(tasks.FULL_SIZE,), dtype=np.float32)
+        self.action_space = spaces.Discrete(3, start=-1)
+        self.sub_policies = sub_policies
+        self._index = {p: tasks.policy_index(p) for p in SUB_POLICIES}
+        scale = np.array(self.episode.params.robot.torque_limits)
+        self._scales = {"global": scale, "approach": scale * LOCAL_ACTION_SCALE, "tighten": scale * LOCAL_ACTION_SCALE}
+        self.active_policy = None
+
+    def _policy(self, name: str):
+        if self.sub_policies is None:
+            from sim2d.scripted import ScriptedController
+
+            if not hasattr(self, "_scripted"):
+                self._scripted = ScriptedController(self)
+            return self._scripted.phase_policy(name)
+        return self.sub_policies[name]
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._inner.np_random = self.np_random
+        obs, info = self._inner.reset(options=options)
+        self.active_policy = None
+        full = self.episode.full_state(self.np_random)
+        self._full = full
+        info["trace"] = []
+        return full, info
+
+    def step(self, action):
+        a = int(np.asarray(action).item())
+        if a not in (-1, 0, 1):
+            raise ValueError(f"master action {action!r}: allowed -1, 0, 1")
+        name = SUB_POLICIES[a + 1]
+        self.active_policy = self._inner.active_policy = name
+        policy = self._policy(name)
+        ep = self.episode
+        w, th = ep.params.rewards, ep.params.thresholds
+        limits = self._scales[name]
+        efforts, trace = [], []
+        fault = collision = False
+        contacts: list[str] = []
+        for _ in range(MASTER_PERIOD_STEPS):
+            sub_obs = self._full[self._index[name]]
+            u = np.clip(_predict(policy, sub_obs), -limits, limits)
+            report = ep.step(u)
+            efforts.append(report.effort / 4.0)
+            trace.append({"time_s": ep.time, "q": ep.state.q.tolist(), "policy": name})
+            if report.physics_fault:
+                fault = True
+                break
+            self._full = ep.full_state(self.np_random)
+            if report.collision:
+                collision, contacts = True, report.contacts
+                break
+            if ep.progress >= 1.0 - 1e-9:
+                break
+        info = self._inner._info(False, collision, contacts, fault)
+        info["trace"] = trace
+        if fault:
+            return self._full, 0.0, False, True, info
+        if collision:
+            return self._full, w.collision, True, False, info
+        if ep.progress >= 1.0 - 1e-9:
+            info["success"] = True
+            return self._full, w.completion, True, False, info
+        _, e, m = ep.errors()
+        reward = tasks.master_reward(e, m, float(np.mean(efforts)), th, w)
+        return self._full, float(reward), False, False, info
+
+    def snapshot(self):
+        from sim2d.snapshot_builder import build_snapshot
+
+        return build_snapshot(self.episode, self.active_policy)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from sim2d.render import render_rgb
+
+        return render_rgb(self.snapshot())
+
+
+ENV_CLASSES = {
+    "global": GlobalAvoidEnv,
+    "approach": LocalApproachEnv,
+    "tighten": LocalTightenEnv,
+    "single": FullTaskEnv,
+    "master": MasterEnv,
+}
+POLICY_ENV_IDS = {
+    "global": "plmr/GlobalAvoid-v0",
+    "approach": "plmr/LocalApproach-v0",
+    "tighten": "plmr/LocalTighten-v0",
+    "single": "plmr/FullTask-v0",
+    "master": "plmr/Master-v0",
+}
+MAX_EPISODE_STEPS = {"global": 200, "approach": 100, "tighten": 100, "single": 1000, "master": 100}
+
+
+def register_envs() -> None:
+    for policy, env_id in POLICY_ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=f"sim2d.envs:{ENV_CLASSES[policy].__name__}",
+                         max_episode_steps=MAX_EPISODE_STEPS[policy])

@@ -1,0 +1,188 @@
+"""One episode of the robot / line / wind scene: start-state sampling, stepping, bookkeeping.
+
+:class:`Episode` is what every Gymnasium env in :mod:`sim2d.envs` drives. It owns the pymunk
+:class:`~sim2d.world.World`, the target damper, the tightening progress, the collision and
+physics-fault checks, the end-tool path length, and it builds the Table 1 state vector with the
+wind-driven observation disturbance.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim2d import geometry, tasks
+from sim2d.params import (CONTROL_DT, DamperModel, Difficulty, SceneParams, get_damper, get_difficulty)
+from sim2d.wind import WindField, WindSpec
+
+START_KINDS = ("free", "standoff", "engaged")
+MAX_WIND = 5.4  # m/s, Beaufort 3: the observation disturbance is scaled to it
+
+
+@dataclass
+class StepReport:
+    """What one control step did (besides moving the world)."""
+
+    collision: bool
+    contacts: list[str]
+    physics_fault: bool
+    effort: float  #: sum over joints of (u_i / u_limit_i)^2
+
+
+class Episode:
+    """A scene with one target bolt; reset it with a numpy Generator, step it with joint torques."""
+
+    def __init__(self, damper: str | DamperModel = "FD-5", difficulty: str | Difficulty = "low",
+                 wind: float | None = None, wind_angle: float | None = None,
+                 params: SceneParams | None = None) -> None:
+        self.params = params or SceneParams()
+        self.damper_model = get_damper(damper) if isinstance(damper, str) else damper
+        self.difficulty = get_difficulty(difficulty) if isinstance(difficulty, str) else difficulty
+        if wind is not None and not (0.0 <= float(wind) <= 30.0 and math.isfinite(float(wind))):
+            raise ValueError(f"wind {wind!r}: allowed a mean speed in 0..30 m/s, or None for random")
+        self.wind_override = None if wind is None else float(wind)
+        self.wind_angle = wind_angle
+        self.world = None
+        self.rest = np.array(self.params.bundle.rest_positions())
+        self._limits = np.array(self.params.robot.torque_limits)
+
+    # ------------------------------------------------------------------ reset
+    def _draw_wind(self, rng: np.random.Generator) -> WindSpec:
+        d = self.difficulty
+        speed = self.wind_override if self.wind_override is not None else float(rng.uniform(0.0, d.wind_speed_max))
+        angle = self.wind_angle if self.wind_angle is not None else float(rng.uniform(-math.pi, math.pi))
+        gust = float(rng.uniform(0.0, 60.0)) if rng.random() < d.gust_probability else -1.0
+        return WindSpec(mean_speed=speed, attack_angle=angle, turbulence_intensity=d.turbulence_intensity,
+                        gust_start=gust)
+
+    def reset(self, rng: np.random.Generator, start: str = "free", target: int | None = None,
+              heads: list[str] | None = None) -> None:
+        """New scene: damper orientations, target, wind, and a collision-free start configuration.
+
+        ``start``: ``free`` (any collision-free configuration at rest between the four
+        sub-conductors: global, full task, master), ``standoff`` (near the global sub-goal:
+        approach), ``engaged`` (socket on the bolt head: tighten).
+        """
+        if start not in START_KINDS:
+            raise ValueError(f"start {start!r}: allowed {START_KINDS}")
+        allowed = self.difficulty.target_heads
+        if heads is None:
+            heads = [str(rng.choice(geometry.HEADS)) for _ in range(4)]
+        if target is None:
+            target = int(rng.choice(geometry.default_bundle_targets(self.params.bundle)))
+        heads = list(heads)
+        if heads[target] not in allowed:
+            heads[target] = str(rng.choice(allowed))
+        spec = self._draw_wind(rng)
+        q_home = np.array([-math.pi / 2, 0.0, 0.0, 0.0])
+        from sim2d.world import World  # local: keeps `import sim2d.geometry` free of pymunk
+
+        self.world = World(self.params, self.damper_model, heads, target, q_home, WindField(spec, rng))
+        self.wind_spec = spec
+        self.progress = 0.0
+        self.path_length = 0.0
+        self.time = 0.0
+        for attempt in range(50):
+            q = self._sample_start(rng, start, self.world.read())
+            self.world.set_q(q)
+            self.world.settle()
+            if start != "free":  # re-solve on the settled platform, then settle the small change
+                q = self._sample_start(rng, start, self.world.read())
+                self.world.set_q(q)
+                self.world.settle()
+            state = self.world.read()
+            if not self._start_collides(state):
+                break
+        else:
+            raise RuntimeError(f"no collision-free start of kind {start!r} after settling")
+        self.state = state
+        self._last_tip = self.state.pose.tool_tip.copy()
+
+    def _sample_start(self, rng: np.random.Generator, start: str, state) -> np.ndarray:
+        scene = self.world.scene_geometry(state, 0.0)
+        robot = self.params.robot
+        lo, hi = np.array(robot.joint_lower), np.array(robot.joint_upper)
+        t = tasks.targets(scene.target_damper(), 0.0, robot, self.params.thresholds)
+        half = 0.5 * self.params.bundle.spacing - 0.035
+        for attempt in range(5000):
+            if start == "free":  # tool anywhere between the four cables (Sect. 4.2), any posture
+                tip = rng.uniform(-half, half, 2)
+                ang = float(rng.uniform(-math.pi, math.pi))
+            elif start == "standoff":
+                tip = t.standoff_tip + rng.normal(0.0, 0.015, 2)
+                ang = t.tool_angle + rng.normal(0.0, 0.08)
+            else:
+                tip = t.head + t.axis_out * rng.uniform(0.0, 0.004) + rng.normal(0.0, 0.0008, 2)
+                ang = t.tool_angle + rng.normal(0.0, 0.02)
+            sols = geometry.inverse_kinematics(tip, ang, state.platform, robot, float(rng.uniform(lo[0], hi[0])))
+            if not sols:
+                continue
+            q = sols[int(rng.integers(len(sols)))]
+            pose = geometry.forward_kinematics(q, state.platform, robot)
+            if start == "free" and np.any(np.abs(pose.wrist) > half + 0.01):
+                continue
+            if not geometry.collisions(pose, scene, robot, margin=0.01,
+                                       coax_tol=self.params.thresholds.engage_coax_tol,
+                                       ang_tol=self.params.thresholds.engage_ang_tol):
+                return q
+        raise RuntimeError(f"no collision-free start of kind {start!r} found (target {scene.target})")
+
+    def _start_collides(self, state) -> bool:
+        th = self.params.thresholds
+        return bool(geometry.collisions(state.pose, self.world.scene_geometry(state, 0.0), self.params.robot,
+                                        margin=0.002, coax_tol=th.engage_coax_tol, ang_tol=th.engage_ang_tol))
+
+    # ------------------------------------------------------------------ step
+    def step(self, u: np.ndarray) -> StepReport:
+        """One 0.1 s control step with torques ``u`` (clipped to the limits)."""
+        u = np.clip(np.nan_to_num(np.asarray(u, dtype=float), nan=0.0), -self._limits, self._limits)
+        self.world.step(u)
+        self.time += CONTROL_DT
+        state = self.world.read()
+        fault = (not state.finite) or state.max_speed > self.params.max_body_speed
+        if fault:
+            return StepReport(False, [], True, float(np.sum((u / self._limits) ** 2)))
+        self.state = state
+        pose = state.pose
+        th = self.params.thresholds
+        damper = self.world.damper_now(self.world.target)
+        engaged = geometry.tool_engaged(pose, damper, self.progress, self.params.robot,
+                                        th.engage_coax_tol, th.engage_ang_tol)
+        if engaged:  # the socket feeds along the axis: the bolt advances (planar stand-in for turning)
+            depth = float((damper.bolt_head - pose.tool_tip) @ damper.axis_out)
+            self.progress = min(1.0, max(self.progress, depth / damper.travel))
+        tip = pose.tool_tip
+        self.path_length += float(math.hypot(*(tip - self._last_tip)))
+        self._last_tip = tip.copy()
+        contacts = [f"{a}-{b}" for a, b in self.world.contacts_since()
+                    if not (engaged and {a, b} == {"tool", f"bolt{self.world.target}"})]
+        contacts += self.world.self_collisions()
+        return StepReport(bool(contacts), sorted(contacts), False, float(np.sum((u / self._limits) ** 2)))
+
+    # ------------------------------------------------------------------ readout
+    def targets(self) -> tasks.Targets:
+        return tasks.targets(self.world.damper_now(self.world.target), self.progress, self.params.robot,
+                             self.params.thresholds)
+
+    def errors(self) -> tuple[tasks.Targets, tasks.Errors, tasks.Metrics]:
+        t = self.targets()
+        e = tasks.errors(self.state.pose, t)
+        return t, e, tasks.metrics(e, self.params.thresholds)
+
+    def full_state(self, rng: np.random.Generator | None) -> np.ndarray:
+        """Table 1 indicators, with the wind-driven observation disturbance if ``rng`` is given."""
+        s = self.state
+        t, e, m = self.errors()
+        rest_platform = np.array([0.0, 0.5 * self.params.bundle.spacing - self.params.robot.platform_drop, 0.0])
+        x = tasks.full_state(s.platform - rest_platform, s.platform_vel, s.q, s.qd, s.conductors - self.rest,
+                             s.pose.base, t, e, m, self.progress)
+        if rng is not None:
+            speed = float(math.hypot(*s.wind))
+            sigma = self.params.obs_noise_at_max_wind * speed / MAX_WIND
+            if sigma > 0:
+                x = x + rng.normal(0.0, sigma, x.shape)
+        return np.clip(np.nan_to_num(x, nan=0.0, posinf=10.0, neginf=-10.0), -10.0, 10.0).astype(np.float32)
+
+    def scene(self) -> geometry.SceneGeometry:
+        return self.world.scene_geometry(self.state, self.progress)

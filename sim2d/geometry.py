@@ -1,0 +1,322 @@
+"""Planar kinematics and geometric collision tests of the robot / bundle / damper scene.
+
+This module is pure numpy and knows nothing of pymunk: the planners (scripted controller, RRT
+expert) use it to check configurations before the simulator ever moves, and the tests check that it
+agrees with the simulator's own contact detection.
+
+Joint vector ``q = (base, shoulder, elbow, wrist)``, all revolute and relative: each link's absolute
+angle is the platform angle plus the joint angles up to it (0 rad points along the platform's +x).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim2d.params import BundleParams, DamperModel, RobotParams
+
+HEADS = ("inward", "outward")
+
+
+@dataclass(frozen=True)
+class ArmPose:
+    """World-frame points of the arm for one configuration (eq. 10-11 use wrist, tool and key points)."""
+
+    base: np.ndarray
+    shoulder: np.ndarray
+    elbow: np.ndarray
+    wrist: np.ndarray
+    tool_left: np.ndarray  #: key point at the back of the socket wrench ("left" end, eq. 11)
+    tool_tip: np.ndarray  #: key point at the socket mouth ("right" end); r_t of eq. 10
+    tool_angle: float  #: absolute orientation e_t of the tool axis (rad)
+
+    def chain(self) -> np.ndarray:
+        return np.stack([self.base, self.shoulder, self.elbow, self.wrist, self.tool_tip])
+
+
+def base_point(platform: np.ndarray, robot: RobotParams) -> np.ndarray:
+    px, py, pa = float(platform[0]), float(platform[1]), float(platform[2])
+    return np.array([px - math.sin(pa) * robot.base_mount, py + math.cos(pa) * robot.base_mount])
+
+
+def forward_kinematics(q: np.ndarray, platform: np.ndarray, robot: RobotParams) -> ArmPose:
+    """Arm points for joints ``q`` and platform pose ``(x, y, angle)``."""
+    base = base_point(platform, robot)
+    angle = float(platform[2])
+    points = [base]
+    for k in range(4):
+        angle += float(q[k])
+        points.append(points[-1] + robot.link_lengths[k] * np.array([math.cos(angle), math.sin(angle)]))
+    tip = points[4]
+    d3 = (tip - points[3]) / robot.link_lengths[3]
+    return ArmPose(base, points[1], points[2], points[3], tip - robot.tool_length * d3, tip, angle)
+
+
+def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def inverse_kinematics(
+    tip: np.ndarray, tool_angle: float, platform: np.ndarray, robot: RobotParams, base_angle: float
+) -> list[np.ndarray]:
+    """Joint solutions (0, 1 or 2 elbow branches) putting the tool tip at ``tip`` along ``tool_angle``,
+    for a given relative base angle."""
+    l0, l1, l2, l3 = robot.link_lengths
+    pa = float(platform[2])
+    wrist = np.asarray(tip) - l3 * np.array([math.cos(tool_angle), math.sin(tool_angle)])
+    a0 = pa + base_angle
+    shoulder = base_point(platform, robot) + l0 * np.array([math.cos(a0), math.sin(a0)])
+    d = wrist - shoulder
+    r2 = float(d @ d)
+    cos_e = (r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+    if abs(cos_e) > 1.0:
+        return []
+    sols = []
+    for sign in (1.0, -1.0):
+        q2 = sign * math.acos(cos_e)
+        a1 = math.atan2(d[1], d[0]) - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
+        q1 = float(wrap_angle(a1 - a0))
+        q3 = float(wrap_angle(tool_angle - a1 - q2))
+        q = np.array([base_angle, q1, q2, q3])
+        if within_limits(q, robot):
+            sols.append(q)
+    return sols
+
+
+def within_limits(q: np.ndarray, robot: RobotParams) -> bool:
+    return bool(np.all(q >= np.asarray(robot.joint_lower) - 1e-9) and np.all(q <= np.asarray(robot.joint_upper) + 1e-9))
+
+
+# --------------------------------------------------------------------------- scene geometry
+
+
+@dataclass(frozen=True)
+class DamperGeometry:
+    """One damper in world coordinates (follows its sub-conductor; it does not rotate)."""
+
+    conductor: int
+    head: str  #: "inward" | "outward"
+    clamp: np.ndarray  #: (4, 2) polygon
+    weight: np.ndarray  #: (4, 2) polygon
+    bolt_root: np.ndarray  #: bolt axis point at the clamp face
+    bolt_head: np.ndarray  #: initial bolt head point (loose bolt)
+    axis_out: np.ndarray  #: unit vector from the clamp towards the head
+    bolt_radius: float
+    travel: float
+
+    def head_at(self, progress: float) -> np.ndarray:
+        """Head point after ``progress`` (0..1) of the tightening travel."""
+        return self.bolt_head - progress * self.travel * self.axis_out
+
+
+def _box(x0: float, x1: float, y0: float, y1: float) -> np.ndarray:
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+
+
+def damper_geometry(conductor: int, centre: np.ndarray, head: str, model: DamperModel) -> DamperGeometry:
+    """Clamp, hammer weight and bolt of ``model`` hanging under the conductor at ``centre``."""
+    if head not in HEADS:
+        raise ValueError(f"head {head!r}: allowed {HEADS}")
+    cx, cy = float(centre[0]), float(centre[1])
+    side = 1.0 if cx >= 0 else -1.0  # which side of the bundle the conductor is on
+    sign = -side if head == "inward" else side
+    w = 0.5 * model.clamp_width
+    clamp = _box(cx - w, cx + w, cy - model.clamp_depth, cy)
+    ww = 0.5 * model.weight_width
+    top = cy - model.clamp_depth - model.weight_gap
+    weight = _box(cx - ww, cx + ww, top - model.weight_height, top)
+    axis = np.array([sign, 0.0])
+    root = np.array([cx + sign * w, cy - model.bolt_y])
+    head_pt = root + model.head_protrusion * axis
+    return DamperGeometry(conductor, head, clamp, weight, root, head_pt, axis, model.bolt_radius, model.bolt_travel)
+
+
+@dataclass(frozen=True)
+class SceneGeometry:
+    """The obstacles at one instant: conductor circles, damper polygons, bolt capsules, platform."""
+
+    conductors: np.ndarray  #: (4, 2)
+    conductor_radius: float
+    dampers: tuple[DamperGeometry, ...]
+    target: int  #: index into ``dampers``
+    platform: np.ndarray  #: (x, y, angle)
+    bolt_progress: float = 0.0
+
+    def target_damper(self) -> DamperGeometry:
+        return self.dampers[self.target]
+
+
+def platform_polygon(platform: np.ndarray, robot: RobotParams) -> np.ndarray:
+    w, h = 0.5 * robot.platform_size[0], 0.5 * robot.platform_size[1]
+    local = np.array([[-w, -h], [w, -h], [w, h], [-w, h]])
+    c, s = math.cos(platform[2]), math.sin(platform[2])
+    rot = np.array([[c, -s], [s, c]])
+    return local @ rot.T + platform[:2]
+
+
+# The primitives below work on plain floats: for 2-D points, scalar Python is ~20x faster than
+# numpy's per-call overhead, and the planners call them hundreds of thousands of times.
+
+
+def _point_seg_dist(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    dx, dy = bx - ax, by - ay
+    denom = dx * dx + dy * dy
+    t = 0.0 if denom <= 1e-18 else max(0.0, min(1.0, ((px - ax) * dx + (py - ay) * dy) / denom))
+    ex, ey = px - (ax + t * dx), py - (ay + t * dy)
+    return math.sqrt(ex * ex + ey * ey)
+
+
+def _cross(ox: float, oy: float, ax: float, ay: float, bx: float, by: float) -> float:
+    return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+
+
+def _seg_dist(ax, ay, bx, by, cx, cy, dx, dy) -> float:
+    o1 = _cross(ax, ay, bx, by, cx, cy)
+    o2 = _cross(ax, ay, bx, by, dx, dy)
+    o3 = _cross(cx, cy, dx, dy, ax, ay)
+    o4 = _cross(cx, cy, dx, dy, bx, by)
+    if o1 * o2 < 0 and o3 * o4 < 0:
+        return 0.0
+    return min(_point_seg_dist(cx, cy, ax, ay, bx, by), _point_seg_dist(dx, dy, ax, ay, bx, by),
+               _point_seg_dist(ax, ay, cx, cy, dx, dy), _point_seg_dist(bx, by, cx, cy, dx, dy))
+
+
+def segment_distance(a, b, c, d) -> float:
+    """Distance between segments a-b and c-d (0 when they cross)."""
+    return _seg_dist(float(a[0]), float(a[1]), float(b[0]), float(b[1]),
+                     float(c[0]), float(c[1]), float(d[0]), float(d[1]))
+
+
+def _point_in_poly(x: float, y: float, poly: list[tuple[float, float]]) -> bool:
+    inside = False
+    n = len(poly)
+    for i in range(n):
+        x0, y0 = poly[i]
+        x1, y1 = poly[(i + 1) % n]
+        if (y0 > y) != (y1 > y) and x < (x1 - x0) * (y - y0) / (y1 - y0) + x0:
+            inside = not inside
+    return inside
+
+
+def _capsule_poly_dist(ax, ay, bx, by, poly: list[tuple[float, float]]) -> float:
+    if _point_in_poly(ax, ay, poly) or _point_in_poly(bx, by, poly):
+        return 0.0
+    n = len(poly)
+    return min(_seg_dist(ax, ay, bx, by, *poly[i], *poly[(i + 1) % n]) for i in range(n))
+
+
+def capsule_polygon_dist(a, b, poly) -> float:
+    """Distance between segment a-b and a convex polygon (0 when they overlap)."""
+    return _capsule_poly_dist(float(a[0]), float(a[1]), float(b[0]), float(b[1]),
+                              [(float(x), float(y)) for x, y in poly])
+
+
+def robot_capsules(pose: ArmPose, robot: RobotParams) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+    r = robot.link_radius
+    return {
+        "base_link": (pose.base, pose.shoulder, r),
+        "upper_arm": (pose.shoulder, pose.elbow, r),
+        "forearm": (pose.elbow, pose.wrist, r),
+        "wrist_link": (pose.wrist, pose.tool_left, r),
+        "tool": (pose.tool_left, pose.tool_tip, robot.tool_radius),
+    }
+
+
+def tool_engaged(pose: ArmPose, damper: DamperGeometry, progress: float, robot: RobotParams,
+                 coax_tol: float, ang_tol: float) -> bool:
+    """True when the socket is coaxial with the bolt (eq. 11) and aligned, so it may slide over the head."""
+    head = damper.head_at(progress)
+    eps_tc = coaxiality_error(pose.tool_left, pose.tool_tip, head + robot.tool_length * damper.axis_out, head)
+    desired = math.atan2(-damper.axis_out[1], -damper.axis_out[0])
+    return eps_tc < coax_tol and abs(float(wrap_angle(pose.tool_angle - desired))) < ang_tol
+
+
+def collisions(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margin: float = 0.0,
+               coax_tol: float = 0.006, ang_tol: float = 0.15) -> list[str]:
+    """Names of all contacts of the arm with the scene and itself (empty list: collision-free).
+
+    Checked pairs: every link against conductors, damper clamps and weights, and bolts (the tool
+    against the target bolt only when it is not engaged, i.e. not coaxial); the upper arm, forearm,
+    wrist link and tool against the platform; every pair of non-adjacent links.
+    """
+    hits: list[str] = []
+    caps = {name: (float(a[0]), float(a[1]), float(b[0]), float(b[1]), r)
+            for name, (a, b, r) in robot_capsules(pose, robot).items()}
+    obstacles = _scene_obstacles(scene, robot)
+    engaged = tool_engaged(pose, scene.target_damper(), scene.bolt_progress, robot, coax_tol, ang_tol)
+    target_bolt = f"bolt{scene.target_damper().conductor}"
+    for name, (ax, ay, bx, by, r) in caps.items():
+        lo_x, hi_x = min(ax, bx) - r - margin, max(ax, bx) + r + margin
+        lo_y, hi_y = min(ay, by) - r - margin, max(ay, by) + r + margin
+        for oname, kind, data, box in obstacles:
+            if box[0] > hi_x or box[2] < lo_x or box[1] > hi_y or box[3] < lo_y:
+                continue  # bounding boxes apart
+            if kind == "circle":
+                cx, cy, rc = data
+                hit = _point_seg_dist(cx, cy, ax, ay, bx, by) < r + rc + margin
+            elif kind == "poly":
+                if name == "base_link" and oname == "platform":
+                    continue
+                hit = _capsule_poly_dist(ax, ay, bx, by, data) < r + margin
+            else:  # bolt capsule
+                if name == "tool" and oname == target_bolt and engaged:
+                    continue
+                x0, y0, x1, y1, rb = data
+                hit = _seg_dist(ax, ay, bx, by, x0, y0, x1, y1) < r + rb + margin
+            if hit:
+                hits.append(f"{name}-{oname}")
+    for one, other in NON_ADJACENT:
+        a0, a1 = caps[one], caps[other]
+        if _seg_dist(*a0[:4], *a1[:4]) < a0[4] + a1[4] + margin:
+            hits.append(f"{one}-{other}")
+    return hits
+
+
+def _scene_obstacles(scene: SceneGeometry, robot: RobotParams) -> list[tuple[str, str, object, tuple]]:
+    """(name, kind, data, bounding box) of every obstacle, as plain floats."""
+    out = []
+    rc = scene.conductor_radius
+    for i, (cx, cy) in enumerate(scene.conductors.tolist()):
+        out.append((f"conductor{i}", "circle", (cx, cy, rc), (cx - rc, cy - rc, cx + rc, cy + rc)))
+    for k, dmp in enumerate(scene.dampers):
+        for part, poly in (("clamp", dmp.clamp), ("weight", dmp.weight)):
+            pts = [tuple(p) for p in poly.tolist()]
+            xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+            out.append((f"{part}{dmp.conductor}", "poly", pts, (min(xs), min(ys), max(xs), max(ys))))
+        head = dmp.head_at(scene.bolt_progress) if k == scene.target else dmp.bolt_head
+        x0, y0 = float(dmp.bolt_root[0]), float(dmp.bolt_root[1])
+        x1, y1 = float(head[0]), float(head[1])
+        rb = dmp.bolt_radius
+        out.append((f"bolt{dmp.conductor}", "bolt", (x0, y0, x1, y1, rb),
+                    (min(x0, x1) - rb, min(y0, y1) - rb, max(x0, x1) + rb, max(y0, y1) + rb)))
+    pts = [tuple(p) for p in platform_polygon(scene.platform, robot).tolist()]
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    out.append(("platform", "poly", pts, (min(xs), min(ys), max(xs), max(ys))))
+    return out
+
+
+NON_ADJACENT = (
+    ("base_link", "forearm"), ("base_link", "wrist_link"), ("base_link", "tool"),
+    ("upper_arm", "wrist_link"), ("upper_arm", "tool"),
+)
+
+
+# --------------------------------------------------------------------------- errors (eq. 10-11)
+
+
+def coaxiality_error(tool_left: np.ndarray, tool_right: np.ndarray, axis_l: np.ndarray, axis_r: np.ndarray) -> float:
+    """Eq. 11: max distance of the two tool key points from the bolt axis line through r_tl*, r_tr*."""
+    u = axis_l - axis_r
+    norm = float(np.hypot(*u))
+
+    def dist(p: np.ndarray) -> float:
+        w = p - axis_l
+        return abs(float(u[0] * w[1] - u[1] * w[0])) / norm
+
+    return max(dist(tool_left), dist(tool_right))
+
+
+def default_bundle_targets(bundle: BundleParams) -> list[int]:
+    """Indices of sub-conductors that may carry a target damper (the two lower ones)."""
+    return [2, 3]

@@ -1,0 +1,211 @@
+"""Targets, errors (eq. 10-11), error metrics, rewards (eq. 12-15) and the state indicators of Table 1.
+
+The three operation sub-tasks share one scene and differ in their sub-goal:
+
+* ``global`` (eq. 13): bring the wrist and the tool tip to a stand-off pose in front of the bolt
+  head, on its axis, ``standoff`` metres out, without collision;
+* ``approach`` (eq. 14): bring the tool tip onto the bolt head with the tool axis on the bolt axis;
+* ``tighten`` (eq. 15): feed the socket along the bolt axis, coaxially, until the bolt is screwed
+  to the bottom.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim2d.geometry import ArmPose, DamperGeometry, coaxiality_error, wrap_angle
+from sim2d.params import RewardWeights, RobotParams, TaskThresholds
+
+SUBTASKS = ("global", "approach", "tighten")
+
+
+@dataclass(frozen=True)
+class Targets:
+    """Desired poses r_w*, r_t*, e_t* of eq. 10 for every sub-task at one instant."""
+
+    standoff_tip: np.ndarray
+    standoff_wrist: np.ndarray
+    head: np.ndarray  #: current bolt head point
+    bottom: np.ndarray  #: where the head is when screwed to the bottom
+    tool_angle: float  #: e_t*: the tool points into the bolt, along -axis_out
+    axis_l: np.ndarray  #: r_tl*: desired left key point (defines the bolt axis line with r_tr*)
+    axis_r: np.ndarray  #: r_tr*: desired right key point (= head)
+    axis_out: np.ndarray
+
+
+def targets(damper: DamperGeometry, progress: float, robot: RobotParams, th: TaskThresholds) -> Targets:
+    head = damper.head_at(progress)
+    axis = damper.axis_out
+    standoff_tip = damper.bolt_head + th.standoff * axis
+    return Targets(
+        standoff_tip=standoff_tip,
+        standoff_wrist=standoff_tip + robot.link_lengths[3] * axis,
+        head=head,
+        bottom=damper.head_at(1.0),
+        tool_angle=math.atan2(-axis[1], -axis[0]),
+        axis_l=head + robot.tool_length * axis,
+        axis_r=head,
+        axis_out=axis,
+    )
+
+
+@dataclass(frozen=True)
+class Errors:
+    """Eq. 10-11 for the current pose (vectors point from the tool to its target)."""
+
+    e_wp: np.ndarray  #: r_w* - r_w (stand-off wrist)
+    e_tp_standoff: np.ndarray
+    e_tp_head: np.ndarray
+    e_tp_bottom: np.ndarray
+    e_ta: float  #: signed e_t* - e_t, wrapped
+    eps_tc: float  #: eq. 11
+
+    @property
+    def eps_wp(self) -> float:
+        return float(math.hypot(*self.e_wp))
+
+    @property
+    def eps_tp_standoff(self) -> float:
+        return float(math.hypot(*self.e_tp_standoff))
+
+    @property
+    def eps_tp_head(self) -> float:
+        return float(math.hypot(*self.e_tp_head))
+
+    @property
+    def eps_tp_bottom(self) -> float:
+        return float(math.hypot(*self.e_tp_bottom))
+
+    @property
+    def eps_ta(self) -> float:
+        return abs(self.e_ta)
+
+
+def errors(pose: ArmPose, t: Targets) -> Errors:
+    return Errors(
+        e_wp=t.standoff_wrist - pose.wrist,
+        e_tp_standoff=t.standoff_tip - pose.tool_tip,
+        e_tp_head=t.head - pose.tool_tip,
+        e_tp_bottom=t.bottom - pose.tool_tip,
+        e_ta=float(wrap_angle(t.tool_angle - pose.tool_angle)),
+        eps_tc=coaxiality_error(pose.tool_left, pose.tool_tip, t.axis_l, t.axis_r),
+    )
+
+
+def metr(eps: float, scale: float) -> float:
+    """Error metric M = metr(eps) of Sect. 3.3: exp(-eps/scale), bounded in (0, 1], decreasing."""
+    return math.exp(-eps / scale)
+
+
+@dataclass(frozen=True)
+class Metrics:
+    m_wp: float
+    m_tp_global: float
+    m_tp_local: float  #: to the bolt head
+    m_tp_bottom: float
+    m_ta: float
+    m_tc: float
+
+
+def metrics(e: Errors, th: TaskThresholds) -> Metrics:
+    return Metrics(
+        m_wp=metr(e.eps_wp, th.metric_scale_wp),
+        m_tp_global=metr(e.eps_tp_standoff, th.metric_scale_tp_global),
+        m_tp_local=metr(e.eps_tp_head, th.metric_scale_tp_local),
+        m_tp_bottom=metr(e.eps_tp_bottom, th.metric_scale_tp_local),
+        m_ta=metr(e.eps_ta, th.metric_scale_ta),
+        m_tc=metr(e.eps_tc, th.metric_scale_tc),
+    )
+
+
+def subgoal_reached(task: str, e: Errors, progress: float, th: TaskThresholds) -> bool:
+    if task == "global":
+        return e.eps_tp_standoff < th.global_tool_tol and e.eps_wp < th.global_wrist_tol
+    if task == "approach":
+        return e.eps_tp_head < th.approach_pos_tol and e.eps_ta < th.approach_ang_tol
+    if task == "tighten":
+        return progress >= 1.0 - 1e-9
+    raise ValueError(f"unknown sub-task {task!r}: allowed {SUBTASKS}")
+
+
+def dense_reward(task: str, e: Errors, m: Metrics, th: TaskThresholds, w: RewardWeights) -> float:
+    """The 'exploration and trial' / 'sub-goal approach' branches of eq. 13-15."""
+    if task == "global":  # eq. 13: full weight near the sub-goal, half further away
+        r = w.a_g * m.m_wp + w.b_g * m.m_tp_global
+        return r if e.eps_tp_standoff < th.global_near else 0.5 * r
+    if task == "approach":  # eq. 14
+        return w.a_a * m.m_tp_local + w.b_a * m.m_ta
+    if task == "tighten":  # eq. 15
+        return w.a_t * m.m_tp_bottom + w.b_t * m.m_tc
+    raise ValueError(f"unknown sub-task {task!r}: allowed {SUBTASKS}")
+
+
+def master_reward(e: Errors, m: Metrics, effort: float, th: TaskThresholds, w: RewardWeights) -> float:
+    """Eq. 12 (no terminal branches): 'final goal approach' near the bolt, else 'exploration'.
+
+    ``effort`` is u^T u with each torque normalised by its limit, averaged over the decision period.
+    """
+    m_tp = metr(e.eps_tp_head, th.metric_scale_tp_global)
+    if e.eps_tp_head < th.global_near:
+        return w.a_m * m_tp + w.b_m * m.m_tc - w.c_m * effort
+    return w.a_m * m_tp + w.b_m * m.m_ta - w.c_m * effort
+
+
+# --------------------------------------------------------------------------- Table 1 indicators
+
+#: (name, size, meaning) of every observed indicator, in the order of the full state vector.
+INDICATORS: tuple[tuple[str, int, str], ...] = (
+    ("P_m", 3, "platform pose offset from rest: x, y (m), angle (rad)"),
+    ("V_m", 3, "platform velocity: vx, vy (m/s), omega (rad/s)"),
+    ("P_j", 4, "joint positions P_b, P_s, P_e, P_w (rad)"),
+    ("V_j", 4, "joint velocities V_b, V_s, V_e, V_w (rad/s)"),
+    ("C", 8, "sub-conductor mesh node offsets from rest C_x#, C_y# (m), nodes 0-3"),
+    ("D", 4, "target bolt head relative to the arm base (m) and bolt axis direction"),
+    ("M_wp", 3, "M_wp and the wrist error vector r_w* - r_w (m) (global stand-off)"),
+    ("M_tp_g", 3, "M_tp and r_t* - r_t (m) to the stand-off point (global)"),
+    ("M_tp_a", 3, "M_tp and r_t* - r_t (m) to the bolt head (approach)"),
+    ("M_ta", 2, "M_ta and the signed posture error e_t* - e_t (rad)"),
+    ("M_tc", 1, "M_tc, the coaxiality metric of eq. 11"),
+    ("M_tp_t", 2, "M_tp to the screwed-down head, and the tightening progress (0-1)"),
+)
+
+#: which indicators each policy observes (Table 1; C_z# has no meaning in the plane and is dropped)
+POLICY_INDICATORS: dict[str, tuple[str, ...]] = {
+    "global": ("P_m", "P_j", "C", "D", "M_wp", "M_tp_g"),
+    "approach": ("P_m", "V_m", "P_j", "V_j", "C", "D", "M_tp_a", "M_ta"),
+    "tighten": ("P_m", "V_m", "P_j", "V_j", "C", "D", "M_tp_a", "M_tc", "M_tp_t"),
+    "master": tuple(name for name, _, _ in INDICATORS),
+    "single": tuple(name for name, _, _ in INDICATORS),
+}
+
+
+def _slices() -> dict[str, slice]:
+    out, i = {}, 0
+    for name, size, _ in INDICATORS:
+        out[name] = slice(i, i + size)
+        i += size
+    return out
+
+
+INDICATOR_SLICES = _slices()
+FULL_SIZE = sum(size for _, size, _ in INDICATORS)
+
+
+def policy_index(policy: str) -> np.ndarray:
+    """Indices into the full state vector for ``policy``'s observation."""
+    names = POLICY_INDICATORS[policy]
+    return np.concatenate([np.arange(INDICATOR_SLICES[n].start, INDICATOR_SLICES[n].stop) for n in names])
+
+
+def full_state(platform_off: np.ndarray, platform_vel: np.ndarray, q: np.ndarray, qd: np.ndarray,
+               cond_off: np.ndarray, base: np.ndarray, t: Targets, e: Errors, m: Metrics,
+               progress: float) -> np.ndarray:
+    """All 17 indicator groups of Table 1 as one float vector (see :data:`INDICATORS`)."""
+    return np.concatenate([
+        platform_off, platform_vel, q, qd, cond_off.ravel(),
+        t.head - base, t.axis_out,
+        [m.m_wp], e.e_wp, [m.m_tp_global], e.e_tp_standoff, [m.m_tp_local], e.e_tp_head,
+        [m.m_ta, e.e_ta], [m.m_tc], [m.m_tp_bottom, progress],
+    ])

@@ -1,0 +1,409 @@
+"""The pymunk model of the robot / quad-bundle / damper system under wind (Sect. 2.2.4, eq. 6-8).
+
+Bodies
+    * four sub-conductor mesh nodes (the planar stand-in for the ANCF cable elements): each tied to
+      its rest point by a lateral and a vertical spring (pre-tensioned so that gravity and the
+      robot's weight balance at the rest point) and to its neighbours by spacer springs, all damped;
+    * a damper clamp, hammer weight and clamp bolt carried by every sub-conductor;
+    * the platform, hung from the two upper sub-conductors by its walking wheels (a pivot on one,
+      a groove on the other, so spacer stretching does not over-constrain it);
+    * four revolute links (base, shoulder, elbow, wrist), the last carrying the socket-wrench tool.
+
+Joints are torque driven within the limits of :class:`~sim2d.params.RobotParams` through geared,
+viscously damped actuators (see :meth:`World.step`) and range-limited. Wind forces (eq. 6) are evaluated once per control step at mesh nodes of
+every link, the platform and the conductors and applied at the nodes' points as body force plus
+torque, which is the J^T F mapping of eq. 8. All shapes are sensors: contacts are detected
+(robot against conductors, dampers, bolts, and non-adjacent links), not resolved, because any
+collision ends the episode.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+from pymunk._chipmunk import lib as _lib
+
+from sim2d import geometry
+from sim2d.params import CONTROL_DT, GRAVITY, PHYSICS_SUBSTEPS, DamperModel, SceneParams
+from sim2d.wind import WindField, aero_forces, conductor_coefficients, plate_coefficients
+
+# collision categories (bit masks); the pairs mirror geometry.collisions
+CONDUCTOR, DAMPER, BOLT, PLATFORM, BASEL, UPPER, FORE, WRISTL, TOOL = (1 << i for i in range(9))
+_ARM = BASEL | UPPER | FORE | WRISTL | TOOL
+_OBST = CONDUCTOR | DAMPER | BOLT
+_MASKS = {
+    CONDUCTOR: _ARM,
+    DAMPER: _ARM,
+    BOLT: _ARM,
+    PLATFORM: UPPER | FORE | WRISTL | TOOL,
+    BASEL: _OBST | FORE | WRISTL | TOOL,
+    UPPER: _OBST | PLATFORM | WRISTL | TOOL,
+    FORE: _OBST | PLATFORM | BASEL,
+    WRISTL: _OBST | PLATFORM | BASEL | UPPER,
+    TOOL: _OBST | PLATFORM | BASEL | UPPER,
+}
+LINK_CATEGORIES = (BASEL, UPPER, FORE)
+LINK_NAMES = ("base_link", "upper_arm", "forearm")
+
+
+@dataclass
+class WorldState:
+    """Everything read off the bodies after a control step (world frame)."""
+
+    platform: np.ndarray  #: (x, y, angle)
+    platform_vel: np.ndarray  #: (vx, vy, omega)
+    q: np.ndarray  #: joints (base, shoulder, elbow, wrist), rad
+    qd: np.ndarray  #: joint velocities
+    conductors: np.ndarray  #: (4, 2)
+    conductor_vel: np.ndarray  #: (4, 2)
+    pose: geometry.ArmPose
+    wind: np.ndarray  #: (2,) wind vector of this step
+    finite: bool
+    max_speed: float
+
+
+class World:
+    """One episode's pymunk space. Build a new one at every reset (cheap: ~1 ms)."""
+
+    def __init__(self, params: SceneParams, damper: DamperModel, heads: list[str], target: int,
+                 q0: np.ndarray, wind: WindField) -> None:
+        self.params = params
+        self.damper_model = damper
+        self.heads = list(heads)
+        self.target = target
+        self.wind = wind
+        self.space = pymunk.Space()
+        self.space.gravity = (0.0, -GRAVITY)
+        self.space.collision_slop = 0.0005  # m: the model is in metres
+        self._dt = CONTROL_DT / PHYSICS_SUBSTEPS
+        self._contacts: set[tuple[str, str]] = set()
+        self._ever_contacts: set[tuple[str, str]] = set()
+        self._names: dict[pymunk.Shape, str] = {}
+        self.time = 0.0
+        self.last_wind = wind.velocity()
+        self._build_bundle()
+        self._build_robot(np.asarray(q0, dtype=float))
+        self.space.on_collision(None, None, begin=self._on_begin, separate=self._on_separate)
+        self._finish_build()
+        self._rest = np.array(params.bundle.rest_positions())
+        self.applied_conductor_wind = np.zeros((4, 2))
+
+    # ------------------------------------------------------------------ construction
+    def _shape(self, shape: pymunk.Shape, category: int, name: str) -> pymunk.Shape:
+        shape.sensor = True
+        shape.filter = pymunk.ShapeFilter(categories=category, mask=_MASKS[category])
+        self._names[shape] = name
+        return shape
+
+    def _build_bundle(self) -> None:
+        b = self.params.bundle
+        robot = self.params.robot
+        kx, ky = b.stiffness(b.lateral_frequency), b.stiffness(b.vertical_frequency)
+        cx = 2 * b.damping_ratio * math.sqrt(kx * b.node_mass)
+        cy = 2 * b.damping_ratio * math.sqrt(ky * b.node_mass)
+        robot_weight = GRAVITY * (robot.platform_mass + sum(robot.link_masses))
+        static = self.space.static_body
+        self.conductors: list[pymunk.Body] = []
+        self.dampers: list[geometry.DamperGeometry] = []
+        # the initial static deflection under the mean wind, so the episode starts near equilibrium
+        w0 = self.wind.velocity()
+        area = np.full(4, b.conductor_diameter * b.effective_length)
+        cd, cl = conductor_coefficients(np.zeros(4), b.drag_coefficient, 0.0)
+        f0 = aero_forces(np.tile(w0, (4, 1)), area, cd, cl)
+        for i, (x0, y0) in enumerate(b.rest_positions()):
+            body = pymunk.Body(b.node_mass, float("inf"))
+            body.position = (x0 + f0[i, 0] / kx, y0 + f0[i, 1] / ky)
+            load = b.node_mass * GRAVITY + (0.5 * robot_weight if y0 > 0 else 0.0)
+            sx = pymunk.DampedSpring(static, body, (x0 - 1.0, y0), (0, 0), 1.0, kx, cx)
+            sy = pymunk.DampedSpring(static, body, (x0, y0 + 1.0), (0, 0), 1.0 - load / ky, ky, cy)
+            circle = self._shape(pymunk.Circle(body, b.radius), CONDUCTOR, f"conductor{i}")
+            dmp = geometry.damper_geometry(i, np.array([0.0, 0.0]) + (x0, y0), self.heads[i], self.damper_model)
+            local = lambda pts, x0=x0, y0=y0: [(float(px - x0), float(py - y0)) for px, py in pts]  # noqa: E731
+            clamp = self._shape(pymunk.Poly(body, local(dmp.clamp)), DAMPER, f"clamp{i}")
+            weight = self._shape(pymunk.Poly(body, local(dmp.weight)), DAMPER, f"weight{i}")
+            root, head = local([dmp.bolt_root, dmp.bolt_head])
+            bolt = self._shape(pymunk.Segment(body, root, head, dmp.bolt_radius), BOLT, f"bolt{i}")
+            self.space.add(body, sx, sy, circle, clamp, weight, bolt)
+            self.conductors.append(body)
+            self.dampers.append(dmp)
+        ks = b.spacer_stiffness
+        cs = 2 * b.damping_ratio * math.sqrt(ks * b.node_mass)
+        for i, j in ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)):
+            pi, pj = self.conductors[i].position, self.conductors[j].position
+            self.space.add(pymunk.DampedSpring(self.conductors[i], self.conductors[j], (0, 0), (0, 0),
+                                               float((pi - pj).length), ks, cs))
+
+    def _build_robot(self, q0: np.ndarray) -> None:
+        r = self.params.robot
+        c0, c1 = self.conductors[0], self.conductors[1]
+        wheel0, wheel1 = c0.position, c1.position
+        mid = (wheel0 + wheel1) / 2
+        w, h = r.platform_size
+        self._platform_moment = pymunk.moment_for_box(r.platform_mass, (w, h))
+        plat = pymunk.Body(r.platform_mass + sum(r.link_masses), self._platform_moment)
+        plat.position = (mid.x, mid.y - r.platform_drop)
+        self.platform = plat
+        self.space.add(plat, self._shape(pymunk.Poly.create_box(plat, (w, h)), PLATFORM, "platform"))
+        half = 0.5 * float((wheel1 - wheel0).length)
+        self.space.add(
+            pymunk.PivotJoint(plat, c0, (-half, r.platform_drop), (0, 0)),
+            pymunk.GrooveJoint(plat, c1, (half - 0.1, r.platform_drop), (half + 0.1, r.platform_drop), (0, 0)),
+        )
+        self.q = np.array(q0, dtype=float)
+        self.qd = np.zeros(4)
+        self.links: list[pymunk.Body] = []
+        for k in range(4):
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            half_l = 0.5 * r.link_lengths[k]
+            if k < 3:
+                shapes = [self._shape(pymunk.Segment(body, (-half_l, 0), (half_l, 0), r.link_radius),
+                                      LINK_CATEGORIES[k], LINK_NAMES[k])]
+            else:
+                split = half_l - r.tool_length
+                shapes = [
+                    self._shape(pymunk.Segment(body, (-half_l, 0), (split, 0), r.link_radius), WRISTL, "wrist_link"),
+                    self._shape(pymunk.Segment(body, (split, 0), (half_l, 0), r.tool_radius), TOOL, "tool"),
+                ]
+            self.space.add(body, *shapes)
+            self.links.append(body)
+        self._damping = np.array(r.joint_damping)
+        self._link_omega = np.zeros(4)
+        n = r.wind_nodes_per_link
+        frac = (np.arange(n) + 0.5) / n - 0.5  # node positions along each link, relative to its centre
+        self._n_per_link, self._n_link_nodes = n, 4 * n
+        self._node_offsets = np.array(r.link_lengths)[:, None] * frac[None, :]
+        b = self.params.bundle
+        self._node_areas = np.concatenate([
+            np.repeat(np.array(r.link_lengths) * r.link_depth / n, n),
+            [r.platform_size[0] * 0.3],  # platform frontal area (0.3 m deep)
+            np.full(4, b.conductor_diameter * b.effective_length),
+        ])
+
+    # ------------------------------------------------------------------ contacts
+    def _on_begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        a, b = arbiter.shapes
+        pair = tuple(sorted((self._names.get(a, "?"), self._names.get(b, "?"))))
+        self._contacts.add(pair)
+        self._ever_contacts.add(pair)
+
+    def _on_separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        a, b = arbiter.shapes
+        self._contacts.discard(tuple(sorted((self._names.get(a, "?"), self._names.get(b, "?")))))
+
+    def contacts_since(self, reset: bool = True) -> set[tuple[str, str]]:
+        """Contacts begun during the last control step plus those still touching."""
+        out = self._ever_contacts | self._contacts
+        if reset:
+            self._ever_contacts = set()
+        return out
+
+    # ------------------------------------------------------------------ dynamics
+    # The hot path talks to Chipmunk through pymunk's cffi handles (``body._body``): one gather of
+    # all body states per control step, one set of force/torque per body and sub-step. This is the
+    # same work pymunk's properties do, without their Python wrappers (4x faster here).
+    def _finish_build(self) -> None:
+        r = self.params.robot
+        self._ptrs = [b._body for b in (self.platform, *self.conductors)]
+        self._link_ptrs = [b._body for b in self.links]
+        self._space_step = self.space.step
+        self._lengths = np.array(r.link_lengths)
+        self._masses = np.array(r.link_masses)
+        self._rates_max = np.array(r.max_rates)
+        self._lower, self._upper = np.array(r.joint_lower), np.array(r.joint_upper)
+        self._state = self._gather()
+        self._com_vel = np.zeros((4, 2))
+        self._place_links(self._arm_pose(self.q, self._state[0, :3]), np.zeros(4))
+
+    def _gather(self) -> np.ndarray:
+        """(5, 6) array: x, y, angle, vx, vy, omega of the platform and the 4 conductor nodes."""
+        rows = []
+        for p in self._ptrs:
+            pos = _lib.cpBodyGetPosition(p)
+            vel = _lib.cpBodyGetVelocity(p)
+            rows.append((pos.x, pos.y, _lib.cpBodyGetAngle(p), vel.x, vel.y, _lib.cpBodyGetAngularVelocity(p)))
+        return np.array(rows)
+
+    def _arm_pose(self, q: np.ndarray, platform: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joint points (5, 2) base..tool tip and absolute link angles (4,) for ``q`` on ``platform``."""
+        ang = platform[2] + np.cumsum(q)
+        steps = self._lengths[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        pa = platform[2]
+        base = platform[:2] + self.params.robot.base_mount * np.array([-math.sin(pa), math.cos(pa)])
+        return np.vstack([base, base + np.cumsum(steps, axis=0)]), ang
+
+    def _place_links(self, arm: tuple[np.ndarray, np.ndarray], link_omega: np.ndarray,
+                     com_vel: np.ndarray | None = None) -> None:
+        pts, ang = arm
+        com = 0.5 * (pts[:-1] + pts[1:])
+        vel = np.zeros((4, 2)) if com_vel is None else com_vel
+        for p, c, a, v, w in zip(self._link_ptrs, com.tolist(), ang.tolist(), vel.tolist(), link_omega.tolist()):
+            _lib.cpBodySetPosition(p, c)
+            _lib.cpBodySetAngle(p, a)
+            _lib.cpBodySetVelocity(p, v)
+            _lib.cpBodySetAngularVelocity(p, w)
+        self._pts, self._ang, self._com = pts, ang, com
+
+    def _loads(self) -> tuple[np.ndarray, np.ndarray]:
+        """Force (5, 2) and torque (5,) on platform and conductors for this control step.
+
+        Wind (eq. 6) at every mesh node: 3 per link, 1 on the platform, 1 per conductor. The arm is
+        carried by the platform body as a rigid load: its mass is part of the platform's mass (so
+        pymunk's gravity acts on it), the moment of its weight about the platform centre and the
+        links' nodal wind forces are added here, and the platform's moment of inertia is updated
+        to the arm's configuration every step (rigid–flexible coupling of eq. 7; the J^T F of eq. 8).
+        """
+        st = self._state
+        ang, com = self._ang, self._com
+        dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        rel = self._node_offsets[:, :, None] * dirs[:, None, :]  # (4, n, 2) node offsets from link centres
+        om = self._link_omega
+        node_vel = self._com_vel[:, None, :] + om[:, None, None] * np.stack([-rel[..., 1], rel[..., 0]], axis=-1)
+        wind = self.last_wind
+        v_rel = np.concatenate([wind - node_vel.reshape(-1, 2), wind - st[:, 3:5]])
+        sigma = np.arctan2(v_rel[:, 1], v_rel[:, 0])
+        nl = self._n_link_nodes
+        cd_l, cl_l = plate_coefficients(sigma[:nl] - np.repeat(ang, self._n_per_link))
+        cd_c, cl_c = conductor_coefficients(sigma[-4:], self.params.bundle.drag_coefficient,
+                                            self.params.bundle.lift_amplitude)
+        f = aero_forces(v_rel, self._node_areas, np.concatenate([cd_l, [1.05], cd_c]),
+                        np.concatenate([cl_l, [0.0], cl_c]))
+        plat_c = st[0, :2]
+        r_n = (com[:, None, :] + rel).reshape(-1, 2) - plat_c
+        r_c = com - plat_c
+        f_links = f[:nl]
+        moment = float(np.sum(r_n[:, 0] * f_links[:, 1] - r_n[:, 1] * f_links[:, 0])
+                       - GRAVITY * np.sum(self._masses * r_c[:, 0]))
+        force = np.empty((5, 2))
+        force[0] = f[nl] + f_links.sum(axis=0)
+        force[1:] = f[-4:]
+        torque = np.zeros(5)
+        torque[0] = moment
+        self._arm_moment = float(np.sum(self._masses * (np.sum(r_c * r_c, axis=1) + self._lengths ** 2 / 12.0)))
+        self.applied_conductor_wind = f[-4:].copy()
+        return force, torque
+
+    def step(self, u: np.ndarray) -> None:
+        """Advance one control step (0.1 s) with joint torques ``u`` (already within the limits).
+
+        Actuators: each joint is a geared motor whose viscous damping b (``joint_damping``)
+        dominates the link inertia (I/b of a few ms, far below the 0.1 s control step), so we use
+        its quasi-static limit: the joint rate is u / b, stopped at the joint's range. The arm is
+        therefore moved kinematically relative to the platform, while its weight, inertia and wind
+        loads act back on the platform and through the wheels on the conductors (the inertial
+        loads of the arm's motion relative to the platform are neglected: rates are <= 1 rad/s).
+        """
+        self.last_wind = self.wind.step(CONTROL_DT)
+        qd = np.asarray(u, dtype=float) / self._damping
+        q_new = np.clip(self.q + qd * CONTROL_DT, self._lower, self._upper)
+        self.qd = (q_new - self.q) / CONTROL_DT
+        st = self._state
+        plat_next = st[0, :3] + CONTROL_DT * st[0, 3:6]
+        pts1, ang1 = self._arm_pose(q_new, plat_next)
+        com_vel = (0.5 * (pts1[:-1] + pts1[1:]) - self._com) / CONTROL_DT
+        self._link_omega = (ang1 - self._ang) / CONTROL_DT
+        self._com_vel = com_vel
+        self._place_links((self._pts, self._ang), self._link_omega, com_vel)
+        force, torque = self._loads()
+        _lib.cpBodySetMoment(self._ptrs[0], self._platform_moment + self._arm_moment)
+        loads = [(p, (fx, fy), t) for p, (fx, fy), t in zip(self._ptrs, force.tolist(), torque.tolist())]
+        set_force, set_torque, step, dt = _lib.cpBodySetForce, _lib.cpBodySetTorque, self._space_step, self._dt
+        for _ in range(PHYSICS_SUBSTEPS):
+            for p, fv, t in loads:
+                set_force(p, fv)
+                set_torque(p, t)
+            step(dt)
+        self.time += CONTROL_DT
+        self.q = q_new
+        self._state = self._gather()
+        self._place_links(self._arm_pose(q_new, self._state[0, :3]), self._link_omega, com_vel)
+
+    def step_bare(self) -> None:
+        """One control step of the same space with no wind, motors or readout (for benchmarks)."""
+        for _ in range(PHYSICS_SUBSTEPS):
+            self._space_step(self._dt)
+
+    # ------------------------------------------------------------------ readout
+    def read(self) -> WorldState:
+        r = self.params.robot
+        st = self._state
+        plat = st[0]
+        pts, ang = self._pts, self._ang
+        tip = pts[4]
+        d3 = np.array([math.cos(ang[3]), math.sin(ang[3])])
+        pose = geometry.ArmPose(
+            base=pts[0], shoulder=pts[1], elbow=pts[2], wrist=pts[3],
+            tool_left=tip - r.tool_length * d3, tool_tip=tip, tool_angle=float(ang[3]),
+        )
+        finite = bool(np.isfinite(st).all() and np.isfinite(self.q).all())
+        speeds = np.hypot(st[:, 3], st[:, 4])
+        return WorldState(plat[:3].copy(), plat[3:6].copy(), self.q.copy(), self.qd.copy(), st[1:, :2].copy(),
+                          st[1:, 3:5].copy(), pose, self.last_wind.copy(), finite,
+                          float(speeds.max()) if finite else float("inf"))
+
+    def set_q(self, q: np.ndarray) -> None:
+        """Place the arm at rest at ``q`` (used at reset, before any physics step)."""
+        self.q = np.array(q, dtype=float)
+        self.qd = np.zeros(4)
+        self._link_omega = np.zeros(4)
+        self._com_vel = np.zeros((4, 2))
+        self._place_links(self._arm_pose(self.q, self._state[0, :3]), np.zeros(4))
+
+    def settle(self, steps: int = 10, damping_factor: float = 30.0) -> None:
+        """Bring the line and platform to rest under the arm's current load (heavily damped steps
+        with the arm held still), so that an episode starts from a stationary robot (Sect. 4.2)."""
+        springs = [c for c in self.space.constraints if isinstance(c, pymunk.DampedSpring)]
+        saved = [c.damping for c in springs]
+        for c in springs:
+            c.damping = max(c.damping * damping_factor, 1e-9)
+        t, wind = self.time, self.last_wind
+        for _ in range(steps):
+            self.step(np.zeros(4))
+        for c, d in zip(springs, saved):
+            c.damping = d
+        for body in (self.platform, *self.conductors):
+            body.velocity = (0.0, 0.0)
+            body.angular_velocity = 0.0
+        self.time, self.last_wind = t, wind
+        self.qd = np.zeros(4)
+        self._state = self._gather()
+        self.set_q(self.q)
+        self.contacts_since(reset=True)
+
+    def self_collisions(self) -> list[str]:
+        """Contacts between non-adjacent links (kinematic bodies do not collide in Chipmunk)."""
+        pose = self.read().pose
+        caps = geometry.robot_capsules(pose, self.params.robot)
+        return [f"{a}-{b}" for a, b in geometry.NON_ADJACENT
+                if geometry.segment_distance(caps[a][0], caps[a][1], caps[b][0], caps[b][1]) < caps[a][2] + caps[b][2]]
+
+    def damper_now(self, k: int) -> geometry.DamperGeometry:
+        """Damper ``k`` moved with its sub-conductor's current displacement."""
+        d = self.dampers[k]
+        off = np.array(tuple(self.conductors[k].position)) - self._rest[k]
+        return geometry.DamperGeometry(d.conductor, d.head, d.clamp + off, d.weight + off, d.bolt_root + off,
+                                       d.bolt_head + off, d.axis_out, d.bolt_radius, d.travel)
+
+    def scene_geometry(self, state: WorldState, progress: float) -> geometry.SceneGeometry:
+        return geometry.SceneGeometry(
+            conductors=state.conductors, conductor_radius=self.params.bundle.radius,
+            dampers=tuple(self.damper_now(k) for k in range(4)), target=self.target,
+            platform=state.platform, bolt_progress=progress,
+        )
+
+    def mechanical_energy(self) -> float:
+        """Kinetic + gravitational + spring energy of the whole system (for the passivity test)."""
+        e = 0.0
+        for body in self.space.bodies:
+            v = body.velocity
+            e += 0.5 * body.mass * (v.x * v.x + v.y * v.y)
+            if math.isfinite(body.moment):
+                e += 0.5 * body.moment * body.angular_velocity ** 2
+            e += body.mass * GRAVITY * body.position.y
+        for c in self.space.constraints:
+            if isinstance(c, pymunk.DampedSpring) and c.stiffness > 0:
+                pa = c.a.local_to_world(c.anchor_a)
+                pb = c.b.local_to_world(c.anchor_b)
+                e += 0.5 * c.stiffness * ((pa - pb).length - c.rest_length) ** 2
+        return e
