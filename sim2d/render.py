@@ -7,7 +7,8 @@ creates no display state and costs nothing until a frame is asked for.
 
 Speed: :func:`render_rgb` keeps one cached figure per frame size. The static part (axes, ticks,
 labels, legend) is drawn once and kept as a pixel background; each frame restores it and draws
-only the scene's artists on top (matplotlib "blitting"), about 10-20 ms for a 480x480 frame.
+only the scene's artists on top (matplotlib "blitting"); the artists themselves are built once and
+moved to each snapshot. A 480x480 frame takes about 10 ms.
 
 Nothing is exaggerated unless asked: ``sway_gain`` (default 1) multiplies the drawn displacement of
 the conductor circles from their rest positions, and any value other than 1 is printed in the frame.
@@ -17,6 +18,7 @@ from __future__ import annotations
 import io
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -40,6 +42,7 @@ AXIS_LIMIT_M = 0.6  #: m, the frame shows x, y in [-AXIS_LIMIT_M, AXIS_LIMIT_M] 
 WIND_ARROW_M_PER_MPS = 0.025  #: m of drawn arrow per m/s of wind speed (5.4 m/s -> 0.135 m)
 WIND_ARROW_ANCHOR_M = (0.43, 0.47)  #: m, centre of the wind arrow (upper right corner)
 DEFAULT_WHEEL_RADIUS_M = 0.03  #: m, drawn wheel radius when it cannot be read off the snapshot
+WHEEL_THICKNESS_M = 0.028  #: m, drawn width of a walking wheel seen edge-on (representative)
 BASE_SIZE_PX = 480  #: frame width at which the font sizes below are chosen
 BASE_DPI = 100.0  #: dpi at BASE_SIZE_PX; other widths scale the dpi so a frame looks the same
 _CACHE_SIZES = 4  #: how many frame sizes keep a cached figure
@@ -109,6 +112,158 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n if n > 1e-12 else np.array([1.0, 0.0])
 
 
+class _SceneArtists:
+    """The scene's artists, built once on an Axes and moved to each new snapshot by :meth:`update`.
+
+    Building matplotlib artists costs about as much as drawing them, so the cached frame canvas
+    keeps one set and only changes positions, sizes and texts between frames.
+    """
+
+    def __init__(self, ax: Axes, show_rest: bool = True) -> None:
+        from matplotlib.collections import EllipseCollection, PolyCollection
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import FancyArrow, Polygon
+
+        self.ax = ax
+        self.artists: list[Any] = []
+        empty_xy = np.zeros((0, 2))
+
+        def add(artist: Any) -> Any:
+            if isinstance(artist, Line2D):
+                ax.add_line(artist)
+            elif isinstance(artist, PolyCollection | EllipseCollection):
+                ax.add_collection(artist, autolim=False)
+            else:
+                ax.add_artist(artist)
+            self.artists.append(artist)
+            return artist
+
+        def circles(**kw: Any) -> Any:
+            return EllipseCollection([], [], [], units="xy", offsets=empty_xy,
+                                     offset_transform=ax.transData, **kw)
+
+        def line(**kw: Any) -> Any:
+            return add(Line2D([], [], **kw))
+
+        # line hardware
+        self.rest = add(circles(facecolors="none", edgecolors=C_REST, linewidths=0.8,
+                                linestyles=[(0, (2, 1.5))], zorder=2))
+        self.rest.set_visible(show_rest)
+        self.extra = add(PolyCollection([], facecolors=C_EXTRA_DAMPER, edgecolors="#a0a0a0",
+                                        linewidths=0.6, zorder=3))
+        self.damper = add(Polygon(np.zeros((3, 2)), closed=True, fc=C_DAMPER, ec=C_DAMPER_EDGE,
+                                  lw=0.8, zorder=3))
+        self.bolt = line(color=C_BOLT, solid_capstyle="butt", zorder=4)
+        self.bolt_done = line(color=C_BOLT_DONE, solid_capstyle="butt", zorder=4.1)
+        self.bolt_head = line(color="#202020", solid_capstyle="butt", zorder=4.2)
+        # robot (wheels under the conductors: the conductor sits in the wheel's groove)
+        self.wheels = add(PolyCollection([], facecolors="#d5dde8", edgecolors=C_PLATFORM_EDGE,
+                                         linewidths=1.0, zorder=4.5))
+        self.cond = add(circles(facecolors=C_CONDUCTOR, edgecolors="black", linewidths=0.5, zorder=5))
+        self.platform = add(Polygon(np.zeros((3, 2)), closed=True, fc=C_PLATFORM, ec=C_PLATFORM_EDGE,
+                                    lw=0.8, alpha=0.85, zorder=6))
+        self.arm = line(color=C_ARM, solid_capstyle="round", solid_joinstyle="round", zorder=7)
+        self.joints = line(ls="none", marker="o", mfc="white", mec="#12323f", mew=0.8, zorder=7.5)
+        self.base = line(ls="none", marker="s", mfc="#12323f", mec="#12323f", zorder=7.6)
+        self.tool = line(color=C_TOOL, solid_capstyle="butt", zorder=8)
+        self.keypoints = line(ls="none", marker="o", ms=3.0, mfc="white", mec=C_TOOL, mew=1.0, zorder=8.5)
+        self.target = line(ls="none", marker="+", ms=9, mew=1.6, color=C_TARGET, zorder=9)
+        # annotations
+        self.wind = add(FancyArrow(0.0, 0.0, 1e-3, 0.0, width=0.008, head_width=0.028,
+                                   head_length=1e-3, length_includes_head=True, fc=C_WIND, ec=C_WIND,
+                                   zorder=9))
+        ax_, ay_ = WIND_ARROW_ANCHOR_M
+        self.wind_label = add(ax.text(ax_, ay_ - 0.06, "", ha="center", va="top", fontsize="small",
+                                      color=C_WIND, zorder=9))
+        self.status = add(ax.text(0.02, 0.98, "", transform=ax.transAxes, ha="left", va="top",
+                                  fontsize="small", family="monospace", zorder=10,
+                                  bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="#b0b0b0",
+                                            alpha=0.9)))
+        self.alarm = add(ax.text(0.5, 0.98, "COLLISION", transform=ax.transAxes, ha="center",
+                                 va="top", fontsize="large", fontweight="bold", color=C_ALARM,
+                                 zorder=10))
+        self.artists.sort(key=lambda a: a.get_zorder())  # draw_artist ignores zorder: keep the order
+
+    def update(self, snap: SceneSnapshot, sway_gain: float = 1.0) -> list[Any]:
+        """Move every artist to ``snap``; returns the artists in drawing order."""
+        ppm = _points_per_metre(self.ax)
+        r_c = float(snap.conductor_radius)
+        rest = np.asarray(snap.conductors_rest, dtype=float)
+        cond = np.asarray(snap.conductors, dtype=float)
+        cond_drawn = rest + float(sway_gain) * (cond - rest)
+        n = len(cond)
+        for coll, xy in ((self.rest, rest), (self.cond, cond_drawn)):
+            coll.set_offsets(xy)
+            coll.set_widths(np.full(len(xy), 2 * r_c))
+            coll.set_heights(np.full(len(xy), 2 * r_c))
+            coll.set_angles(np.zeros(len(xy)))
+
+        self.extra.set_verts([np.asarray(p, dtype=float) for p in snap.extra_dampers])
+        self.damper.set_xy(np.asarray(snap.damper_polygon, dtype=float))
+
+        head, tip = (np.asarray(p, dtype=float) for p in snap.bolt_axis)
+        bolt_w = max(2.0 * float(snap.bolt_radius) * ppm, 1.5)
+        self.bolt.set_data([head[0], tip[0]], [head[1], tip[1]])
+        self.bolt.set_linewidth(bolt_w)
+        prog = float(np.clip(snap.bolt_progress, 0.0, 1.0))
+        done = tip + prog * (head - tip)  # threaded length engaged, from the tip back to the head
+        self.bolt_done.set_data([tip[0], done[0]], [tip[1], done[1]])
+        self.bolt_done.set_linewidth(bolt_w)
+        self.bolt_done.set_visible(prog > 0.0)
+        axis = _unit(tip - head)
+        across = np.array([-axis[1], axis[0]])
+        half_head = 1.8 * float(snap.bolt_radius)  # hex head about 1.8x the shank diameter across
+        h0, h1 = head - half_head * across, head + half_head * across
+        self.bolt_head.set_data([h0[0], h1[0]], [h0[1], h1[1]])
+        self.bolt_head.set_linewidth(max(0.9 * bolt_w, 2.0))
+
+        # A walking wheel rolls along the line, so in this cross-section it is seen edge-on: a
+        # slab WHEEL_THICKNESS_M wide and one diameter tall standing on its conductor.
+        wheel_polys = []
+        for w in np.asarray(snap.wheels, dtype=float):
+            gap = float(np.min(np.hypot(*(cond - w).T))) if n else 0.0
+            radius = gap if 0.005 < gap < 0.1 else DEFAULT_WHEEL_RADIUS_M
+            bottom = w[1] - radius if 0.005 < gap < 0.1 else w[1] - r_c
+            x0, x1 = w[0] - WHEEL_THICKNESS_M / 2, w[0] + WHEEL_THICKNESS_M / 2
+            wheel_polys.append(np.array([[x0, bottom], [x1, bottom], [x1, bottom + 2 * radius],
+                                         [x0, bottom + 2 * radius]]))
+        self.wheels.set_verts(wheel_polys)
+        self.platform.set_xy(np.asarray(snap.platform_polygon, dtype=float))
+
+        arm = np.asarray(snap.arm_points, dtype=float)
+        link_w = max(2.0 * float(snap.link_radius) * ppm, 2.0)
+        self.arm.set_data(arm[:, 0], arm[:, 1])
+        self.arm.set_linewidth(link_w)
+        self.joints.set_data(arm[1:-1, 0], arm[1:-1, 1])
+        self.joints.set_markersize(max(0.55 * link_w, 2.5))
+        self.base.set_data(arm[:1, 0], arm[:1, 1])
+        self.base.set_markersize(max(0.7 * link_w, 3.0))
+        kp = np.asarray(snap.tool_keypoints, dtype=float)
+        self.tool.set_data(kp[:, 0], kp[:, 1])
+        self.tool.set_linewidth(max(0.8 * link_w, 2.0))
+        self.keypoints.set_data(kp[:, 0], kp[:, 1])
+        tgt = np.asarray(snap.target_tool, dtype=float)
+        self.target.set_data([tgt[0]], [tgt[1]])
+
+        wind = np.asarray(snap.wind_velocity, dtype=float)
+        speed = float(np.hypot(wind[0], wind[1]))
+        d = wind * WIND_ARROW_M_PER_MPS
+        ax_, ay_ = WIND_ARROW_ANCHOR_M
+        if speed > 1e-6:
+            self.wind.set_data(x=ax_ - d[0] / 2, y=ay_ - d[1] / 2, dx=d[0], dy=d[1],
+                               head_length=min(0.03, 0.6 * float(np.hypot(*d))))
+        self.wind.set_visible(speed > 1e-6)
+        self.wind_label.set_text(f"wind {speed:.1f} m/s")
+
+        lines = [f"t = {snap.time_s:.1f} s", f"policy: {snap.active_policy or '-'}",
+                 f"bolt: {100.0 * prog:3.0f} %"]
+        if sway_gain != 1.0:
+            lines.append(f"conductor sway x{sway_gain:g} (drawn)")
+        self.status.set_text("\n".join(lines))
+        self.alarm.set_visible(bool(snap.collided))
+        return self.artists
+
+
 def draw_scene(
     ax: Axes,
     snap: SceneSnapshot,
@@ -129,107 +284,10 @@ def draw_scene(
         setup_axes: set the fixed limits, labels, grid and legend (a caller that keeps its own
             static background, like :func:`render_rgb`, passes False).
     """
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Circle, FancyArrow, Polygon
-
     if setup_axes:
         _setup_axes(ax)
-    ppm = _points_per_metre(ax)
-    artists: list[Any] = []
-
-    def add(artist: Any) -> Any:
-        if isinstance(artist, Line2D):
-            ax.add_line(artist)
-        else:
-            ax.add_artist(artist)
-        artists.append(artist)
-        return artist
-
-    r_c = float(snap.conductor_radius)
-    rest = np.asarray(snap.conductors_rest, dtype=float)
-    cond = np.asarray(snap.conductors, dtype=float)
-    cond_drawn = rest + float(sway_gain) * (cond - rest)
-
-    # -- line hardware: rest outlines, dampers, bolt, conductors -----------------------------
-    if show_rest:
-        for c in rest:
-            add(Circle(tuple(c), r_c, fill=False, ec=C_REST, lw=0.8, ls=(0, (2, 1.5)), zorder=2))
-    for poly in snap.extra_dampers:
-        add(Polygon(np.asarray(poly, dtype=float), closed=True, fc=C_EXTRA_DAMPER, ec="#a0a0a0",
-                    lw=0.6, zorder=3))
-    add(Polygon(np.asarray(snap.damper_polygon, dtype=float), closed=True, fc=C_DAMPER,
-                ec=C_DAMPER_EDGE, lw=0.8, zorder=3))
-
-    head, tip = (np.asarray(p, dtype=float) for p in snap.bolt_axis)
-    bolt_w = max(2.0 * float(snap.bolt_radius) * ppm, 1.5)
-    add(Line2D([head[0], tip[0]], [head[1], tip[1]], color=C_BOLT, lw=bolt_w,
-               solid_capstyle="butt", zorder=4))
-    prog = float(np.clip(snap.bolt_progress, 0.0, 1.0))
-    if prog > 0.0:  # threaded length engaged, measured from the tip back towards the head
-        p = tip + prog * (head - tip)
-        add(Line2D([tip[0], p[0]], [tip[1], p[1]], color=C_BOLT_DONE, lw=bolt_w,
-                   solid_capstyle="butt", zorder=4.1))
-    across = np.array([-_unit(tip - head)[1], _unit(tip - head)[0]])
-    half_head = 1.8 * float(snap.bolt_radius)  # hex head about 1.8x the shank diameter across
-    h0, h1 = head - half_head * across, head + half_head * across
-    add(Line2D([h0[0], h1[0]], [h0[1], h1[1]], color="#202020", lw=max(bolt_w * 0.9, 2.0),
-               solid_capstyle="butt", zorder=4.2))
-
-    for c in cond_drawn:
-        add(Circle(tuple(c), r_c, fc=C_CONDUCTOR, ec="black", lw=0.5, zorder=5))
-
-    # -- robot: platform and wheels, arm, tool ---------------------------------------------
-    add(Polygon(np.asarray(snap.platform_polygon, dtype=float), closed=True, fc=C_PLATFORM,
-                ec=C_PLATFORM_EDGE, lw=0.8, alpha=0.85, zorder=6))
-    for w in np.asarray(snap.wheels, dtype=float):
-        # A walking wheel sits on its conductor: its radius is the gap to the nearest conductor.
-        gap = float(np.min(np.hypot(*(cond - w).T))) - r_c
-        r_w = gap if 0.005 < gap < 0.1 else DEFAULT_WHEEL_RADIUS_M
-        add(Circle(tuple(w), r_w, fill=False, ec=C_PLATFORM_EDGE, lw=1.4, zorder=6.5))
-        add(Line2D([w[0]], [w[1]], marker="o", ms=2.0, color=C_PLATFORM_EDGE, zorder=6.5))
-
-    arm = np.asarray(snap.arm_points, dtype=float)
-    link_w = max(2.0 * float(snap.link_radius) * ppm, 2.0)
-    add(Line2D(arm[:, 0], arm[:, 1], color=C_ARM, lw=link_w, solid_capstyle="round",
-               solid_joinstyle="round", zorder=7))
-    add(Line2D(arm[:-1, 0], arm[:-1, 1], ls="none", marker="o", ms=max(link_w * 0.55, 2.5),
-               mfc="white", mec="#12323f", mew=0.8, zorder=7.5))
-    add(Line2D([arm[0, 0]], [arm[0, 1]], ls="none", marker="s", ms=max(link_w * 0.7, 3.0),
-               mfc="#12323f", mec="#12323f", zorder=7.6))
-
-    kp = np.asarray(snap.tool_keypoints, dtype=float)
-    add(Line2D(kp[:, 0], kp[:, 1], color=C_TOOL, lw=max(link_w * 0.8, 2.0),
-               solid_capstyle="butt", zorder=8))
-    add(Line2D(kp[:, 0], kp[:, 1], ls="none", marker="o", ms=3.0, mfc="white", mec=C_TOOL,
-               mew=1.0, zorder=8.5))
-
-    tgt = np.asarray(snap.target_tool, dtype=float)
-    add(Line2D([tgt[0]], [tgt[1]], ls="none", marker="+", ms=9, mew=1.6, color=C_TARGET, zorder=9))
-
-    # -- wind arrow, length proportional to speed ----------------------------------------------
-    wind = np.asarray(snap.wind_velocity, dtype=float)
-    speed = float(np.hypot(wind[0], wind[1]))
-    ax_, ay_ = WIND_ARROW_ANCHOR_M
-    if speed > 1e-6:
-        d = wind * WIND_ARROW_M_PER_MPS
-        add(FancyArrow(ax_ - d[0] / 2, ay_ - d[1] / 2, d[0], d[1], width=0.008, head_width=0.028,
-                       head_length=min(0.03, 0.6 * float(np.hypot(*d))), length_includes_head=True,
-                       fc=C_WIND, ec=C_WIND, zorder=9))
-    add(ax.text(ax_, ay_ - 0.06, f"wind {speed:.1f} m/s", ha="center", va="top",
-                fontsize="small", color=C_WIND, zorder=9))
-
-    # -- status box --------------------------------------------------------------------------
-    lines = [f"t = {snap.time_s:.1f} s", f"policy: {snap.active_policy or '-'}",
-             f"bolt: {100.0 * prog:3.0f} %"]
-    if sway_gain != 1.0:
-        lines.append(f"conductor sway x{sway_gain:g} (drawn)")
-    add(ax.text(0.02, 0.98, "\n".join(lines), transform=ax.transAxes, ha="left", va="top",
-                fontsize="small", family="monospace", zorder=10,
-                bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="#b0b0b0", alpha=0.9)))
-    if snap.collided:
-        add(ax.text(0.5, 0.98, "COLLISION", transform=ax.transAxes, ha="center", va="top",
-                    fontsize="large", fontweight="bold", color=C_ALARM, zorder=10))
-    return artists
+    ax.apply_aspect()  # final box size, so line widths in metres come out right
+    return _SceneArtists(ax, show_rest=show_rest).update(snap, sway_gain=sway_gain)
 
 
 # --------------------------------------------------------------------------------------------
@@ -251,19 +309,14 @@ class _FrameCanvas:
         _setup_axes(self.ax)
         self.canvas.draw()  # applies the aspect (shrinks the box) so later positions are final
         self.background = self.canvas.copy_from_bbox(self.fig.bbox)
+        self.scene = _SceneArtists(self.ax)  # added after the background was saved
 
     def render(self, snap: SceneSnapshot, show_rest: bool, sway_gain: float) -> np.ndarray:
         self.canvas.restore_region(self.background)
-        artists = draw_scene(self.ax, snap, show_rest=show_rest, sway_gain=sway_gain,
-                             setup_axes=False)
-        try:
-            for a in sorted(artists, key=lambda a: a.get_zorder()):  # draw_artist ignores zorder
-                self.ax.draw_artist(a)
-            buf = np.asarray(self.canvas.buffer_rgba())
-            rgb = np.ascontiguousarray(buf[..., :3])
-        finally:
-            for a in artists:
-                a.remove()
+        self.scene.rest.set_visible(show_rest)
+        for a in self.scene.update(snap, sway_gain=sway_gain):
+            self.ax.draw_artist(a)  # skips invisible artists
+        rgb = np.ascontiguousarray(np.asarray(self.canvas.buffer_rgba())[..., :3])
         return _fit(rgb, self.size)
 
 
@@ -370,7 +423,8 @@ def record_episode(env: Any, policy: Any, seed: int | None, max_steps: int) -> l
 
     ``policy`` is anything with ``predict(obs, deterministic)`` (bare action or SB3's
     ``(action, state)`` tuple); a ``reset()`` method, if it has one, is called after the env reset.
-    The episode stops at termination, truncation or ``max_steps`` steps.
+    The episode stops at termination, truncation or ``max_steps`` steps. A step whose ``info``
+    reports ``collision`` gets ``collided=True`` in its snapshot.
     """
     if max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
@@ -383,8 +437,11 @@ def record_episode(env: Any, policy: Any, seed: int | None, max_steps: int) -> l
         action = policy.predict(obs, deterministic=True)
         if isinstance(action, tuple):
             action = action[0]
-        obs, _, terminated, truncated, _ = env.step(np.asarray(action))
-        snaps.append(base.snapshot())
+        obs, _, terminated, truncated, info = env.step(np.asarray(action))
+        snap = base.snapshot()
+        if info.get("collision") and not snap.collided:  # the step's info knows what the scene may not
+            snap = replace(snap, collided=True)
+        snaps.append(snap)
         if terminated or truncated:
             break
     return snaps

@@ -119,7 +119,7 @@ class _FakeEnv:
     def step(self, action):
         assert action.shape == (2,)
         self.t += 1
-        return np.zeros(2, dtype=np.float32), 0.0, self.t >= 3, False, {}
+        return np.zeros(2, dtype=np.float32), 0.0, self.t >= 3, False, {"collision": self.t >= 3}
 
     def snapshot(self):
         return make_snapshot(t=0.1 * self.t)
@@ -134,6 +134,7 @@ def test_record_episode_stops_at_termination_and_at_max_steps():
     env = _FakeEnv()
     snaps = render.record_episode(env, _SB3StylePolicy(), seed=7, max_steps=100)
     assert env.seeds == [7] and len(snaps) == 4 and snaps[-1].time_s == pytest.approx(0.3)
+    assert [s.collided for s in snaps] == [False, False, False, True]  # taken from the step's info
     assert len(render.record_episode(env, _SB3StylePolicy(), seed=1, max_steps=2)) == 3
 
 
