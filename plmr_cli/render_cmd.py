@@ -10,7 +10,7 @@ import typer
 from plmr_cli.errors import UserError, bad_value
 from plmr_cli.main import app
 
-CONTROL_RATE_HZ = 10.0  #: operation-policy control rate; the GIF plays in real time at this rate
+DEFAULT_RATE_HZ = 10.0  #: snapshots per simulated second when the env does not say (its render_fps)
 
 
 class PolicyName(str, Enum):
@@ -31,12 +31,12 @@ class Difficulty(str, Enum):
     HIGH = "high"
 
 
-def _controller(spec: str, env: object) -> object:
+def _controller(spec: str, env: object, policy: PolicyName) -> object:
     """``scripted`` or a checkpoint path -> an object with ``predict(obs, deterministic)``."""
     if spec == "scripted":
-        from sim2d.scripted import ScriptedController
+        from sim2d.scripted import ScriptedController, ScriptedMaster
 
-        return ScriptedController(env)
+        return ScriptedMaster(env) if policy is PolicyName.MASTER else ScriptedController(env)
     path = Path(spec)
     if not path.exists():
         raise bad_value("--controller", spec, "'scripted' or the path of an existing checkpoint")
@@ -79,18 +79,19 @@ def render(
     except ValueError as exc:
         raise UserError(str(exc).splitlines()[0]) from exc
     try:
-        snaps = record_episode(env, _controller(controller, env), seed=seed, max_steps=max_steps)
+        snaps = record_episode(env, _controller(controller, env, policy), seed=seed, max_steps=max_steps)
+        rate = float(env.metadata.get("render_fps", DEFAULT_RATE_HZ))  # master: one step per second
     finally:
         env.close()
     if not -len(snaps) <= frame < len(snaps):
         raise bad_value("--frame", frame, f"-{len(snaps)}..{len(snaps) - 1} (the episode has {len(snaps)} frames)")
     try:
         save_png(snaps[frame], png)
-        save_gif(snaps, gif, fps=CONTROL_RATE_HZ / every, every=every)
+        save_gif(snaps, gif, fps=rate / every, every=every)
     except OSError as exc:
         raise UserError(f"cannot write output: {exc}") from exc
     last = snaps[-1]
     outcome = "collision" if last.collided else f"bolt {100 * last.bolt_progress:.0f} %"
     typer.echo(f"episode: {len(snaps) - 1} steps, {last.time_s:.1f} s, {outcome}")
     typer.echo(f"wrote {png} (frame {frame}, t={snaps[frame].time_s:.1f} s)")
-    typer.echo(f"wrote {gif} ({len(snaps[::every])} frames at {CONTROL_RATE_HZ / every:g} fps)")
+    typer.echo(f"wrote {gif} ({len(snaps[::every])} frames at {rate / every:g} fps, real time)")

@@ -381,6 +381,43 @@ def save_png(
     return atomic_write_bytes(path, _png_bytes(render_rgb(snap, size, sway_gain=sway_gain)))
 
 
+_GIF_COLOURS = 128  #: palette size of the episode GIFs
+_KEY_COLOURS = ("#ffffff", "#000000",  # white first: _to_palette_image relies on it C_CONDUCTOR, C_DAMPER, C_BOLT, C_BOLT_DONE, C_PLATFORM, C_ARM,
+                C_TOOL, C_TARGET, C_WIND, C_ALARM)  #: kept exact in the GIF palette
+
+
+def _gif_palette(samples: list[np.ndarray]) -> np.ndarray:
+    """One ``(n, 3)`` palette for a whole GIF: the scene's key colours exactly, plus a median-cut
+    palette of a few sample frames for the anti-aliased edges."""
+    from matplotlib.colors import to_rgb
+    from PIL import Image
+
+    keys = np.array([[round(255 * c) for c in to_rgb(k)] for k in _KEY_COLOURS], dtype=np.int64)
+    composite = Image.fromarray(np.concatenate(samples, axis=0))
+    cut = composite.quantize(colors=_GIF_COLOURS - len(keys), method=Image.Quantize.MEDIANCUT)
+    extra = np.asarray(cut.getpalette()[: 3 * (_GIF_COLOURS - len(keys))], dtype=np.int64).reshape(-1, 3)
+    return np.concatenate([keys, extra])
+
+
+def _to_palette_image(rgb: np.ndarray, palette: np.ndarray) -> Any:
+    """Map each pixel to its nearest palette colour (exact where the colour is in the palette).
+
+    Pillow's own ``quantize(palette=...)`` works at reduced precision and turns white into 252 grey.
+    """
+    from PIL import Image
+
+    codes = ((rgb[..., 0].astype(np.int32) << 16) | (rgb[..., 1].astype(np.int32) << 8) | rgb[..., 2]).ravel()
+    index = np.zeros(codes.shape, dtype=np.uint8)  # palette entry 0 is white, most of the frame
+    inked = np.flatnonzero(codes != 0xFFFFFF)
+    uniq, inverse = np.unique(codes[inked], return_inverse=True)
+    colours = np.stack([(uniq >> 16) & 255, (uniq >> 8) & 255, uniq & 255], axis=1).astype(np.int64)
+    d2 = ((colours[:, None, :] - palette[None, :, :]) ** 2).sum(axis=2)
+    index[inked] = np.argmin(d2, axis=1).astype(np.uint8)[inverse]
+    img = Image.fromarray(index.reshape(rgb.shape[:2]), mode="P")
+    img.putpalette(palette.astype(np.uint8).ravel().tolist())
+    return img
+
+
 def save_gif(
     snaps: Sequence[SceneSnapshot],
     path: str | Path,
@@ -392,10 +429,9 @@ def save_gif(
 ) -> Path:
     """Write every ``every``-th snapshot as one GIF frame at ``fps`` frames per second, atomically.
 
-    Playback is real time when ``fps * every`` equals the control rate (10 Hz).
+    Playback is real time when ``fps * every`` equals the control rate (10 Hz). Frames are turned
+    into palette images as they are drawn, so a long episode holds one byte per pixel per frame.
     """
-    from PIL import Image
-
     from agents.io import atomic_write_bytes
 
     if every < 1:
@@ -405,10 +441,9 @@ def save_gif(
     chosen = list(snaps)[::every]
     if not chosen:
         raise ValueError("save_gif needs at least one snapshot")
-    frames = [Image.fromarray(render_rgb(s, size, sway_gain=sway_gain)) for s in chosen]
-    # One shared palette (from the first frame) keeps colours steady and encoding fast.
-    first = frames[0].quantize(colors=128, method=Image.Quantize.MEDIANCUT)
-    pal_frames = [first] + [f.quantize(palette=first, dither=Image.Dither.NONE) for f in frames[1:]]
+    samples = [chosen[0], chosen[len(chosen) // 2], chosen[-1]]
+    palette = _gif_palette([render_rgb(s, size, sway_gain=sway_gain) for s in samples])
+    pal_frames = [_to_palette_image(render_rgb(s, size, sway_gain=sway_gain), palette) for s in chosen]
     buf = io.BytesIO()
     pal_frames[0].save(buf, format="GIF", save_all=True, append_images=pal_frames[1:],
                        duration=max(int(round(1000.0 / fps)), 20), loop=0, disposal=1)
