@@ -103,8 +103,9 @@ def _setup_axes(ax: Axes) -> None:
         Line2D([], [], color=C_TOOL, lw=3, label="socket tool"),
         Line2D([], [], marker="+", ls="none", color=C_TARGET, mew=1.5, ms=7, label="tool target"),
     ]
-    ax.legend(handles=handles, loc="lower left", fontsize="x-small", frameon=False,
-              handlelength=1.4, borderaxespad=0.3, labelspacing=0.25)
+    ax.legend(handles=handles, loc="lower center", ncol=4, fontsize="x-small", frameon=False,
+              handlelength=1.2, handletextpad=0.4, columnspacing=0.9, borderaxespad=0.2,
+              labelspacing=0.3)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
