@@ -450,6 +450,8 @@ class Trainer:
         self.episode_rows: list[dict[str, Any]] = []
         self.eval_rows: list[dict[str, Any]] = []
         self.buffer: Any = None
+        self.loop_wall_s = 0.0
+        self.loop_steps = 0
         self.extra_meta: dict[str, Any] = {}
 
     # ---- top level ------------------------------------------------------------------------------
@@ -465,7 +467,10 @@ class Trainer:
             progress = _Progress(self.show_progress, self._budget_total(), self._budget_unit())
             try:
                 self.source.start(self.agent.actor_state())
+                loop_t0, loop_steps0 = time.perf_counter(), self.env_steps
                 self._loop(progress)
+                self.loop_wall_s = time.perf_counter() - loop_t0  # the learning loop alone (benchmarks)
+                self.loop_steps = self.env_steps - loop_steps0
                 progress.close()
                 final_eval = self._final_checkpoint()  # while the source still holds its state
             finally:
@@ -681,6 +686,8 @@ class Trainer:
             "updates": self.n_updates,
             "wall_time_s": wall,
             "steps_per_s": self.env_steps / wall if wall > 0 else math.nan,
+            "loop_wall_s": self.loop_wall_s,
+            "loop_steps_per_s": self.loop_steps / self.loop_wall_s if self.loop_wall_s > 0 else math.nan,
             "last_eval": self.eval_rows[-1] if self.eval_rows else None,
             "final_eval_ran": final_eval is not None,
             "agent_checkpoint": str(self.out_dir / AGENT_FILE),

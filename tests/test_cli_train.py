@@ -78,3 +78,19 @@ def test_unwritable_output_folder_exit_2(tmp_path, capsys):
     cfg.write_text(TOML)
     assert main(["train", "--config", str(cfg), "--out", str(blocker / "sub")]) == 2
     assert "output folder" in _one_line_error(capsys)
+
+
+def test_init_imitation_without_the_module_is_one_line(tmp_path, capsys):
+    import importlib.util
+
+    if importlib.util.find_spec("agents.imitation") is not None:
+        pytest.skip("agents.imitation exists: the hook is exercised by its own tests")
+    try:
+        import sim2d
+
+        sim2d.make_env("global").close()
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"sim2d cannot build its envs yet ({type(exc).__name__})")
+    argv = ["train", "--policy", "global", "--init", "imitation", "--steps", "5", "--out", str(tmp_path / "x")]
+    assert main(argv) == 2
+    assert "agents.imitation" in _one_line_error(capsys)

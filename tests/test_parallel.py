@@ -7,12 +7,22 @@ import time
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 from agents.config import DDPGConfig
 from agents.ddpg import DDPG
 from agents.parallel import InlineSource, ProcessSource, WorkerError, episode_seed, worker_seeds
 
 pendulum = functools.partial(gym.make, "Pendulum-v1")
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Act single-threaded like the trainer and the workers (tiny matmuls are slower with more threads)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 def _agent(**cfg) -> DDPG:

@@ -4,6 +4,16 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Single-threaded torch: on a small shared CPU extra threads make tiny matmuls many times slower."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 def _global_env() -> gym.Env:
@@ -28,3 +38,30 @@ def test_sb3_ddpg_trains_200_steps_on_global_env():
     assert model.num_timesteps == 200
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(action.astype(env.action_space.dtype))
+
+
+def test_format_train_bench_names_every_number():
+    from agents.bench import format_train_bench
+
+    result = {
+        "env_id": "Pendulum-v1", "env_note": "test", "ours_steps_per_s": 300.0, "sb3_steps_per_s": 150.0,
+        "ratio_vs_sb3": 2.0, "ours_episodes": 5, "sb3_episodes": 5, "learner_updates_per_s": 400.0,
+        "sb3_learner_updates_per_s": 300.0, "update_flops": 4.2e7, "flop_count_method": "FlopCounterMode",
+        "learner_gflops": 16.8, "matmul_peak_gflops": 150.0, "matmul_peak_fraction": 0.112,
+        "workers_1_steps_per_s": 800.0, "workers_2_steps_per_s": 1500.0, "workers_speedup": 1.875,
+        "machine": {"cpus": 2}, "machine_busy": True,
+    }
+    text = format_train_bench(result)
+    for needle in ("Pendulum-v1", "2x", "11.20%", "1.88x", "WARNING"):
+        assert needle in text, text
+
+
+@pytest.mark.slow
+def test_run_train_bench_keys():
+    from agents.bench import run_train_bench
+
+    result = run_train_bench(steps=200, seed=0)
+    for key in ("ours_steps_per_s", "sb3_steps_per_s", "ratio_vs_sb3", "learner_updates_per_s",
+                "matmul_peak_fraction", "workers_1_steps_per_s", "workers_2_steps_per_s", "env_id", "machine"):
+        assert key in result
+    assert result["ours_updates"] == result["sb3_updates"]

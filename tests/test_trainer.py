@@ -141,3 +141,37 @@ def test_evaluate_policy_aggregates():
     none = evaluate_policy(_Zero(), _ScriptedTask, episodes=1, seed=1)  # a collision only
     assert math.isnan(none["path_length_mean"]) and none["success_rate"] == 0.0
     assert summarize([])["episodes"] == 0
+
+
+def _sim2d_or_skip():
+    try:
+        import sim2d
+
+        sim2d.make_env("global").close()
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"sim2d cannot build its envs yet ({type(exc).__name__}: {exc})")
+
+
+def test_master_trains_on_frozen_sub_policies(tmp_path):
+    """The whole hierarchy path on sim2d: three operation-policy checkpoints, then a DDQN master on them."""
+    _sim2d_or_skip()
+    paths = {}
+    for name in ("global", "approach", "tighten"):
+        cfg = make_config(overrides={"policy": name, "steps": 20, "eval_every": 0, "eval_episodes": 0,
+                                     "ddpg": {"learning_starts": 1000, "buffer_size": 1000}})
+        summary = build_trainer(cfg, tmp_path / name, quiet=True).run()
+        assert summary["env_id"].startswith("plmr/")
+        paths[name] = summary["agent_checkpoint"]
+    cfg = make_config(overrides={"policy": "master", "steps": 15, "eval_every": 0, "eval_episodes": 1,
+                                 "sub_policies": paths,
+                                 "dqn": {"learning_starts": 8, "batch_size": 8, "buffer_size": 1000}})
+    summary = build_trainer(cfg, tmp_path / "master", quiet=True).run()
+    assert summary["algo"] == "ddqn" and summary["env_id"] == "plmr/Master-v0" and summary["updates"] > 0
+    rows = _rows(tmp_path / "master" / "episodes.csv")
+    assert rows and {"success", "collision", "physics_fault"} <= set(rows[0])
+    bad = dict(paths, approach=paths["global"])  # a checkpoint of the wrong policy is refused
+    cfg = make_config(overrides={"policy": "master", "steps": 5, "sub_policies": bad, "eval_episodes": 0})
+    from agents.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError, match="expected 'approach'"):
+        build_trainer(cfg, tmp_path / "bad", quiet=True)
