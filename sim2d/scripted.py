@@ -1,0 +1,302 @@
+"""A scripted reference controller that solves the task without learning.
+
+It proves the task is solvable, serves as a test oracle and as a baseline row, and its planner is
+the seed of the imitation expert. It reads the simulator's true state (not the noisy observation):
+
+* **global**: a small probabilistic roadmap in joint space (nodes from inverse kinematics of
+  via-poses inside and around the bundle, edges checked against :func:`sim2d.geometry.collisions`
+  with a safety margin) from the current configuration to an IK solution of the stand-off pose,
+  tracked by a joint-rate controller; the last node is re-solved every step on the moving line;
+* **approach / tighten**: a Cartesian servo along the bolt axis (IK each step with the base joint
+  held), feeding to the head and then to the bottom.
+
+Torques are ``u = b * qdot_des`` (the actuator model of :meth:`sim2d.world.World.step`), with the
+desired joint rates ``qdot_des = K (q* - q)`` scaled uniformly into the rate limits.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+from typing import Any
+
+import numpy as np
+
+from sim2d import geometry
+from sim2d.envs import SUB_POLICIES
+
+GAIN = 4.0  # 1/s, joint-space proportional gain
+WAYPOINT_TOL = 0.04  # rad
+APPROACH_SPEED = 0.08  # m/s along the bolt axis
+TIGHTEN_SPEED = 0.03  # m/s
+PLAN_MARGIN = 0.02  # m of clearance required on planned configurations
+EDGE_MARGIN = 0.012  # m of clearance along planned edges
+AXIS_MARGIN = 0.008  # m of clearance along the approach / tightening line
+REPLAN_EVERY = 5  # control steps between planning attempts after a failure
+EDGE_STEP = 0.06  # rad between collision checks along a joint-space edge
+
+
+class ScriptedController:
+    """``predict(obs, deterministic)`` policy over any plmr env (reads ``env.unwrapped.episode``)."""
+
+    def __init__(self, env: Any, seed: int = 0) -> None:
+        self.env = env
+        self._seed = seed
+        self._episodes = 0
+        self._world_id = None
+        self.plan_failures = 0
+
+    # ------------------------------------------------------------------ policy protocol
+    @property
+    def episode(self):
+        return self.env.unwrapped.episode
+
+    def predict(self, obs: Any = None, deterministic: bool = True) -> np.ndarray:
+        return self._act(self._current_phase())
+
+    def phase_policy(self, phase: str) -> "_PhasePolicy":
+        return _PhasePolicy(self, phase)
+
+    def choose_phase(self) -> int:
+        """Oracle master: -1 global until the stand-off is reached, 0 approach until on the head, 1 tighten."""
+        self._sync()
+        ep = self.episode
+        _, e, _ = ep.errors()
+        th = ep.params.thresholds
+        if self._phase_reached < 1 and e.eps_tp_standoff < th.global_tool_tol and e.eps_wp < th.global_wrist_tol:
+            self._phase_reached = 1
+        if self._phase_reached < 2 and e.eps_tp_head < th.approach_pos_tol and e.eps_ta < th.approach_ang_tol:
+            self._phase_reached = 2
+        return self._phase_reached - 1
+
+    # ------------------------------------------------------------------ internals
+    def _sync(self) -> None:
+        world = self.episode.world
+        if id(world) != self._world_id:
+            self._world_id = id(world)
+            self._episodes += 1
+            self._rng = np.random.default_rng([self._seed, self._episodes])
+            self._retry_in = 0
+            self._plan: list[np.ndarray] | None = None
+            self._goal_branch: tuple[float, float] | None = None
+            self._phase_reached = 0
+
+    def _current_phase(self) -> str:
+        inner = self.env.unwrapped
+        if inner.policy in SUB_POLICIES:
+            return inner.policy
+        if inner.policy == "single":
+            return SUB_POLICIES[getattr(inner, "_phase", 0)]
+        return SUB_POLICIES[self.choose_phase() + 1]
+
+    def _act(self, phase: str) -> np.ndarray:
+        self._sync()
+        ep = self.episode
+        q = ep.state.q
+        if phase == "global":
+            q_star = self._global_target(q)
+        else:
+            q_star = self._axis_servo(q, phase)
+        return self._rate_to_torque(q_star - q)
+
+    def _rate_to_torque(self, dq: np.ndarray) -> np.ndarray:
+        robot = self.episode.params.robot
+        rates = GAIN * dq
+        rmax = np.array(robot.max_rates) * self._action_fraction()
+        scale = float(np.max(np.abs(rates) / rmax))
+        if scale > 1.0:
+            rates = rates / scale
+        return (rates * np.array(robot.joint_damping)).astype(np.float32)
+
+    def _action_fraction(self) -> float:
+        space = getattr(self.env, "action_space", None)
+        robot = self.episode.params.robot
+        if space is not None and hasattr(space, "high") and np.shape(space.high) == (4,):
+            return float(np.min(np.asarray(space.high) / np.array(robot.torque_limits)))
+        return 1.0
+
+    # global: roadmap in joint space ------------------------------------------------
+    def _scene(self, margin_progress: float | None = None) -> geometry.SceneGeometry:
+        ep = self.episode
+        return ep.world.scene_geometry(ep.state, ep.progress if margin_progress is None else margin_progress)
+
+    def _free(self, q: np.ndarray, scene: geometry.SceneGeometry, margin: float) -> bool:
+        ep = self.episode
+        pose = geometry.forward_kinematics(q, ep.state.platform, ep.params.robot)
+        return not geometry.collisions(pose, scene, ep.params.robot, margin=margin)
+
+    def _edge_free(self, a: np.ndarray, b: np.ndarray, scene, margin: float) -> bool:
+        n = max(2, int(math.ceil(float(np.max(np.abs(b - a))) / EDGE_STEP)) + 1)
+        return all(self._free(a + (b - a) * t, scene, margin) for t in np.linspace(0.0, 1.0, n)[1:])
+
+    def _goal_configs(self, scene) -> list[np.ndarray]:
+        """Collision-free IK solutions of the stand-off pose whose approach line is also free."""
+        ep = self.episode
+        robot, th = ep.params.robot, ep.params.thresholds
+        d = scene.target_damper()
+        tool_angle = math.atan2(-d.axis_out[1], -d.axis_out[0])
+        out = []
+        for base in np.linspace(robot.joint_lower[0], robot.joint_upper[0], 25):
+            for q in geometry.inverse_kinematics(d.bolt_head + th.standoff * d.axis_out, tool_angle,
+                                                 ep.state.platform, robot, float(base)):
+                ok = self._free(q, scene, PLAN_MARGIN)
+                for s, margin in ((0.05, AXIS_MARGIN), (0.0, AXIS_MARGIN), (-d.travel, 0.003)):
+                    # approach and feed along the axis with the same base angle and elbow branch
+                    if not ok:
+                        break
+                    sols = geometry.inverse_kinematics(d.bolt_head + s * d.axis_out, tool_angle,
+                                                       ep.state.platform, robot, float(base))
+                    sols = [x for x in sols if np.sign(x[2]) == np.sign(q[2])]
+                    ok = bool(sols) and self._free(sols[0], self._scene(0.0), margin)
+                if ok:
+                    out.append(q)
+        return out
+
+    def _via_configs(self, scene, n: int = 60) -> list[np.ndarray]:
+        ep = self.episode
+        robot = ep.params.robot
+        h = 0.5 * ep.params.bundle.spacing
+        tips = [(0.0, 0.0), (0.0, -0.12), (-0.12, -0.05), (0.12, -0.05), (0.0, -0.33), (-0.15, -0.33),
+                (0.15, -0.33), (-0.34, 0.0), (0.34, 0.0), (-0.36, -0.15), (0.36, -0.15), (-0.38, -0.30),
+                (0.38, -0.30), (-h - 0.12, -h - 0.1), (h + 0.12, -h - 0.1)]
+        out = []
+        for _ in range(n * 4):
+            tx, ty = tips[int(self._rng.integers(len(tips)))]
+            tip = np.array([tx, ty]) + self._rng.normal(0.0, 0.02, 2)
+            ang = float(self._rng.uniform(-math.pi, math.pi))
+            base = float(self._rng.uniform(robot.joint_lower[0], robot.joint_upper[0]))
+            for q in geometry.inverse_kinematics(tip, ang, ep.state.platform, robot, base):
+                if self._free(q, scene, PLAN_MARGIN):
+                    out.append(q)
+            if len(out) >= n:
+                break
+        lo, hi = np.array(robot.joint_lower), np.array(robot.joint_upper)
+        for _ in range(n):  # plus uniform joint-space samples
+            q = self._rng.uniform(lo, hi)
+            if self._free(q, scene, PLAN_MARGIN):
+                out.append(q)
+        return out
+
+    def _plan_global(self) -> list[np.ndarray] | None:
+        """Lazy Dijkstra over {start, vias, goals}; edges checked only when expanded."""
+        scene = self._scene()
+        q0 = self.episode.state.q.copy()
+        goals = self._goal_configs(scene)
+        if not goals:
+            return None
+        for g in sorted(goals, key=lambda g: float(np.sum(np.abs(g - q0)))):
+            if self._edge_free(q0, g, scene, EDGE_MARGIN):
+                return [g]
+        nodes = [q0, *self._via_configs(scene), *goals]
+        goal_ids = set(range(len(nodes) - len(goals), len(nodes)))
+        dist = {0: 0.0}
+        prev: dict[int, int] = {}
+        heap = [(0.0, 0)]
+        done = set()
+        while heap:
+            d, i = heapq.heappop(heap)
+            if i in done:
+                continue
+            if i != 0 and not self._edge_free(nodes[prev[i]], nodes[i], scene, EDGE_MARGIN):
+                dist.pop(i, None)
+                # re-open: find another parent among done nodes
+                best = None
+                for j in done:
+                    c = dist[j] + float(np.sum(np.abs(nodes[i] - nodes[j])))
+                    if (best is None or c < best[0]) and self._edge_free(nodes[j], nodes[i], scene, EDGE_MARGIN):
+                        best = (c, j)
+                if best is None:
+                    continue
+                d, prev[i] = best
+                dist[i] = d
+            done.add(i)
+            if i in goal_ids:
+                path = [nodes[i]]
+                while i in prev:
+                    i = prev[i]
+                    path.append(nodes[i])
+                return path[::-1][1:]
+            for j in range(len(nodes)):
+                if j in done:
+                    continue
+                c = d + float(np.sum(np.abs(nodes[j] - nodes[i])))
+                if c < dist.get(j, math.inf):
+                    dist[j] = c
+                    prev[j] = i
+                    heapq.heappush(heap, (c, j))
+        return None
+
+    def _global_target(self, q: np.ndarray) -> np.ndarray:
+        if self._plan is None or self._goal_branch is None:
+            if self._retry_in > 0:
+                self._retry_in -= 1
+                return q
+            plan = self._plan_global()
+            if plan is None:
+                self.plan_failures += 1
+                self._retry_in = REPLAN_EVERY
+                self._plan = None
+                return q
+            else:
+                self._plan = plan
+                self._goal_branch = (float(plan[-1][0]), float(np.sign(plan[-1][2])))
+        while len(self._plan) > 1 and float(np.max(np.abs(self._plan[0] - q))) < WAYPOINT_TOL * 2:
+            self._plan.pop(0)
+        if len(self._plan) == 1 and self._goal_branch is not None:
+            fresh = self._solve(self._standoff_tip(), self._goal_branch, q)  # follow the moving line
+            if fresh is not None:
+                self._plan[0] = fresh
+        return self._plan[0]
+
+    # local: servo along the bolt axis ---------------------------------------------------
+    def _standoff_tip(self) -> np.ndarray:
+        ep = self.episode
+        d = ep.world.damper_now(ep.world.target)
+        return d.bolt_head + ep.params.thresholds.standoff * d.axis_out
+
+    def _solve(self, tip: np.ndarray, branch: tuple[float, float], q: np.ndarray) -> np.ndarray | None:
+        ep = self.episode
+        d = ep.world.damper_now(ep.world.target)
+        ang = math.atan2(-d.axis_out[1], -d.axis_out[0])
+        sols = geometry.inverse_kinematics(tip, ang, ep.state.platform, ep.params.robot, branch[0])
+        if not sols:
+            return None
+        return min(sols, key=lambda s: float(np.sum(np.abs(s - q))))
+
+    def _axis_servo(self, q: np.ndarray, phase: str) -> np.ndarray:
+        ep = self.episode
+        d = ep.world.damper_now(ep.world.target)
+        pose = ep.state.pose
+        head0 = d.bolt_head
+        s_now = float((pose.tool_tip - head0) @ d.axis_out)  # axial position of the tip, + outside
+        if phase == "approach":
+            s_goal, speed = 0.0, APPROACH_SPEED
+        else:
+            s_goal, speed = -d.travel - 0.002, TIGHTEN_SPEED
+        s_des = max(s_goal, s_now - speed * 0.1 * 2.0)
+        # lateral error is corrected first: hold axial position while far off the axis
+        lateral = float(np.hypot(*((pose.tool_tip - head0) - s_now * d.axis_out)))
+        if lateral > 0.004 and s_now < 0.03:
+            s_des = max(s_now, 0.01)
+        tip = head0 + s_des * d.axis_out
+        sol = self._solve(tip, (float(q[0]), 0.0), q)
+        return q if sol is None else sol
+
+
+class _PhasePolicy:
+    """One phase of the scripted controller as a stand-alone policy (for the master env)."""
+
+    def __init__(self, ctrl: ScriptedController, phase: str) -> None:
+        self.ctrl, self.phase = ctrl, phase
+
+    def predict(self, obs: Any = None, deterministic: bool = True) -> np.ndarray:
+        return self.ctrl._act(self.phase)
+
+
+class ScriptedMaster:
+    """Oracle master over a :class:`~sim2d.envs.MasterEnv` with scripted phases (a reference row)."""
+
+    def __init__(self, env: Any) -> None:
+        self.ctrl = ScriptedController(env)
+
+    def predict(self, obs: Any = None, deterministic: bool = True) -> int:
+        return self.ctrl.choose_phase()
