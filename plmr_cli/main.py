@@ -7,8 +7,12 @@ from __future__ import annotations
 
 import sys
 
-import click
 import typer
+
+try:  # typer >= 0.2x vendors click; older releases raise click's own exceptions
+    from typer.exceptions import TyperException as _CliError
+except ImportError:  # pragma: no cover
+    from click.exceptions import ClickException as _CliError
 
 from plmr_cli.errors import UserError
 
@@ -38,25 +42,30 @@ _register()
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point: run the Typer app, reporting user errors as one line."""
+    """Console entry point: run the Typer app, reporting user errors as one line on stderr."""
     try:
         app(args=argv, standalone_mode=False, prog_name="plmr")
-    except click.exceptions.Exit as exc:
-        return int(exc.exit_code or 0)
-    except click.exceptions.Abort:
+    except typer.Exit as exc:
+        return int(getattr(exc, "exit_code", 0) or 0)
+    except typer.Abort:
         print("plmr: aborted", file=sys.stderr)
         return 130
-    except click.exceptions.UsageError as exc:  # bad option / value / missing argument
-        message = exc.format_message().splitlines()[0] if exc.format_message() else str(exc)
-        cmd = exc.ctx.command_path if exc.ctx is not None else "plmr"
+    except _CliError as exc:
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            print(ctx.get_help())
+            return 0
+        text = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        message = " ".join(text.split())  # one line, whatever the library wrapped
+        cmd = ctx.command_path if ctx is not None else "plmr"
         print(f"{cmd}: error: {message}", file=sys.stderr)
-        return 2
-    except click.exceptions.ClickException as exc:
-        print(f"plmr: error: {exc.format_message()}", file=sys.stderr)
-        return exc.exit_code
+        return int(getattr(exc, "exit_code", 2) or 2)
     except UserError as exc:
-        print(f"plmr: error: {exc}", file=sys.stderr)
+        print(f"plmr: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return exc.exit_code
+    except KeyboardInterrupt:
+        print("plmr: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -393,14 +393,21 @@ class World:
         )
 
     def mechanical_energy(self) -> float:
-        """Kinetic + gravitational + spring energy of the whole system (for the passivity test)."""
+        """Kinetic + gravitational + spring energy of the whole system (for the passivity test).
+
+        The arm's mass rides in the platform body; its potential energy is counted at the links'
+        own centres of mass, consistent with the weight moment applied in :meth:`_loads`.
+        """
         e = 0.0
-        for body in self.space.bodies:
+        arm_mass = float(self._masses.sum())
+        for body in (self.platform, *self.conductors):
             v = body.velocity
             e += 0.5 * body.mass * (v.x * v.x + v.y * v.y)
             if math.isfinite(body.moment):
                 e += 0.5 * body.moment * body.angular_velocity ** 2
-            e += body.mass * GRAVITY * body.position.y
+            own = body.mass - (arm_mass if body is self.platform else 0.0)
+            e += own * GRAVITY * body.position.y
+        e += GRAVITY * float(np.sum(self._masses * self._com[:, 1]))
         for c in self.space.constraints:
             if isinstance(c, pymunk.DampedSpring) and c.stiffness > 0:
                 pa = c.a.local_to_world(c.anchor_a)

@@ -1,0 +1,4 @@
+"""``python -m plmr_cli`` runs the ``plmr`` command line."""
+from plmr_cli.main import entry
+
+entry()
