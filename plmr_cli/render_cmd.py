@@ -41,13 +41,13 @@ def _controller(spec: str, env: object, policy: PolicyName) -> object:
     if not path.exists():
         raise bad_value("--controller", spec, "'scripted' or the path of an existing checkpoint")
     try:
-        from agents.checkpoint import load_policy
+        from agents.checkpoint import CheckpointError, load_policy
     except ImportError as exc:
         raise UserError(f"cannot load checkpoint {spec!r}: agents.checkpoint is not available ({exc})") from exc
-    try:
-        return load_policy(path)
-    except (OSError, ValueError, KeyError, RuntimeError) as exc:
-        raise UserError(f"cannot load checkpoint {spec!r}: {exc}") from exc
+    try:  # refuses a checkpoint of another policy or with other observation/action spaces
+        return load_policy(path, expect_policy=policy.value, env=env)
+    except (CheckpointError, OSError, ValueError, KeyError, RuntimeError) as exc:
+        raise UserError(str(exc).splitlines()[0] if str(exc) else f"cannot load checkpoint {spec!r}") from exc
 
 
 @app.command("render")
@@ -57,7 +57,9 @@ def render(
     difficulty: Difficulty = typer.Option(Difficulty.LOW, help="Difficulty level."),
     wind: float | None = typer.Option(None, help="Mean wind speed in m/s (default: the env's own draw)."),
     seed: int = typer.Option(0, min=0, help="Seed of the episode (env reset)."),
-    controller: str = typer.Option("scripted", help="'scripted' or the path of a policy checkpoint."),
+    controller: str = typer.Option(
+        "scripted", help="'scripted' or the path of a policy checkpoint (for master: its sub-policies are scripted)."
+    ),
     png: Path = typer.Option(Path("results/sim/scene.png"), help="PNG of one frame."),
     gif: Path = typer.Option(Path("results/sim/episode.gif"), help="GIF of the episode."),
     frame: int = typer.Option(0, help="Which recorded frame goes in the PNG (negative counts from the end)."),

@@ -168,9 +168,19 @@ def _cli_main_or_skip():
     return main
 
 
-@pytest.mark.parametrize("args", [["--wind", "-1"], ["--damper", "FD-9"], ["--policy", "nope"]])
+@pytest.mark.parametrize("args", [["--wind", "-1"], ["--damper", "FD-9"], ["--policy", "nope"], ["--every", "0"]])
 def test_cli_bad_values_exit_2(args, capsys):
     main = _cli_main_or_skip()
+    assert main(["render", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("args", [["--controller", "/nonexistent/agent.ckpt"], ["--frame", "99", "--max-steps", "2"]])
+def test_cli_bad_controller_or_frame_exit_2(args, capsys, tmp_path):
+    _make_env_or_skip()
+    main = _cli_main_or_skip()
+    args = [*args, "--png", str(tmp_path / "s.png"), "--gif", str(tmp_path / "e.gif")]
     assert main(["render", *args]) == 2
     err = capsys.readouterr().err.strip()
     assert err and len(err.splitlines()) == 1
