@@ -9,6 +9,11 @@ Everything is measured in the one call, on the same env, single-threaded (``torc
   concatenates state and action at its input; ours has a separate 256-unit action path), batch 64,
   ``train_freq=1``, ``gradient_steps=1``, the same ``learning_starts``, OU noise, timed over ``learn()``;
   both do the same number of env steps and of gradient updates;
+* **decomposition**: both runs wrap their env in :class:`EnvClock` (time inside ``reset``/``step``), so
+  the result also gives each library's non-env milliseconds per step and their ratio: the two
+  untrained actors collide at different rates, so the two runs do different amounts of env work;
+* **ours with 2 workers**: the Trainer with :class:`~agents.parallel.ProcessSource` (still one update per
+  env step received; an extra, labelled number, not part of the like-for-like ratio);
 * **learner**: ``agent.update`` alone on a pre-filled buffer (sampling included), its FLOPs counted by
   ``torch.utils.flop_counter.FlopCounterMode`` (matmuls, forward and backward), and the fraction of this
   CPU's single-thread float32 ``torch.mm`` peak that rate represents;
@@ -56,6 +61,40 @@ class _GymFactory:
         if self.env_id.startswith("plmr/"):
             import sim2d  # noqa: F401
         return gym.make(self.env_id)
+
+
+class EnvClock(gym.Wrapper):
+    """Adds the wall time spent inside ``reset``/``step`` to a shared dict (does not change the env)."""
+
+    def __init__(self, env: gym.Env, totals: dict[str, float]) -> None:
+        super().__init__(env)
+        self.totals = totals
+
+    def reset(self, **kwargs: Any) -> Any:
+        t = time.perf_counter()
+        try:
+            return self.env.reset(**kwargs)
+        finally:
+            self.totals["reset_s"] += time.perf_counter() - t
+            self.totals["resets"] += 1
+
+    def step(self, action: Any) -> Any:
+        t = time.perf_counter()
+        try:
+            return self.env.step(action)
+        finally:
+            self.totals["step_s"] += time.perf_counter() - t
+
+
+class _ClockedFactory(_GymFactory):
+    """In-process only: every env it builds reports its time into ``self.totals``."""
+
+    def __init__(self, env_id: str) -> None:
+        super().__init__(env_id)
+        self.totals = {"reset_s": 0.0, "step_s": 0.0, "resets": 0}
+
+    def __call__(self) -> gym.Env:
+        return EnvClock(super().__call__(), self.totals)
 
 
 def matmul_peak_flops(n: int = 1024, repeats: int = 7) -> float:
@@ -125,21 +164,46 @@ def bench_learner(env_id: str, seed: int, updates: int = 300) -> dict[str, float
     return {"learner_updates_per_s": rate, "update_flops": flops, "flop_count_method": method}
 
 
-def bench_ours(env_id: str, steps: int, seed: int, learning_starts: int) -> dict[str, float]:
-    """Env steps/s of the real Trainer loop (1 in-process worker, 1 update per step, batch 64)."""
-    from agents.trainer import build_trainer, make_config
+def _train_config(env_id: str, steps: int, seed: int, learning_starts: int, workers: int) -> Any:
+    from agents.trainer import make_config
 
-    cfg = make_config(overrides={
-        "env_id": env_id, "steps": steps, "seed": seed, "workers": 1, "eval_every": 0, "eval_episodes": 0,
+    return make_config(overrides={
+        "env_id": env_id, "steps": steps, "seed": seed, "workers": workers, "eval_every": 0, "eval_episodes": 0,
         "checkpoint_every": 0, "save_buffer": False,
         "ddpg": {"batch_size": 64, "learning_starts": learning_starts, "buffer_size": max(steps, 1000),
                  "updates_per_step": 1},
     })
+
+
+def bench_ours(env_id: str, steps: int, seed: int, learning_starts: int) -> dict[str, float]:
+    """Env steps/s of the real Trainer loop (1 in-process worker, 1 update per step, batch 64)."""
+    from agents.ddpg import DDPG
+    from agents.parallel import InlineSource
+    from agents.trainer import Trainer
+
+    cfg = _train_config(env_id, steps, seed, learning_starts, workers=1)
+    factory = _ClockedFactory(env_id)
+    probe = _GymFactory(env_id)()
+    agent = DDPG(probe.observation_space, probe.action_space, cfg.ddpg, seed)
+    probe.close()
     with tempfile.TemporaryDirectory(prefix="plmr-bench-") as out:
-        trainer = build_trainer(cfg, out, quiet=True, progress=False)
+        source = InlineSource(factory, agent, seed)
+        trainer = Trainer(cfg, _GymFactory(env_id), agent, source, out, quiet=True, progress=False)
         summary = trainer.run()
+    env_s = factory.totals["reset_s"] + factory.totals["step_s"]
     return {"ours_steps_per_s": summary["loop_steps_per_s"], "ours_updates": float(summary["updates"]),
-            "ours_episodes": int(summary["episodes"])}
+            "ours_episodes": int(summary["episodes"]), "ours_env_s": env_s,
+            "ours_non_env_ms_per_step": 1e3 * (summary["loop_wall_s"] - env_s) / max(summary["env_steps"], 1)}
+
+
+def bench_ours_workers(env_id: str, steps: int, seed: int, learning_starts: int, workers: int) -> float:
+    """Env steps/s of the Trainer with ``workers`` process workers (still 1 update per env step)."""
+    from agents.trainer import build_trainer
+
+    cfg = _train_config(env_id, steps, seed, learning_starts, workers=workers)
+    with tempfile.TemporaryDirectory(prefix="plmr-bench-") as out:
+        summary = build_trainer(cfg, out, quiet=True, progress=False).run()
+    return float(summary["loop_steps_per_s"])
 
 
 def bench_sb3(env_id: str, steps: int, seed: int, learning_starts: int) -> dict[str, Any]:
@@ -149,7 +213,8 @@ def bench_sb3(env_id: str, steps: int, seed: int, learning_starts: int) -> dict[
         from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
     except ImportError as exc:
         return {"sb3_steps_per_s": math.nan, "sb3_note": f"stable-baselines3 not installed ({exc})"}
-    env = _GymFactory(env_id)()
+    clock = _ClockedFactory(env_id)
+    env = clock()
     n = env.action_space.shape[0]
     half = (env.action_space.high - env.action_space.low) / 2.0
     model = sb3.DDPG(
@@ -162,6 +227,7 @@ def bench_sb3(env_id: str, steps: int, seed: int, learning_starts: int) -> dict[
     model.learn(total_timesteps=steps)
     dt = time.perf_counter() - t
     episodes = int(model._episode_num)
+    env_s = clock.totals["reset_s"] + clock.totals["step_s"]
     # SB3's learner alone, on the buffer it has just filled: one train() call of `updates` steps.
     updates = 300
     model.train(gradient_steps=20, batch_size=64)
@@ -170,7 +236,8 @@ def bench_sb3(env_id: str, steps: int, seed: int, learning_starts: int) -> dict[
     learner = updates / (time.perf_counter() - t)
     env.close()
     return {"sb3_steps_per_s": steps / dt, "sb3_version": sb3.__version__, "sb3_episodes": episodes,
-            "sb3_updates": float(max(steps - learning_starts, 0)), "sb3_learner_updates_per_s": learner}
+            "sb3_updates": float(max(steps - learning_starts, 0)), "sb3_learner_updates_per_s": learner,
+            "sb3_env_s": env_s, "sb3_non_env_ms_per_step": 1e3 * (dt - env_s) / steps}
 
 
 def bench_collection(env_id: str, workers: int, steps: int, seed: int) -> float:
@@ -199,8 +266,14 @@ def bench_collection(env_id: str, workers: int, steps: int, seed: int) -> float:
         source.close()
 
 
-def run_train_bench(steps: int = 1000, seed: int = 0) -> dict[str, Any]:
-    """All measurements of the module docstring, as one JSON-ready dict."""
+def run_train_bench(steps: int = 1000, seed: int = 0, repeats: int = 2) -> dict[str, Any]:
+    """All measurements of the module docstring, as one JSON-ready dict.
+
+    Ours and SB3 (end to end, then each learner alone) are measured alternately ``repeats`` times and
+    the best run of each is kept: on a shared machine other load can only slow a run down, so the
+    best run is the least disturbed estimate, and alternating exposes both to the same conditions.
+    All runs are listed under ``runs``.
+    """
     threads_before = torch.get_num_threads()
     torch.set_num_threads(1)
     load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
@@ -209,11 +282,24 @@ def run_train_bench(steps: int = 1000, seed: int = 0) -> dict[str, Any]:
         learning_starts = max(min(100, steps // 10), 64)
         result: dict[str, Any] = {"env_id": env_id, "env_note": note, "steps": steps, "seed": seed,
                                   "learning_starts": learning_starts, "batch_size": 64, "torch_threads": 1}
-        result.update(bench_ours(env_id, steps, seed, learning_starts))
-        result.update(bench_sb3(env_id, steps, seed, learning_starts))
+        all_runs: dict[str, list[dict[str, Any]]] = {"ours": [], "sb3": [], "learner": []}
+        for _ in range(max(repeats, 1)):
+            all_runs["ours"].append(bench_ours(env_id, steps, seed, learning_starts))
+            all_runs["sb3"].append(bench_sb3(env_id, steps, seed, learning_starts))
+            all_runs["learner"].append(bench_learner(env_id, seed))
+        result.update(max(all_runs["ours"], key=lambda r: r["ours_steps_per_s"]))
+        result.update(max(all_runs["sb3"], key=lambda r: r["sb3_steps_per_s"]))
+        best_sb3_learner = max(r.get("sb3_learner_updates_per_s", math.nan) for r in all_runs["sb3"])
+        result["sb3_learner_updates_per_s"] = best_sb3_learner
+        result.update(max(all_runs["learner"], key=lambda r: r["learner_updates_per_s"]))
+        result["runs"] = all_runs
         ours, sb3 = result["ours_steps_per_s"], result["sb3_steps_per_s"]
         result["ratio_vs_sb3"] = ours / sb3 if sb3 and not math.isnan(sb3) else math.nan
-        result.update(bench_learner(env_id, seed))
+        # The same two runs with the time inside env.reset/step taken out: the training machinery alone.
+        # (The episode counts differ with each library's initial actor, hence the env work differs.)
+        if "sb3_non_env_ms_per_step" in result:
+            result["ratio_vs_sb3_excluding_env"] = result["sb3_non_env_ms_per_step"] / result["ours_non_env_ms_per_step"]
+        result["ours_workers_2_steps_per_s"] = bench_ours_workers(env_id, steps, seed, learning_starts, 2)
         peak = matmul_peak_flops()
         result["matmul_peak_gflops"] = peak / 1e9
         result["learner_gflops"] = result["learner_updates_per_s"] * result["update_flops"] / 1e9
@@ -253,6 +339,10 @@ def format_train_bench(result: dict[str, Any]) -> str:
         ("ours: env steps/s (1 update/step, batch 64)", f(result["ours_steps_per_s"])),
         ("SB3 DDPG: env steps/s (same settings)", f(result["sb3_steps_per_s"])),
         ("ratio ours / SB3 (target >= 2)", f(result["ratio_vs_sb3"], "x")),
+        ("non-env ms per step: ours / SB3",
+         f"{f(result.get('ours_non_env_ms_per_step', math.nan))} / {f(result.get('sb3_non_env_ms_per_step', math.nan))}"
+         f" (ratio {f(result.get('ratio_vs_sb3_excluding_env', math.nan), 'x')})"),
+        ("ours with 2 workers: env steps/s", f(result.get("ours_workers_2_steps_per_s", math.nan))),
         ("episodes in those steps: ours / SB3", f"{result['ours_episodes']} / {result.get('sb3_episodes', 'n/a')}"),
         ("learner alone: updates/s, ours / SB3",
          f"{f(result['learner_updates_per_s'])} / {f(result.get('sb3_learner_updates_per_s', math.nan))}"),

@@ -320,6 +320,8 @@ class EnvFactory:
 
     def __call__(self) -> gym.Env:
         if self.env_id is not None:
+            if self.env_id.startswith("plmr/"):
+                import sim2d  # noqa: F401  (registers the plmr/* ids in this process)
             return gym.make(self.env_id, **self.env_kwargs)
         import sim2d
 
@@ -452,6 +454,8 @@ class Trainer:
         self.buffer: Any = None
         self.loop_wall_s = 0.0
         self.loop_steps = 0
+        self._loop_t0: float | None = None
+        self._loop_steps0 = 0
         self.extra_meta: dict[str, Any] = {}
 
     # ---- top level ------------------------------------------------------------------------------
@@ -467,10 +471,10 @@ class Trainer:
             progress = _Progress(self.show_progress, self._budget_total(), self._budget_unit())
             try:
                 self.source.start(self.agent.actor_state())
-                loop_t0, loop_steps0 = time.perf_counter(), self.env_steps
                 self._loop(progress)
-                self.loop_wall_s = time.perf_counter() - loop_t0  # the learning loop alone (benchmarks)
-                self.loop_steps = self.env_steps - loop_steps0
+                if self._loop_t0 is not None:  # the learning loop alone, from the first data (benchmarks)
+                    self.loop_wall_s = time.perf_counter() - self._loop_t0
+                    self.loop_steps = self.env_steps - self._loop_steps0
                 progress.close()
                 final_eval = self._final_checkpoint()  # while the source still holds its state
             finally:
@@ -534,6 +538,8 @@ class Trainer:
             k = max_items if c.steps is None else min(max_items, c.steps - self.env_steps)
             polled = self.source.poll(k, timeout)
             n = len(polled.transitions)
+            if self._loop_t0 is None and n:  # worker start-up is not part of the loop's rate
+                self._loop_t0, self._loop_steps0 = time.perf_counter(), self.env_steps
             if n:
                 self.buffer.add_many(polled.transitions)
                 self.env_steps += n

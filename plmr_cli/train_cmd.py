@@ -60,7 +60,7 @@ def _parse_sub_policies(items: list[str] | None) -> dict[str, str] | None:
             raise bad_value("--sub-policy", item, f"NAME=PATH with NAME one of {', '.join(SUB_POLICIES)}")
         if not Path(path).is_file():
             raise UserError(f"--sub-policy {name}: checkpoint {path!r} does not exist")
-        out[name] = path
+        out[name] = str(Path(path).resolve())  # absolute: a resumed run may start elsewhere
     return out
 
 

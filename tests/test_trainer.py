@@ -22,7 +22,7 @@ from agents.trainer import (
 )
 
 TINY = {"env_id": "Pendulum-v1", "eval_every": 200, "eval_episodes": 1, "checkpoint_every": 0,
-        "ddpg": {"learning_starts": 100, "buffer_size": 5000}}
+        "ddpg": {"learning_starts": 150, "buffer_size": 5000}}
 
 
 def _rows(path: Path, drop: tuple[str, ...] = ("wall_time_s",)) -> list[dict[str, str]]:
@@ -38,25 +38,25 @@ def _train(out: Path, steps: int, resume: bool = False, **over) -> dict:
 def test_same_seed_one_worker_identical_logs(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     sa, sb = _train(a, 420), _train(b, 420)
-    assert sa["env_steps"] == sb["env_steps"] == 420 and sa["updates"] == 320
+    assert sa["env_steps"] == sb["env_steps"] == 420 and sa["updates"] == 270
     assert _rows(a / "episodes.csv") == _rows(b / "episodes.csv")
     assert len(_rows(a / "episodes.csv")) == 2
     assert _rows(a / "eval.csv") == _rows(b / "eval.csv")
     for name in ("config.toml", "config.json", "manifest.json", "agent.pt", "resume.pt", "summary.json"):
         assert (a / name).is_file()
     c = tmp_path / "c"
-    _train(c, 420, seed=1)
+    _train(c, 420, seed=1, ddpg={"learning_starts": 1000, "buffer_size": 5000})
     assert _rows(c / "episodes.csv") != _rows(a / "episodes.csv")
 
 
 def test_resume_continues_exactly(tmp_path):
     whole, split = tmp_path / "whole", tmp_path / "split"
-    _train(whole, 450)
-    _train(split, 250)  # stops mid-episode
+    _train(whole, 420)
+    _train(split, 250)  # stops mid-episode, after updates have started
     with pytest.raises(ResumeError):
-        _train(split, 450)  # the folder holds a run: refused without --resume
-    summary = _train(split, 450, resume=True)
-    assert summary["env_steps"] == 450 and summary["updates"] == 350
+        _train(split, 420)  # the folder holds a run: refused without --resume
+    summary = _train(split, 420, resume=True)
+    assert summary["env_steps"] == 420 and summary["updates"] == 270
     assert _rows(split / "episodes.csv") == _rows(whole / "episodes.csv")
     a = torch.load(whole / "resume.pt", weights_only=False)["agent"]["actor"]
     b = torch.load(split / "resume.pt", weights_only=False)["agent"]["actor"]
