@@ -20,8 +20,8 @@ Two implementations:
 * :class:`InlineSource` — one worker in the learner's process; ``poll(k)`` steps the env exactly ``k``
   times, so a run is a pure function of its seed (same seed -> same transitions, same numbers) and
   can be checkpointed and resumed exactly (:meth:`InlineSource.state_dict`).
-* :class:`ProcessSource` — N ``multiprocessing`` workers (``spawn`` by default: safe with torch's
-  thread pools), each with its own env built from a *picklable* env factory and its own
+* :class:`ProcessSource` — N ``multiprocessing`` workers (``forkserver`` with torch preloaded, else
+  ``spawn``; never a plain ``fork`` of the threaded learner), each with its own env built from a *picklable* env factory and its own
   :class:`~agents.base.Explorer` from ``agent.make_explorer(seed_i)`` (pickled to the worker: "copies
   of the agent and the environment"). Workers run ``torch.set_num_threads(1)``, stream transitions in
   chunks (one pickled set of stacked arrays per chunk, never per step) over one bounded queue, and
@@ -414,6 +414,12 @@ def _put(q: Any, item: Any, stop: Any) -> bool:
                 return False
 
 
+def _explorer_state(explorer: Explorer) -> dict[str, Any] | None:
+    """``explorer.state_dict()`` if the explorer has one (DDPG's and DQN's do; not in the base contract)."""
+    fn = getattr(explorer, "state_dict", None)
+    return fn() if callable(fn) else None
+
+
 def _worker_main(
     worker: int,
     env_factory: EnvFactory,
@@ -444,7 +450,10 @@ def _worker_main(
             if record is not None:
                 records.append(record)
             if len(chunk) >= chunk_size or record is not None:
-                if not _put(data_q, ("data", worker, pack_chunk(chunk), records), stop):
+                # At an episode end the explorer's own state (noise, its RNG, decayed std) rides along,
+                # so a resumed run can continue each worker's exploration where it was.
+                exp_state = _explorer_state(explorer) if record is not None else None
+                if not _put(data_q, ("data", worker, pack_chunk(chunk), records, exp_state), stop):
                     break
                 chunk, records = [], []
     except BaseException:  # noqa: BLE001 - report everything, including KeyboardInterrupt
@@ -455,6 +464,27 @@ def _worker_main(
                 env.close()
             except Exception:  # noqa: BLE001
                 pass
+
+
+#: modules the fork server imports once, so every worker forked from it starts in milliseconds
+FORKSERVER_PRELOAD = ["numpy", "torch", "gymnasium", "agents.base", "agents.parallel", "agents.ddpg",
+                      "agents.dqn", "sim2d"]
+
+
+def worker_context(start_method: str | None = None) -> Any:
+    """The multiprocessing context for workers: ``forkserver`` (preloaded) where available, else spawn.
+
+    Both start workers from a clean, single-threaded process (never ``fork`` a learner whose torch
+    thread pools are running). ``forkserver`` imports torch, gymnasium and sim2d once in its server;
+    each worker is then forked from it, which takes milliseconds instead of the seconds a spawned
+    interpreter needs to import torch, and exits without interpreter teardown.
+    """
+    if start_method is None:
+        start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    ctx = mp.get_context(start_method)
+    if start_method == "forkserver":
+        ctx.set_forkserver_preload(FORKSERVER_PRELOAD)  # missing modules are skipped by the server
+    return ctx
 
 
 class ProcessSource(ExperienceSource):
@@ -474,7 +504,7 @@ class ProcessSource(ExperienceSource):
         *,
         chunk_size: int = 32,
         queue_chunks: int | None = None,
-        start_method: str = "spawn",
+        start_method: str | None = None,
     ) -> None:
         if not 1 <= workers <= 64:
             raise ValueError(f"workers must be in 1..64, got {workers!r}")
@@ -486,11 +516,13 @@ class ProcessSource(ExperienceSource):
         self.seed = int(seed)
         self.chunk_size = int(chunk_size)
         self.queue_chunks = int(queue_chunks or 4 * workers)
-        self.ctx = mp.get_context(start_method)
+        self.ctx = worker_context(start_method)
         self.env_steps = 0
         self.generation = 0  #: bumped on every resume, so restarted workers get fresh seeds
         self.next_episode = [0] * self.workers  #: per worker: first episode index not yet used
         self.worker_steps = [0] * self.workers  #: transitions delivered, per worker
+        #: per worker: its explorer's state at its last finished episode (None until one finished)
+        self.explorer_states: list[dict[str, Any] | None] = [None] * self.workers
         self._pending: deque[list[Any]] = deque()  # [worker, chunk, next_row, records]
         self._procs: list[Any] = []
         self._queue: Any = None
@@ -512,6 +544,9 @@ class ProcessSource(ExperienceSource):
         self._stop = self.ctx.Event()
         for worker, seeds in enumerate(worker_seeds(self.seed, self.workers, self.generation)):
             explorer = self.agent.make_explorer(seeds.explorer)
+            saved = self.explorer_states[worker]
+            if saved is not None and callable(getattr(explorer, "load_state_dict", None)):
+                explorer.load_state_dict(saved)  # resume: continue this worker's noise / epsilon
             proc = self.ctx.Process(
                 target=_worker_main,
                 args=(worker, self.env_factory, explorer, seeds.env, self.next_episode[worker], self._queue,
@@ -531,7 +566,9 @@ class ProcessSource(ExperienceSource):
             return False
         if msg[0] == "error":
             raise WorkerError(f"worker {msg[1]} failed:\n{msg[2]}")
-        _, worker, chunk, records = msg
+        _, worker, chunk, records, exp_state = msg
+        if exp_state is not None:
+            self.explorer_states[worker] = exp_state
         self._pending.append([worker, chunk, 0, records])
         return True
 
@@ -593,9 +630,14 @@ class ProcessSource(ExperienceSource):
         self._pending.clear()
 
     def state_dict(self) -> dict[str, Any]:
-        """Counters only: in-flight partial episodes are lost on resume and workers restart with
-        fresh explorers (new seeds from the next ``generation``; the OU noise std starts again from its
-        initial value), on episodes whose indices were never used before."""
+        """Counters and each worker's explorer state at its last finished episode.
+
+        On resume the episodes in flight are lost; every worker restarts on episode indices never
+        used before, with an explorer rebuilt from the next ``generation`` of seeds and then loaded
+        with its saved state when the explorer supports ``load_state_dict`` (DDPG: OU state, RNG and
+        decayed std; DQN: epsilon and RNG), so exploration continues instead of starting over.
+        Not bit-identical to an uninterrupted run (worker timing is not reproducible anyway).
+        """
         return {
             "kind": "process",
             "env_steps": self.env_steps,
@@ -603,6 +645,7 @@ class ProcessSource(ExperienceSource):
             "generation": self.generation,
             "next_episode": [n + 1 for n in self.next_episode],  # skip the episode in flight
             "worker_steps": list(self.worker_steps),
+            "explorer_states": list(self.explorer_states),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -614,6 +657,7 @@ class ProcessSource(ExperienceSource):
         self.generation = int(state["generation"]) + 1
         self.next_episode = [int(n) for n in state["next_episode"]]
         self.worker_steps = [int(n) for n in state["worker_steps"]]
+        self.explorer_states = list(state.get("explorer_states") or [None] * self.workers)
 
 
 def make_source(

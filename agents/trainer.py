@@ -26,9 +26,9 @@ source's state. With ``workers = 1`` (:class:`~agents.parallel.InlineSource`) th
 the explorer (actor copy, OU noise state and RNG) and, mid-episode, the pickled env, so a resumed run
 is *identical* to an uninterrupted one (tested on Pendulum; the wall-clock columns differ, nothing
 else). If an env cannot be pickled, the interrupted episode is dropped and a fresh one starts.
-With ``workers > 1`` resume is *not* exact: episodes in flight are lost and the workers restart with
-fresh explorers (new seeds; the OU noise std starts again from ``ou_std``); counters, buffer and
-agent are restored. ``resume.pt`` contains pickled Python objects (the explorer): only resume from
+With ``workers > 1`` resume is *not* exact (worker timing never is): episodes in flight are lost;
+counters, buffer and agent are restored, and each worker's explorer continues from its state at its
+last finished episode (OU noise state, RNG, decayed std; see ``ProcessSource.state_dict``). ``resume.pt`` contains pickled Python objects (the explorer): only resume from
 folders you wrote yourself. Agent checkpoints (``agent.pt``) are tensors-only.
 """
 from __future__ import annotations
@@ -539,7 +539,7 @@ class Trainer:
             polled = self.source.poll(k, timeout)
             n = len(polled.transitions)
             if self._loop_t0 is None and n:  # worker start-up is not part of the loop's rate
-                self._loop_t0, self._loop_steps0 = time.perf_counter(), self.env_steps
+                self._loop_t0, self._loop_steps0 = time.perf_counter(), self.env_steps + n
             if n:
                 self.buffer.add_many(polled.transitions)
                 self.env_steps += n

@@ -175,3 +175,19 @@ def test_master_trains_on_frozen_sub_policies(tmp_path):
 
     with pytest.raises(CheckpointError, match="expected 'approach'"):
         build_trainer(cfg, tmp_path / "bad", quiet=True)
+
+
+def test_two_worker_run_resumes_and_continues_counters(tmp_path):
+    out = tmp_path / "w2"
+    first = _train(out, 260, workers=2, chunk_size=16, eval_episodes=0, ddpg={"learning_starts": 250, "buffer_size": 5000})
+    assert first["env_steps"] == 260 and first["workers"] == 2
+    state = torch.load(out / "resume.pt", weights_only=False)["source"]
+    assert state["kind"] == "process" and sum(state["worker_steps"]) == 260
+    finished = [s for s in state["explorer_states"] if s is not None]
+    assert all(s["noise"]["std"] < 0.2 for s in finished)  # decayed std is carried over
+    second = _train(out, 420, resume=True, workers=2, chunk_size=16, eval_episodes=0,
+                    ddpg={"learning_starts": 250, "buffer_size": 5000})
+    assert second["env_steps"] == 420 and second["updates"] > first["updates"]
+    rows = _rows(out / "episodes.csv")
+    assert [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))
+    assert {r["worker"] for r in rows} <= {"0", "1"}
