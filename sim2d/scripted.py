@@ -32,6 +32,7 @@ PLAN_MARGIN = 0.02  # m of clearance required on planned configurations
 EDGE_MARGIN = 0.012  # m of clearance along planned edges
 AXIS_MARGIN = 0.008  # m of clearance along the approach / tightening line
 REPLAN_EVERY = 5  # control steps between planning attempts after a failure
+SAFETY_MARGIN = 0.006  # m: the online guard's clearance for the next global step
 EDGE_STEP = 0.06  # rad between collision checks along a joint-space edge
 
 
@@ -96,7 +97,18 @@ class ScriptedController:
             q_star = self._global_target(q)
         else:
             q_star = self._axis_servo(q, phase)
-        return self._rate_to_torque(q_star - q)
+        u = self._rate_to_torque(q_star - q)
+        # online guard against the moving line: if the next configuration would touch, hold still
+        # (and re-plan the global path), rather than drive into the obstacle
+        q_next = q + u / np.array(ep.params.robot.joint_damping) * 0.1
+        margin = SAFETY_MARGIN if phase == "global" else 0.0
+        if not self._free(q_next, self._scene(), margin):
+            if phase == "global":
+                self._plan = None
+                self._retry_in = 0
+                return np.zeros(4, dtype=np.float32)
+            return self._back_off(q)
+        return u
 
     def _rate_to_torque(self, dq: np.ndarray) -> np.ndarray:
         robot = self.episode.params.robot
@@ -280,6 +292,21 @@ class ScriptedController:
         tip = head0 + s_des * d.axis_out
         sol = self._solve(tip, (float(q[0]), 0.0), q)
         return q if sol is None else sol
+
+
+    def _back_off(self, q: np.ndarray) -> np.ndarray:
+        """Blocked near the bolt (the line moved the head off the tool's axis): retreat 2 cm along
+        the axis to re-align, if that move is free; otherwise hold still."""
+        ep = self.episode
+        d = ep.world.damper_now(ep.world.target)
+        s_now = float((ep.state.pose.tool_tip - d.bolt_head) @ d.axis_out)
+        sol = self._solve(d.bolt_head + (s_now + 0.02) * d.axis_out, (float(q[0]), 0.0), q)
+        if sol is not None:
+            u = self._rate_to_torque(sol - q)
+            q_next = q + u / np.array(ep.params.robot.joint_damping) * 0.1
+            if self._free(q_next, self._scene(), 0.0):
+                return u
+        return np.zeros(4, dtype=np.float32)
 
 
 class _PhasePolicy:
