@@ -26,7 +26,7 @@ import pymunk
 from pymunk._chipmunk import lib as _lib
 
 from sim2d import geometry
-from sim2d.params import CONTROL_DT, GRAVITY, PHYSICS_SUBSTEPS, DamperModel, SceneParams
+from sim2d.params import AIR_DENSITY, CONTROL_DT, GRAVITY, PHYSICS_SUBSTEPS, DamperModel, SceneParams
 from sim2d.wind import WindField, aero_forces, conductor_coefficients, plate_coefficients
 
 # collision categories (bit masks); the pairs mirror geometry.collisions
@@ -62,6 +62,30 @@ class WorldState:
     wind: np.ndarray  #: (2,) wind vector of this step
     finite: bool
     max_speed: float
+
+
+def _np_sum(values: list[float]) -> float:
+    """Sum in numpy's order for a contiguous float64 vector (``np.sum``: pairwise, 8 accumulators)."""
+    n = len(values)
+    if n < 8:
+        s = 0.0
+        for v in values:
+            s += v
+        return s
+    if n <= 128:
+        r = list(values[:8])
+        i, stop = 8, n - n % 8
+        while i < stop:
+            for j in range(8):
+                r[j] += values[i + j]
+            i += 8
+        s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for v in values[i:]:
+            s += v
+        return s
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _np_sum(values[:n2]) + _np_sum(values[n2:])
 
 
 class World:
@@ -203,6 +227,12 @@ class World:
     # The hot path talks to Chipmunk through pymunk's cffi handles (``body._body``): one gather of
     # all body states per control step, one set of force/torque per body and sub-step. This is the
     # same work pymunk's properties do, without their Python wrappers (4x faster here).
+    #
+    # All per-step 2-D arithmetic is done on plain Python floats (numpy's per-call overhead
+    # dominates on arrays of 4-17 elements). It reproduces the former vectorised formulation
+    # operation for operation, in the same order, so the numbers are bit-identical: numpy's
+    # arctan2 / hypot (which differ from libm's in the last bit) are still called, once per step
+    # on all nodes, and sums follow numpy's summation order (see :func:`_np_sum`).
     def _finish_build(self) -> None:
         r = self.params.robot
         self._ptrs = [b._body for b in (self.platform, *self.conductors)]
@@ -212,41 +242,81 @@ class World:
         self._masses = np.array(r.link_masses)
         self._rates_max = np.array(r.max_rates)
         self._lower, self._upper = np.array(r.joint_lower), np.array(r.joint_upper)
+        # plain-float copies of the constants for the hot path
+        self._lengths_f = self._lengths.tolist()
+        self._masses_f = self._masses.tolist()
+        self._lower_f, self._upper_f = self._lower.tolist(), self._upper.tolist()
+        self._damping_f = self._damping.tolist()
+        self._offsets_f = self._node_offsets.tolist()
+        self._areas_f = self._node_areas.tolist()
+        self._inertia_f = (self._lengths ** 2 / 12.0).tolist()
+        self._base_mount = float(r.base_mount)
+        self._tool_length = float(r.tool_length)
+        self._link_radius, self._tool_radius = float(r.link_radius), float(r.tool_radius)
+        self._rest_f = [tuple(map(float, p)) for p in self.params.bundle.rest_positions()]
+        self._damper_cache: dict[int, geometry.DamperGeometry] = {}
         self._state = self._gather()
         self._com_vel = np.zeros((4, 2))
-        self._place_links(self._arm_pose(self.q, self._state[0, :3]), np.zeros(4))
+        self._com_vel_f = [(0.0, 0.0)] * 4
+        self._link_omega_f = [0.0] * 4
+        self._place_links(self._arm_pose(self.q, self._state[0][:3]), np.zeros(4))
 
-    def _gather(self) -> np.ndarray:
-        """(5, 6) array: x, y, angle, vx, vy, omega of the platform and the 4 conductor nodes."""
+    def _gather(self) -> list[tuple[float, float, float, float, float, float]]:
+        """x, y, angle, vx, vy, omega of the platform and the 4 conductor nodes (5 rows of floats)."""
+        get_p, get_v = _lib.cpBodyGetPosition, _lib.cpBodyGetVelocity
+        get_a, get_w = _lib.cpBodyGetAngle, _lib.cpBodyGetAngularVelocity
         rows = []
         for p in self._ptrs:
-            pos = _lib.cpBodyGetPosition(p)
-            vel = _lib.cpBodyGetVelocity(p)
-            rows.append((pos.x, pos.y, _lib.cpBodyGetAngle(p), vel.x, vel.y, _lib.cpBodyGetAngularVelocity(p)))
-        return np.array(rows)
+            pos = get_p(p)
+            vel = get_v(p)
+            rows.append((pos.x, pos.y, get_a(p), vel.x, vel.y, get_w(p)))
+        return rows
 
-    def _arm_pose(self, q: np.ndarray, platform: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Joint points (5, 2) base..tool tip and absolute link angles (4,) for ``q`` on ``platform``."""
-        ang = platform[2] + np.cumsum(q)
-        steps = self._lengths[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        pa = platform[2]
-        base = platform[:2] + self.params.robot.base_mount * np.array([-math.sin(pa), math.cos(pa)])
-        return np.vstack([base, base + np.cumsum(steps, axis=0)]), ang
+    def _arm_pose(self, q, platform) -> tuple[list[tuple[float, float]], list[float]]:
+        """Joint points (5 of x, y) base..tool tip and absolute link angles (4) for ``q`` on ``platform``."""
+        q = q.tolist() if isinstance(q, np.ndarray) else [float(v) for v in q]
+        px, py, pa = float(platform[0]), float(platform[1]), float(platform[2])
+        cos, sin = math.cos, math.sin
+        c = q[0]
+        cum = [c]
+        for v in q[1:]:
+            c = c + v
+            cum.append(c)
+        ang = [pa + v for v in cum]
+        bm = self._base_mount
+        bx, by = px + bm * -sin(pa), py + bm * cos(pa)
+        pts = [(bx, by)]
+        sx = sy = 0.0
+        for k, (length, a) in enumerate(zip(self._lengths_f, ang)):
+            dx, dy = length * cos(a), length * sin(a)
+            sx, sy = (dx, dy) if k == 0 else (sx + dx, sy + dy)
+            pts.append((bx + sx, by + sy))
+        return pts, ang
 
-    def _place_links(self, arm: tuple[np.ndarray, np.ndarray], link_omega: np.ndarray,
-                     com_vel: np.ndarray | None = None) -> None:
+    def _place_links(self, arm, link_omega, com_vel=None, move: bool = True) -> None:
+        """Put the links at ``arm`` = (points, angles) with the given rates; ``move=False`` only
+        sets the rates (the links already sit at ``arm``)."""
         pts, ang = arm
-        com = 0.5 * (pts[:-1] + pts[1:])
-        vel = np.zeros((4, 2)) if com_vel is None else com_vel
-        for p, c, a, v, w in zip(self._link_ptrs, com.tolist(), ang.tolist(), vel.tolist(), link_omega.tolist()):
-            _lib.cpBodySetPosition(p, c)
-            _lib.cpBodySetAngle(p, a)
-            _lib.cpBodySetVelocity(p, v)
-            _lib.cpBodySetAngularVelocity(p, w)
+        pts = [tuple(p) for p in pts.tolist()] if isinstance(pts, np.ndarray) else pts
+        ang = ang.tolist() if isinstance(ang, np.ndarray) else list(ang)
+        com = [(0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])) for a, b in zip(pts[:-1], pts[1:])]
+        omega = link_omega.tolist() if isinstance(link_omega, np.ndarray) else list(link_omega)
+        if com_vel is None:
+            vel = [(0.0, 0.0)] * 4
+        else:
+            vel = [tuple(v) for v in com_vel.tolist()] if isinstance(com_vel, np.ndarray) else com_vel
+        set_p, set_a = _lib.cpBodySetPosition, _lib.cpBodySetAngle
+        set_v, set_w = _lib.cpBodySetVelocity, _lib.cpBodySetAngularVelocity
+        for p, c, a, v, w in zip(self._link_ptrs, com, ang, vel, omega):
+            if move:
+                set_p(p, c)
+                set_a(p, a)
+            set_v(p, v)
+            set_w(p, w)
         self._pts, self._ang, self._com = pts, ang, com
 
-    def _loads(self) -> tuple[np.ndarray, np.ndarray]:
-        """Force (5, 2) and torque (5,) on platform and conductors for this control step.
+    def _loads(self) -> tuple[list[tuple[float, float]], list[float]]:
+        """Force (5 of fx, fy) and torque (5) on platform and conductors for this control step.
 
         Wind (eq. 6) at every mesh node: 3 per link, 1 on the platform, 1 per conductor. The arm is
         carried by the platform body as a rigid load: its mass is part of the platform's mass (so
@@ -256,32 +326,64 @@ class World:
         """
         st = self._state
         ang, com = self._ang, self._com
-        dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        rel = self._node_offsets[:, :, None] * dirs[:, None, :]  # (4, n, 2) node offsets from link centres
-        om = self._link_omega
-        node_vel = self._com_vel[:, None, :] + om[:, None, None] * np.stack([-rel[..., 1], rel[..., 0]], axis=-1)
-        wind = self.last_wind
-        v_rel = np.concatenate([wind - node_vel.reshape(-1, 2), wind - st[:, 3:5]])
-        sigma = np.arctan2(v_rel[:, 1], v_rel[:, 0])
-        nl = self._n_link_nodes
-        cd_l, cl_l = plate_coefficients(sigma[:nl] - np.repeat(ang, self._n_per_link))
-        cd_c, cl_c = conductor_coefficients(sigma[-4:], self.params.bundle.drag_coefficient,
-                                            self.params.bundle.lift_amplitude)
-        f = aero_forces(v_rel, self._node_areas, np.concatenate([cd_l, [1.05], cd_c]),
-                        np.concatenate([cl_l, [0.0], cl_c]))
-        plat_c = st[0, :2]
-        r_n = (com[:, None, :] + rel).reshape(-1, 2) - plat_c
-        r_c = com - plat_c
-        f_links = f[:nl]
-        moment = float(np.sum(r_n[:, 0] * f_links[:, 1] - r_n[:, 1] * f_links[:, 0])
-                       - GRAVITY * np.sum(self._masses * r_c[:, 0]))
-        force = np.empty((5, 2))
-        force[0] = f[nl] + f_links.sum(axis=0)
-        force[1:] = f[-4:]
-        torque = np.zeros(5)
-        torque[0] = moment
-        self._arm_moment = float(np.sum(self._masses * (np.sum(r_c * r_c, axis=1) + self._lengths ** 2 / 12.0)))
-        self.applied_conductor_wind = f[-4:].copy()
+        om = self._link_omega_f
+        cv = self._com_vel_f
+        wx, wy = self.last_wind.tolist()
+        cos, sin = math.cos, math.sin
+        # link mesh nodes: offsets from the link centres, and velocities
+        rel = []
+        vx, vy = [], []
+        for k in range(4):
+            ck, sk = cos(ang[k]), sin(ang[k])
+            cvx, cvy = cv[k]
+            wk = om[k]
+            for off in self._offsets_f[k]:
+                rx, ry = off * ck, off * sk
+                rel.append((rx, ry))
+                vx.append(wx - (cvx + wk * -ry))
+                vy.append(wy - (cvy + wk * rx))
+        for row in st:  # platform, then the conductor nodes
+            vx.append(wx - row[3])
+            vy.append(wy - row[4])
+        sigma = np.arctan2(vy, vx).tolist()
+        speed = np.hypot(vx, vy).tolist()
+        nl, npl = self._n_link_nodes, self._n_per_link
+        b = self.params.bundle
+        cd_c, cl_amp = float(b.drag_coefficient), float(b.lift_amplitude)
+        half_rho = 0.5 * AIR_DENSITY
+        areas = self._areas_f
+        fx, fy = [], []
+        for i in range(nl + 5):
+            if i < nl:
+                x = sigma[i] - ang[i // npl]
+                s = sin(x)
+                cd, cl = 0.1 + 1.1 * s * s, 0.55 * sin(2.0 * x)
+            elif i == nl:
+                cd, cl = 1.05, 0.0
+            else:
+                cd, cl = cd_c, cl_amp * sin(2.0 * sigma[i])
+            q = half_rho * areas[i] * speed[i]
+            qd_, ql = q * cd, q * cl
+            fx.append(qd_ * vx[i] + ql * -vy[i])
+            fy.append(qd_ * vy[i] + ql * vx[i])
+        plat_x, plat_y = st[0][0], st[0][1]
+        terms = []
+        for i, (rx, ry) in enumerate(rel):
+            cx, cy = com[i // npl]
+            rnx, rny = (cx + rx) - plat_x, (cy + ry) - plat_y
+            terms.append(rnx * fy[i] - rny * fx[i])
+        rcs = [(cx - plat_x, cy - plat_y) for cx, cy in com]
+        weight = _np_sum([m * rcx for m, (rcx, _) in zip(self._masses_f, rcs)])
+        moment = float(_np_sum(terms) - GRAVITY * weight)
+        sfx, sfy = fx[0], fy[0]
+        for i in range(1, nl):
+            sfx += fx[i]
+            sfy += fy[i]
+        force = [(fx[nl] + sfx, fy[nl] + sfy)] + list(zip(fx[nl + 1:], fy[nl + 1:]))
+        torque = [moment, 0.0, 0.0, 0.0, 0.0]
+        self._arm_moment = float(_np_sum([m * ((rcx * rcx + rcy * rcy) + i12) for m, (rcx, rcy), i12
+                                          in zip(self._masses_f, rcs, self._inertia_f)]))
+        self.applied_conductor_wind = np.array(force[1:])
         return force, torque
 
     def step(self, u: np.ndarray) -> None:
@@ -295,29 +397,35 @@ class World:
         loads of the arm's motion relative to the platform are neglected: rates are <= 1 rad/s).
         """
         self.last_wind = self.wind.step(CONTROL_DT)
-        qd = np.asarray(u, dtype=float) / self._damping
-        q_new = np.clip(self.q + qd * CONTROL_DT, self._lower, self._upper)
-        self.qd = (q_new - self.q) / CONTROL_DT
-        st = self._state
-        plat_next = st[0, :3] + CONTROL_DT * st[0, 3:6]
-        pts1, ang1 = self._arm_pose(q_new, plat_next)
-        com_vel = (0.5 * (pts1[:-1] + pts1[1:]) - self._com) / CONTROL_DT
-        self._link_omega = (ang1 - self._ang) / CONTROL_DT
-        self._com_vel = com_vel
-        self._place_links((self._pts, self._ang), self._link_omega, com_vel)
+        dt = CONTROL_DT
+        u = u.tolist() if isinstance(u, np.ndarray) else [float(v) for v in u]
+        q_old = self.q.tolist()
+        q_new = []
+        for uk, b, qk, lo, hi in zip(u, self._damping_f, q_old, self._lower_f, self._upper_f):
+            v = qk + (uk / b) * dt
+            q_new.append(hi if v > hi else (lo if v < lo else v))
+        self.qd = np.array([(a - b) / dt for a, b in zip(q_new, q_old)])
+        p0 = self._state[0]
+        pts1, ang1 = self._arm_pose(q_new, (p0[0] + dt * p0[3], p0[1] + dt * p0[4], p0[2] + dt * p0[5]))
+        com_vel = [(((0.5 * (a[0] + b[0])) - c[0]) / dt, ((0.5 * (a[1] + b[1])) - c[1]) / dt)
+                   for a, b, c in zip(pts1[:-1], pts1[1:], self._com)]
+        omega = [(a1 - a0) / dt for a1, a0 in zip(ang1, self._ang)]
+        self._link_omega_f, self._com_vel_f = omega, com_vel
+        self._place_links((self._pts, self._ang), omega, com_vel, move=False)
         force, torque = self._loads()
         _lib.cpBodySetMoment(self._ptrs[0], self._platform_moment + self._arm_moment)
-        loads = [(p, (fx, fy), t) for p, (fx, fy), t in zip(self._ptrs, force.tolist(), torque.tolist())]
-        set_force, set_torque, step, dt = _lib.cpBodySetForce, _lib.cpBodySetTorque, self._space_step, self._dt
+        loads = list(zip(self._ptrs, force, torque))
+        set_force, set_torque, step, sub_dt = _lib.cpBodySetForce, _lib.cpBodySetTorque, self._space_step, self._dt
         for _ in range(PHYSICS_SUBSTEPS):
             for p, fv, t in loads:
                 set_force(p, fv)
                 set_torque(p, t)
-            step(dt)
+            step(sub_dt)
         self.time += CONTROL_DT
-        self.q = q_new
+        self.q = np.array(q_new)
         self._state = self._gather()
-        self._place_links(self._arm_pose(q_new, self._state[0, :3]), self._link_omega, com_vel)
+        self._place_links(self._arm_pose(q_new, self._state[0]), omega, com_vel)
+        self._damper_cache.clear()
 
     def step_bare(self) -> None:
         """One control step of the same space with no wind, motors or readout (for benchmarks)."""
@@ -325,22 +433,24 @@ class World:
             self._space_step(self._dt)
 
     # ------------------------------------------------------------------ readout
+    def _tool_left(self) -> tuple[float, float]:
+        tip, a3 = self._pts[4], self._ang[3]
+        tl = self._tool_length
+        return (tip[0] - tl * math.cos(a3), tip[1] - tl * math.sin(a3))
+
     def read(self) -> WorldState:
-        r = self.params.robot
-        st = self._state
-        plat = st[0]
-        pts, ang = self._pts, self._ang
-        tip = pts[4]
-        d3 = np.array([math.cos(ang[3]), math.sin(ang[3])])
+        st = np.array(self._state)
+        pts = np.array(self._pts)
+        tool_angle = self._ang[3]
         pose = geometry.ArmPose(
             base=pts[0], shoulder=pts[1], elbow=pts[2], wrist=pts[3],
-            tool_left=tip - r.tool_length * d3, tool_tip=tip, tool_angle=float(ang[3]),
+            tool_left=np.array(self._tool_left()), tool_tip=pts[4], tool_angle=tool_angle,
         )
-        finite = bool(np.isfinite(st).all() and np.isfinite(self.q).all())
-        speeds = np.hypot(st[:, 3], st[:, 4])
-        return WorldState(plat[:3].copy(), plat[3:6].copy(), self.q.copy(), self.qd.copy(), st[1:, :2].copy(),
-                          st[1:, 3:5].copy(), pose, self.last_wind.copy(), finite,
-                          float(speeds.max()) if finite else float("inf"))
+        q = self.q.copy()
+        finite = bool(np.isfinite(st).all() and np.isfinite(q).all())
+        max_speed = float(np.hypot(st[:, 3], st[:, 4]).max()) if finite else float("inf")
+        return WorldState(st[0, :3], st[0, 3:6], q, self.qd.copy(), st[1:, :2], st[1:, 3:5], pose,
+                          self.last_wind.copy(), finite, max_speed)
 
     def set_q(self, q: np.ndarray) -> None:
         """Place the arm at rest at ``q`` (used at reset, before any physics step)."""
@@ -348,7 +458,10 @@ class World:
         self.qd = np.zeros(4)
         self._link_omega = np.zeros(4)
         self._com_vel = np.zeros((4, 2))
-        self._place_links(self._arm_pose(self.q, self._state[0, :3]), np.zeros(4))
+        self._link_omega_f = [0.0] * 4
+        self._com_vel_f = [(0.0, 0.0)] * 4
+        self._place_links(self._arm_pose(self.q, self._state[0]), np.zeros(4))
+        self._damper_cache.clear()
 
     def settle(self, steps: int = 10, damping_factor: float = 30.0) -> None:
         """Bring the line and platform to rest under the arm's current load (heavily damped steps
@@ -358,8 +471,9 @@ class World:
         for c in springs:
             c.damping = max(c.damping * damping_factor, 1e-9)
         t, wind = self.time, self.last_wind
+        zeros = [0.0] * 4
         for _ in range(steps):
-            self.step(np.zeros(4))
+            self.step(zeros)
         for c, d in zip(springs, saved):
             c.damping = d
         for body in (self.platform, *self.conductors):
@@ -373,17 +487,28 @@ class World:
 
     def self_collisions(self) -> list[str]:
         """Contacts between non-adjacent links (kinematic bodies do not collide in Chipmunk)."""
-        pose = self.read().pose
-        caps = geometry.robot_capsules(pose, self.params.robot)
+        p = self._pts
+        tl = self._tool_left()
+        r, rt = self._link_radius, self._tool_radius
+        caps = {"base_link": (*p[0], *p[1], r), "upper_arm": (*p[1], *p[2], r), "forearm": (*p[2], *p[3], r),
+                "wrist_link": (*p[3], *tl, r), "tool": (*tl, *p[4], rt)}
+        seg = geometry._seg_dist
         return [f"{a}-{b}" for a, b in geometry.NON_ADJACENT
-                if geometry.segment_distance(caps[a][0], caps[a][1], caps[b][0], caps[b][1]) < caps[a][2] + caps[b][2]]
+                if seg(*caps[a][:4], *caps[b][:4]) < caps[a][4] + caps[b][4]]
 
     def damper_now(self, k: int) -> geometry.DamperGeometry:
         """Damper ``k`` moved with its sub-conductor's current displacement."""
+        cached = self._damper_cache.get(k)
+        if cached is not None:
+            return cached
         d = self.dampers[k]
-        off = np.array(tuple(self.conductors[k].position)) - self._rest[k]
-        return geometry.DamperGeometry(d.conductor, d.head, d.clamp + off, d.weight + off, d.bolt_root + off,
-                                       d.bolt_head + off, d.axis_out, d.bolt_radius, d.travel)
+        pos = _lib.cpBodyGetPosition(self._ptrs[1 + k])
+        rx, ry = self._rest_f[k]
+        off = np.array((pos.x - rx, pos.y - ry))
+        out = geometry.DamperGeometry(d.conductor, d.head, d.clamp + off, d.weight + off, d.bolt_root + off,
+                                      d.bolt_head + off, d.axis_out, d.bolt_radius, d.travel)
+        self._damper_cache[k] = out
+        return out
 
     def scene_geometry(self, state: WorldState, progress: float) -> geometry.SceneGeometry:
         return geometry.SceneGeometry(
@@ -407,7 +532,7 @@ class World:
                 e += 0.5 * body.moment * body.angular_velocity ** 2
             own = body.mass - (arm_mass if body is self.platform else 0.0)
             e += own * GRAVITY * body.position.y
-        e += GRAVITY * float(np.sum(self._masses * self._com[:, 1]))
+        e += GRAVITY * float(np.sum(self._masses * np.array([c[1] for c in self._com])))
         for c in self.space.constraints:
             if isinstance(c, pymunk.DampedSpring) and c.stiffness > 0:
                 pa = c.a.local_to_world(c.anchor_a)
