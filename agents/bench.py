@@ -355,6 +355,10 @@ def format_train_bench(result: dict[str, Any]) -> str:
         ("machine", f"{m.get('cpus')} CPUs, {m.get('processor')}, torch {m.get('torch')}, "
                     f"load avg {f(m.get('load_avg_1min_start'))} -> {f(m.get('load_avg_1min_end'))}"),
     ]
+    t = result.get("targets", {})
+    if t:
+        rows.append(("targets", f"ours >= 2x SB3: {'met' if t['ratio_vs_sb3_met'] else 'NOT met'}; "
+                                f"2 workers >= 1.6x: {'met' if t['workers_speedup_met'] else 'NOT met'}"))
     if result.get("machine_busy"):
         rows.append(("WARNING", "other processes were using the CPU: rates are lower bounds, ratios noisy"))
     width = max(len(k) for k, _ in rows)
