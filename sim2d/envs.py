@@ -83,7 +83,7 @@ class PlanarLineEnv(gym.Env):
         return tasks.dense_reward(self.task, e, m, th, w), False
 
     def _observe(self) -> np.ndarray:
-        return self.episode.full_state(self.np_random)[self._index]
+        return self.episode.observation(self.np_random, self._index)
 
     def _info(self, success: bool, collision: bool, contacts: list[str], fault: bool = False) -> dict[str, Any]:
         ep = self.episode

@@ -46,6 +46,10 @@ class Episode:
         self.world = None
         self.rest = np.array(self.params.bundle.rest_positions())
         self._limits = np.array(self.params.robot.torque_limits)
+        self._limits_f = self._limits.tolist()
+        self._rest_f = self.rest.ravel().tolist()
+        self._rest_platform_y = 0.5 * self.params.bundle.spacing - self.params.robot.platform_drop
+        self._eval_cache: tuple | None = None
 
     # ------------------------------------------------------------------ reset
     def _draw_wind(self, rng: np.random.Generator) -> WindSpec:
@@ -97,7 +101,7 @@ class Episode:
         else:
             raise RuntimeError(f"no collision-free start of kind {start!r} after settling")
         self.state = state
-        self._last_tip = self.state.pose.tool_tip.copy()
+        self._last_tip = tuple(self.state.pose.tool_tip.tolist())
 
     def _sample_start(self, rng: np.random.Generator, start: str, state) -> np.ndarray:
         scene = self.world.scene_geometry(state, 0.0)
@@ -136,53 +140,99 @@ class Episode:
     # ------------------------------------------------------------------ step
     def step(self, u: np.ndarray) -> StepReport:
         """One 0.1 s control step with torques ``u`` (clipped to the limits)."""
-        u = np.clip(np.nan_to_num(np.asarray(u, dtype=float), nan=0.0), -self._limits, self._limits)
-        self.world.step(u)
+        a = np.asarray(u, dtype=float)
+        limits = self._limits_f
+        if a.shape == (len(limits),):  # NaN -> 0, clip, and the normalised effort, on floats
+            u, effort = [], 0.0
+            for x, lim in zip(a.tolist(), limits):
+                if x != x:
+                    x = 0.0
+                x = lim if x > lim else (-lim if x < -lim else x)
+                u.append(x)
+                r = x / lim
+                effort += r * r
+        else:
+            u = np.clip(np.nan_to_num(a, nan=0.0), -self._limits, self._limits)
+            effort = float(np.sum((u / self._limits) ** 2))
+        world = self.world
+        world.step(u)
         self.time += CONTROL_DT
-        state = self.world.read()
+        state = world.read()
         fault = (not state.finite) or state.max_speed > self.params.max_body_speed
         if fault:
-            return StepReport(False, [], True, float(np.sum((u / self._limits) ** 2)))
+            return StepReport(False, [], True, effort)
         self.state = state
         pose = state.pose
         th = self.params.thresholds
-        damper = self.world.damper_now(self.world.target)
-        engaged = geometry.tool_engaged(pose, damper, self.progress, self.params.robot,
-                                        th.engage_coax_tol, th.engage_ang_tol)
+        damper = world.damper_now(world.target)
+        tlx, tly = pose.tool_left.tolist()
+        tipx, tipy = pose.tool_tip.tolist()
+        bhx, bhy = damper.bolt_head.tolist()
+        ax, ay = damper.axis_out.tolist()
+        engaged = geometry._engaged(tlx, tly, tipx, tipy, pose.tool_angle, bhx, bhy, ax, ay,
+                                    self.progress * damper.travel, self.params.robot.tool_length,
+                                    th.engage_coax_tol, th.engage_ang_tol)
         if engaged:  # the socket feeds along the axis: the bolt advances (planar stand-in for turning)
             depth = float((damper.bolt_head - pose.tool_tip) @ damper.axis_out)
             self.progress = min(1.0, max(self.progress, depth / damper.travel))
-        tip = pose.tool_tip
-        self.path_length += float(math.hypot(*(tip - self._last_tip)))
-        self._last_tip = tip.copy()
-        contacts = [f"{a}-{b}" for a, b in self.world.contacts_since()
-                    if not (engaged and {a, b} == {"tool", f"bolt{self.world.target}"})]
-        contacts += self.world.self_collisions()
-        return StepReport(bool(contacts), sorted(contacts), False, float(np.sum((u / self._limits) ** 2)))
+        lx, ly = self._last_tip
+        self.path_length += float(math.hypot(tipx - lx, tipy - ly))
+        self._last_tip = (tipx, tipy)
+        contacts = world.contacts_since()
+        if contacts:
+            bolt = f"bolt{world.target}"
+            contacts = [f"{a}-{b}" for a, b in contacts if not (engaged and {a, b} == {"tool", bolt})]
+        else:
+            contacts = []
+        contacts += world.self_collisions()
+        return StepReport(bool(contacts), sorted(contacts), False, effort)
 
     # ------------------------------------------------------------------ readout
+    def _evaluate(self) -> tuple[tasks.Targets, tasks.Errors, tasks.Metrics, list[float]]:
+        """Targets, errors, metrics of the current state, computed once per state and progress."""
+        st, w = self.state, self.world
+        c = self._eval_cache
+        if c is not None and c[0] is st and c[1] == self.progress and c[2] == w._version and c[3] == w.target:
+            return c[4]
+        out = tasks.evaluate(st.pose, w.damper_now(w.target), self.progress, self.params.robot, self.params.thresholds)
+        self._eval_cache = (st, self.progress, w._version, w.target, out)
+        return out
+
     def targets(self) -> tasks.Targets:
-        return tasks.targets(self.world.damper_now(self.world.target), self.progress, self.params.robot,
-                             self.params.thresholds)
+        return self._evaluate()[0]
 
     def errors(self) -> tuple[tasks.Targets, tasks.Errors, tasks.Metrics]:
-        t = self.targets()
-        e = tasks.errors(self.state.pose, t)
-        return t, e, tasks.metrics(e, self.params.thresholds)
+        return self._evaluate()[:3]
+
+    def _full_state_vector(self, rng: np.random.Generator | None) -> np.ndarray:
+        """The float64 Table 1 vector with the observation disturbance (before NaN/range cleanup)."""
+        s = self.state
+        tail = self._evaluate()[3]
+        px, py, pa = s.platform.tolist()
+        rest = self._rest_f
+        cond = s.conductors.ravel().tolist()
+        x = np.array([px - 0.0, py - self._rest_platform_y, pa - 0.0, *s.platform_vel.tolist(), *s.q.tolist(),
+                      *s.qd.tolist(), *[c - r for c, r in zip(cond, rest)], *tail])
+        if rng is not None:
+            speed = float(math.hypot(*s.wind.tolist()))
+            sigma = self.params.obs_noise_at_max_wind * speed / MAX_WIND
+            if sigma > 0:
+                x += rng.normal(0.0, sigma, x.shape)
+        # np.clip(np.nan_to_num(x, nan=0, posinf=10, neginf=-10), -10, 10): the clip takes care of
+        # the infinities; NaN (rare) is zeroed afterwards
+        np.minimum(np.maximum(x, -10.0, out=x), 10.0, out=x)
+        total = float(x.sum())
+        if total != total:
+            x[np.isnan(x)] = 0.0
+        return x
 
     def full_state(self, rng: np.random.Generator | None) -> np.ndarray:
         """Table 1 indicators, with the wind-driven observation disturbance if ``rng`` is given."""
-        s = self.state
-        t, e, m = self.errors()
-        rest_platform = np.array([0.0, 0.5 * self.params.bundle.spacing - self.params.robot.platform_drop, 0.0])
-        x = tasks.full_state(s.platform - rest_platform, s.platform_vel, s.q, s.qd, s.conductors - self.rest,
-                             s.pose.base, t, e, m, self.progress)
-        if rng is not None:
-            speed = float(math.hypot(*s.wind))
-            sigma = self.params.obs_noise_at_max_wind * speed / MAX_WIND
-            if sigma > 0:
-                x = x + rng.normal(0.0, sigma, x.shape)
-        return np.clip(np.nan_to_num(x, nan=0.0, posinf=10.0, neginf=-10.0), -10.0, 10.0).astype(np.float32)
+        return self._full_state_vector(rng).astype(np.float32)
+
+    def observation(self, rng: np.random.Generator | None, index: np.ndarray) -> np.ndarray:
+        """``full_state(rng)[index]`` (the same numbers, without converting the unobserved entries)."""
+        return self._full_state_vector(rng)[index].astype(np.float32)
 
     def scene(self) -> geometry.SceneGeometry:
         return self.world.scene_geometry(self.state, self.progress)

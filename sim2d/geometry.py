@@ -223,13 +223,29 @@ def robot_capsules(pose: ArmPose, robot: RobotParams) -> dict[str, tuple[np.ndar
     }
 
 
+def _wrap(a: float) -> float:
+    """:func:`wrap_angle` of one float (Python's float % rounds exactly as numpy's)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _engaged(tlx: float, tly: float, tipx: float, tipy: float, tool_angle: float, bhx: float, bhy: float,
+             ax: float, ay: float, advance: float, tool_length: float, coax_tol: float, ang_tol: float) -> bool:
+    """:func:`tool_engaged` on plain floats; ``advance`` = progress * travel."""
+    hx, hy = bhx - advance * ax, bhy - advance * ay  # DamperGeometry.head_at
+    eps_tc = _coax_err(tlx, tly, tipx, tipy, hx + tool_length * ax, hy + tool_length * ay, hx, hy)
+    if not eps_tc < coax_tol:
+        return False
+    return abs(_wrap(tool_angle - math.atan2(-ay, -ax))) < ang_tol
+
+
 def tool_engaged(pose: ArmPose, damper: DamperGeometry, progress: float, robot: RobotParams,
                  coax_tol: float, ang_tol: float) -> bool:
     """True when the socket is coaxial with the bolt (eq. 11) and aligned, so it may slide over the head."""
-    head = damper.head_at(progress)
-    eps_tc = coaxiality_error(pose.tool_left, pose.tool_tip, head + robot.tool_length * damper.axis_out, head)
-    desired = math.atan2(-damper.axis_out[1], -damper.axis_out[0])
-    return eps_tc < coax_tol and abs(float(wrap_angle(pose.tool_angle - desired))) < ang_tol
+    tl, tip = pose.tool_left, pose.tool_tip
+    bh, axis = damper.bolt_head, damper.axis_out
+    return _engaged(float(tl[0]), float(tl[1]), float(tip[0]), float(tip[1]), float(pose.tool_angle),
+                    float(bh[0]), float(bh[1]), float(axis[0]), float(axis[1]), progress * damper.travel,
+                    robot.tool_length, coax_tol, ang_tol)
 
 
 def collisions(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margin: float = 0.0,
@@ -305,16 +321,30 @@ NON_ADJACENT = (
 # --------------------------------------------------------------------------- errors (eq. 10-11)
 
 
+def _hypot_np(x: float, y: float) -> float:
+    """``float(np.hypot(x, y))``, without numpy's call overhead when one component is zero
+    (exact there: hypot(x, 0) = |x|), which is always the case for the in-plane bolt axes."""
+    if y == 0.0:
+        return abs(x)
+    if x == 0.0:
+        return abs(y)
+    return float(np.hypot(x, y))
+
+
+def _coax_err(tlx: float, tly: float, trx: float, try_: float, alx: float, aly: float,
+              arx: float, ary: float) -> float:
+    """:func:`coaxiality_error` on plain floats (same operations, same order)."""
+    ux, uy = alx - arx, aly - ary
+    norm = _hypot_np(ux, uy)
+    d_l = abs(ux * (tly - aly) - uy * (tlx - alx)) / norm
+    d_r = abs(ux * (try_ - aly) - uy * (trx - alx)) / norm
+    return max(d_l, d_r)
+
+
 def coaxiality_error(tool_left: np.ndarray, tool_right: np.ndarray, axis_l: np.ndarray, axis_r: np.ndarray) -> float:
     """Eq. 11: max distance of the two tool key points from the bolt axis line through r_tl*, r_tr*."""
-    u = axis_l - axis_r
-    norm = float(np.hypot(*u))
-
-    def dist(p: np.ndarray) -> float:
-        w = p - axis_l
-        return abs(float(u[0] * w[1] - u[1] * w[0])) / norm
-
-    return max(dist(tool_left), dist(tool_right))
+    return _coax_err(float(tool_left[0]), float(tool_left[1]), float(tool_right[0]), float(tool_right[1]),
+                     float(axis_l[0]), float(axis_l[1]), float(axis_r[0]), float(axis_r[1]))
 
 
 def default_bundle_targets(bundle: BundleParams) -> list[int]:

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from sim2d.geometry import ArmPose, DamperGeometry, coaxiality_error, wrap_angle
+from sim2d.geometry import ArmPose, DamperGeometry, _coax_err, _wrap, coaxiality_error, wrap_angle
 from sim2d.params import RewardWeights, RobotParams, TaskThresholds
 
 SUBTASKS = ("global", "approach", "tighten")
@@ -62,19 +63,19 @@ class Errors:
     e_ta: float  #: signed e_t* - e_t, wrapped
     eps_tc: float  #: eq. 11
 
-    @property
+    @cached_property
     def eps_wp(self) -> float:
         return float(math.hypot(*self.e_wp))
 
-    @property
+    @cached_property
     def eps_tp_standoff(self) -> float:
         return float(math.hypot(*self.e_tp_standoff))
 
-    @property
+    @cached_property
     def eps_tp_head(self) -> float:
         return float(math.hypot(*self.e_tp_head))
 
-    @property
+    @cached_property
     def eps_tp_bottom(self) -> float:
         return float(math.hypot(*self.e_tp_bottom))
 
@@ -118,6 +119,58 @@ def metrics(e: Errors, th: TaskThresholds) -> Metrics:
         m_ta=metr(e.eps_ta, th.metric_scale_ta),
         m_tc=metr(e.eps_tc, th.metric_scale_tc),
     )
+
+
+def _xy(v) -> list[float]:
+    return v.tolist() if isinstance(v, np.ndarray) else [float(v[0]), float(v[1])]
+
+
+def evaluate(pose: ArmPose, damper: DamperGeometry, progress: float, robot: RobotParams,
+             th: TaskThresholds) -> tuple[Targets, Errors, Metrics, list[float]]:
+    """``targets``, ``errors`` and ``metrics`` in one pass on plain floats (the same operations in the
+    same order as those functions, so the same numbers), plus the Table 1 entries from ``D`` on
+    (see :data:`INDICATORS`) as floats, for :func:`full_state`-style vectors."""
+    bhx, bhy = _xy(damper.bolt_head)
+    axis = damper.axis_out
+    ax, ay = _xy(axis)
+    advance, travel = progress * damper.travel, damper.travel
+    hx, hy = bhx - advance * ax, bhy - advance * ay
+    stx, sty = bhx + th.standoff * ax, bhy + th.standoff * ay
+    l3, tl = robot.link_lengths[3], robot.tool_length
+    swx, swy = stx + l3 * ax, sty + l3 * ay
+    btx, bty = bhx - (1.0 * travel) * ax, bhy - (1.0 * travel) * ay
+    tool_angle = math.atan2(-ay, -ax)
+    alx, aly = hx + tl * ax, hy + tl * ay
+    head = np.array((hx, hy))
+    t = Targets(np.array((stx, sty)), np.array((swx, swy)), head, np.array((btx, bty)), tool_angle,
+                np.array((alx, aly)), head, axis)
+    wx, wy = _xy(pose.wrist)
+    px, py = _xy(pose.tool_tip)
+    lx, ly = _xy(pose.tool_left)
+    e_wp = (swx - wx, swy - wy)
+    e_st = (stx - px, sty - py)
+    e_hd = (hx - px, hy - py)
+    e_bt = (btx - px, bty - py)
+    e_ta = _wrap(tool_angle - pose.tool_angle)
+    eps_tc = _coax_err(lx, ly, px, py, alx, aly, hx, hy)
+    e = Errors(np.array(e_wp), np.array(e_st), np.array(e_hd), np.array(e_bt), e_ta, eps_tc)
+    eps = e.__dict__  # pre-fill the cached norms (math.hypot of the same doubles)
+    eps["eps_wp"] = eps_wp = math.hypot(*e_wp)
+    eps["eps_tp_standoff"] = eps_st = math.hypot(*e_st)
+    eps["eps_tp_head"] = eps_hd = math.hypot(*e_hd)
+    eps["eps_tp_bottom"] = eps_bt = math.hypot(*e_bt)
+    m = Metrics(
+        m_wp=metr(eps_wp, th.metric_scale_wp),
+        m_tp_global=metr(eps_st, th.metric_scale_tp_global),
+        m_tp_local=metr(eps_hd, th.metric_scale_tp_local),
+        m_tp_bottom=metr(eps_bt, th.metric_scale_tp_local),
+        m_ta=metr(abs(e_ta), th.metric_scale_ta),
+        m_tc=metr(eps_tc, th.metric_scale_tc),
+    )
+    bx, by = _xy(pose.base)
+    tail = [hx - bx, hy - by, ax, ay, m.m_wp, *e_wp, m.m_tp_global, *e_st, m.m_tp_local, *e_hd,
+            m.m_ta, e_ta, m.m_tc, m.m_tp_bottom, progress]
+    return t, e, m, tail
 
 
 def subgoal_reached(task: str, e: Errors, progress: float, th: TaskThresholds) -> bool:

@@ -255,6 +255,7 @@ class World:
         self._link_radius, self._tool_radius = float(r.link_radius), float(r.tool_radius)
         self._rest_f = [tuple(map(float, p)) for p in self.params.bundle.rest_positions()]
         self._damper_cache: dict[int, geometry.DamperGeometry] = {}
+        self._version = 0  #: bumped whenever the bodies move (step, set_q): keys per-step caches
         self._state = self._gather()
         self._com_vel = np.zeros((4, 2))
         self._com_vel_f = [(0.0, 0.0)] * 4
@@ -426,6 +427,7 @@ class World:
         self._state = self._gather()
         self._place_links(self._arm_pose(q_new, self._state[0]), omega, com_vel)
         self._damper_cache.clear()
+        self._version += 1
 
     def step_bare(self) -> None:
         """One control step of the same space with no wind, motors or readout (for benchmarks)."""
@@ -462,6 +464,7 @@ class World:
         self._com_vel_f = [(0.0, 0.0)] * 4
         self._place_links(self._arm_pose(self.q, self._state[0]), np.zeros(4))
         self._damper_cache.clear()
+        self._version += 1
 
     def settle(self, steps: int = 10, damping_factor: float = 30.0) -> None:
         """Bring the line and platform to rest under the arm's current load (heavily damped steps
