@@ -164,15 +164,17 @@ class Episode:
         self.state = state
         pose = state.pose
         th = self.params.thresholds
-        damper = world.damper_now(world.target)
+        target = world.target
+        dmp = world.dampers[target]  # its bolt axis and travel; the head moves with the conductor
         tlx, tly = pose.tool_left.tolist()
         tipx, tipy = pose.tool_tip.tolist()
-        bhx, bhy = damper.bolt_head.tolist()
-        ax, ay = damper.axis_out.tolist()
+        bhx, bhy = world._bolt_head_f(target)
+        ax, ay = dmp.axis_out.tolist()
         engaged = geometry._engaged(tlx, tly, tipx, tipy, pose.tool_angle, bhx, bhy, ax, ay,
-                                    self.progress * damper.travel, self.params.robot.tool_length,
+                                    self.progress * dmp.travel, self.params.robot.tool_length,
                                     th.engage_coax_tol, th.engage_ang_tol)
         if engaged:  # the socket feeds along the axis: the bolt advances (planar stand-in for turning)
+            damper = world.damper_now(target)
             depth = float((damper.bolt_head - pose.tool_tip) @ damper.axis_out)
             self.progress = min(1.0, max(self.progress, depth / damper.travel))
         lx, ly = self._last_tip
@@ -194,7 +196,9 @@ class Episode:
         c = self._eval_cache
         if c is not None and c[0] is st and c[1] == self.progress and c[2] == w._version and c[3] == w.target:
             return c[4]
-        out = tasks.evaluate(st.pose, w.damper_now(w.target), self.progress, self.params.robot, self.params.thresholds)
+        dmp = w.dampers[w.target]
+        out = tasks._evaluate(st.pose, *w._bolt_head_f(w.target), dmp.axis_out, dmp.travel, self.progress,
+                              self.params.robot, self.params.thresholds)
         self._eval_cache = (st, self.progress, w._version, w.target, out)
         return out
 

@@ -19,6 +19,14 @@ from sim2d.params import BundleParams, DamperModel, RobotParams
 HEADS = ("inward", "outward")
 
 
+def _frozen(cls, **fields):
+    """An instance of the frozen dataclass ``cls`` with ``fields`` set, without the per-field
+    ``object.__setattr__`` of the generated ``__init__`` (hot path; no ``__post_init__`` here)."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj
+
+
 @dataclass(frozen=True)
 class ArmPose:
     """World-frame points of the arm for one configuration (eq. 10-11 use wrist, tool and key points)."""
@@ -172,14 +180,52 @@ def _cross(ox: float, oy: float, ax: float, ay: float, bx: float, by: float) -> 
 
 
 def _seg_dist(ax, ay, bx, by, cx, cy, dx, dy) -> float:
-    o1 = _cross(ax, ay, bx, by, cx, cy)
-    o2 = _cross(ax, ay, bx, by, dx, dy)
-    o3 = _cross(cx, cy, dx, dy, ax, ay)
-    o4 = _cross(cx, cy, dx, dy, bx, by)
-    if o1 * o2 < 0 and o3 * o4 < 0:
+    # the crossing test and the four point-segment distances of _cross / _point_seg_dist, inlined
+    # (same operations; the square root is taken once, of the smallest square: sqrt is monotonic)
+    abx, aby = bx - ax, by - ay
+    cdx, cdy = dx - cx, dy - cy
+    acx, acy = cx - ax, cy - ay
+    adx, ady = dx - ax, dy - ay
+    cax, cay = ax - cx, ay - cy
+    cbx, cby = bx - cx, by - cy
+    if ((abx * acy - aby * acx) * (abx * ady - aby * adx) < 0
+            and (cdx * cay - cdy * cax) * (cdx * cby - cdy * cbx) < 0):
         return 0.0
-    return min(_point_seg_dist(cx, cy, ax, ay, bx, by), _point_seg_dist(dx, dy, ax, ay, bx, by),
-               _point_seg_dist(ax, ay, cx, cy, dx, dy), _point_seg_dist(bx, by, cx, cy, dx, dy))
+    den = abx * abx + aby * aby
+    if den <= 1e-18:
+        t1 = t2 = 0.0
+    else:
+        t1 = (acx * abx + acy * aby) / den
+        t1 = t1 if t1 < 1.0 else 1.0  # max(0, min(1, t)), NaN included
+        t1 = t1 if t1 > 0.0 else 0.0
+        t2 = (adx * abx + ady * aby) / den
+        t2 = t2 if t2 < 1.0 else 1.0  # max(0, min(1, t)), NaN included
+        t2 = t2 if t2 > 0.0 else 0.0
+    ex, ey = cx - (ax + t1 * abx), cy - (ay + t1 * aby)
+    best = ex * ex + ey * ey
+    ex, ey = dx - (ax + t2 * abx), dy - (ay + t2 * aby)
+    d2 = ex * ex + ey * ey
+    if d2 < best:
+        best = d2
+    den = cdx * cdx + cdy * cdy
+    if den <= 1e-18:
+        t1 = t2 = 0.0
+    else:
+        t1 = (cax * cdx + cay * cdy) / den
+        t1 = t1 if t1 < 1.0 else 1.0  # max(0, min(1, t)), NaN included
+        t1 = t1 if t1 > 0.0 else 0.0
+        t2 = (cbx * cdx + cby * cdy) / den
+        t2 = t2 if t2 < 1.0 else 1.0  # max(0, min(1, t)), NaN included
+        t2 = t2 if t2 > 0.0 else 0.0
+    ex, ey = ax - (cx + t1 * cdx), ay - (cy + t1 * cdy)
+    d2 = ex * ex + ey * ey
+    if d2 < best:
+        best = d2
+    ex, ey = bx - (cx + t2 * cdx), by - (cy + t2 * cdy)
+    d2 = ex * ex + ey * ey
+    if d2 < best:
+        best = d2
+    return math.sqrt(best)
 
 
 def segment_distance(a, b, c, d) -> float:

@@ -16,7 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
-from sim2d.geometry import ArmPose, DamperGeometry, _coax_err, _wrap, coaxiality_error, wrap_angle
+from sim2d.geometry import ArmPose, DamperGeometry, _coax_err, _frozen, _wrap, coaxiality_error, wrap_angle
 from sim2d.params import RewardWeights, RobotParams, TaskThresholds
 
 SUBTASKS = ("global", "approach", "tighten")
@@ -131,9 +131,13 @@ def evaluate(pose: ArmPose, damper: DamperGeometry, progress: float, robot: Robo
     same order as those functions, so the same numbers), plus the Table 1 entries from ``D`` on
     (see :data:`INDICATORS`) as floats, for :func:`full_state`-style vectors."""
     bhx, bhy = _xy(damper.bolt_head)
-    axis = damper.axis_out
+    return _evaluate(pose, bhx, bhy, damper.axis_out, damper.travel, progress, robot, th)
+
+
+def _evaluate(pose: ArmPose, bhx: float, bhy: float, axis: np.ndarray, travel: float, progress: float,
+              robot: RobotParams, th: TaskThresholds) -> tuple[Targets, Errors, Metrics, list[float]]:
     ax, ay = _xy(axis)
-    advance, travel = progress * damper.travel, damper.travel
+    advance = progress * travel
     hx, hy = bhx - advance * ax, bhy - advance * ay
     stx, sty = bhx + th.standoff * ax, bhy + th.standoff * ay
     l3, tl = robot.link_lengths[3], robot.tool_length
@@ -142,8 +146,9 @@ def evaluate(pose: ArmPose, damper: DamperGeometry, progress: float, robot: Robo
     tool_angle = math.atan2(-ay, -ax)
     alx, aly = hx + tl * ax, hy + tl * ay
     head = np.array((hx, hy))
-    t = Targets(np.array((stx, sty)), np.array((swx, swy)), head, np.array((btx, bty)), tool_angle,
-                np.array((alx, aly)), head, axis)
+    t = _frozen(Targets, standoff_tip=np.array((stx, sty)), standoff_wrist=np.array((swx, swy)), head=head,
+                bottom=np.array((btx, bty)), tool_angle=tool_angle, axis_l=np.array((alx, aly)), axis_r=head,
+                axis_out=axis)
     wx, wy = _xy(pose.wrist)
     px, py = _xy(pose.tool_tip)
     lx, ly = _xy(pose.tool_left)
@@ -153,13 +158,12 @@ def evaluate(pose: ArmPose, damper: DamperGeometry, progress: float, robot: Robo
     e_bt = (btx - px, bty - py)
     e_ta = _wrap(tool_angle - pose.tool_angle)
     eps_tc = _coax_err(lx, ly, px, py, alx, aly, hx, hy)
-    e = Errors(np.array(e_wp), np.array(e_st), np.array(e_hd), np.array(e_bt), e_ta, eps_tc)
-    eps = e.__dict__  # pre-fill the cached norms (math.hypot of the same doubles)
-    eps["eps_wp"] = eps_wp = math.hypot(*e_wp)
-    eps["eps_tp_standoff"] = eps_st = math.hypot(*e_st)
-    eps["eps_tp_head"] = eps_hd = math.hypot(*e_hd)
-    eps["eps_tp_bottom"] = eps_bt = math.hypot(*e_bt)
-    m = Metrics(
+    eps_wp, eps_st, eps_hd, eps_bt = math.hypot(*e_wp), math.hypot(*e_st), math.hypot(*e_hd), math.hypot(*e_bt)
+    # the cached norms are pre-filled (math.hypot of the same doubles as the properties)
+    e = _frozen(Errors, e_wp=np.array(e_wp), e_tp_standoff=np.array(e_st), e_tp_head=np.array(e_hd),
+                e_tp_bottom=np.array(e_bt), e_ta=e_ta, eps_tc=eps_tc, eps_wp=eps_wp, eps_tp_standoff=eps_st,
+                eps_tp_head=eps_hd, eps_tp_bottom=eps_bt)
+    m = _frozen(Metrics, 
         m_wp=metr(eps_wp, th.metric_scale_wp),
         m_tp_global=metr(eps_st, th.metric_scale_tp_global),
         m_tp_local=metr(eps_hd, th.metric_scale_tp_local),

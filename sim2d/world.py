@@ -254,6 +254,8 @@ class World:
         self._tool_length = float(r.tool_length)
         self._link_radius, self._tool_radius = float(r.link_radius), float(r.tool_radius)
         self._rest_f = [tuple(map(float, p)) for p in self.params.bundle.rest_positions()]
+        self._bolt_heads_f = [tuple(d.bolt_head.tolist()) for d in self.dampers]
+        self._q_f = self.q.tolist()
         self._damper_cache: dict[int, geometry.DamperGeometry] = {}
         self._version = 0  #: bumped whenever the bodies move (step, set_q): keys per-step caches
         self._state = self._gather()
@@ -324,68 +326,70 @@ class World:
         pymunk's gravity acts on it), the moment of its weight about the platform centre and the
         links' nodal wind forces are added here, and the platform's moment of inertia is updated
         to the arm's configuration every step (rigid–flexible coupling of eq. 7; the J^T F of eq. 8).
+
+        Eq. 6 per node: ``F = 0.5*rho*A*|v_r| * (C_d*v_r + C_l*v_r rotated +90 deg)`` (see
+        :func:`sim2d.wind.aero_forces`), with the plate coefficients of the links, C_d = 1.05 and no
+        lift on the platform, and the conductor coefficients on the sub-conductor nodes.
         """
         st = self._state
         ang, com = self._ang, self._com
-        om = self._link_omega_f
-        cv = self._com_vel_f
         wx, wy = self.last_wind.tolist()
         cos, sin = math.cos, math.sin
-        # link mesh nodes: offsets from the link centres, and velocities
-        rel = []
-        vx, vy = [], []
-        for k in range(4):
-            ck, sk = cos(ang[k]), sin(ang[k])
-            cvx, cvy = cv[k]
-            wk = om[k]
-            for off in self._offsets_f[k]:
+        # link mesh nodes: offsets from the link centres, velocities, relative wind
+        rxs, rys, vx, vy, node_ang, node_com = [], [], [], [], [], []
+        for a, (cvx, cvy), wk, offs, c in zip(ang, self._com_vel_f, self._link_omega_f, self._offsets_f, com):
+            ck, sk = cos(a), sin(a)
+            for off in offs:
                 rx, ry = off * ck, off * sk
-                rel.append((rx, ry))
+                rxs.append(rx)
+                rys.append(ry)
                 vx.append(wx - (cvx + wk * -ry))
                 vy.append(wy - (cvy + wk * rx))
+                node_ang.append(a)
+                node_com.append(c)
         for row in st:  # platform, then the conductor nodes
             vx.append(wx - row[3])
             vy.append(wy - row[4])
-        sigma = np.arctan2(vy, vx).tolist()
-        speed = np.hypot(vx, vy).tolist()
-        nl, npl = self._n_link_nodes, self._n_per_link
-        b = self.params.bundle
-        cd_c, cl_amp = float(b.drag_coefficient), float(b.lift_amplitude)
+        v = np.array((vx, vy))
+        sigma = np.arctan2(v[1], v[0]).tolist()
+        speed = np.hypot(v[0], v[1]).tolist()
+        nl = self._n_link_nodes
         half_rho = 0.5 * AIR_DENSITY
         areas = self._areas_f
-        fx, fy = [], []
-        for i in range(nl + 5):
-            if i < nl:
-                x = sigma[i] - ang[i // npl]
-                s = sin(x)
-                cd, cl = 0.1 + 1.1 * s * s, 0.55 * sin(2.0 * x)
-            elif i == nl:
-                cd, cl = 1.05, 0.0
-            else:
-                cd, cl = cd_c, cl_amp * sin(2.0 * sigma[i])
-            q = half_rho * areas[i] * speed[i]
-            qd_, ql = q * cd, q * cl
-            fx.append(qd_ * vx[i] + ql * -vy[i])
-            fy.append(qd_ * vy[i] + ql * vx[i])
         plat_x, plat_y = st[0][0], st[0][1]
         terms = []
-        for i, (rx, ry) in enumerate(rel):
-            cx, cy = com[i // npl]
-            rnx, rny = (cx + rx) - plat_x, (cy + ry) - plat_y
-            terms.append(rnx * fy[i] - rny * fx[i])
-        rcs = [(cx - plat_x, cy - plat_y) for cx, cy in com]
-        weight = _np_sum([m * rcx for m, (rcx, _) in zip(self._masses_f, rcs)])
+        sfx = sfy = 0.0
+        for i in range(nl):  # links: flat-plate coefficients against the angle to the link axis
+            x = sigma[i] - node_ang[i]
+            s = sin(x)
+            q = half_rho * areas[i] * speed[i]
+            qd_, ql = q * (0.1 + 1.1 * s * s), q * (0.55 * sin(2.0 * x))
+            ux, uy = vx[i], vy[i]
+            fx, fy = qd_ * ux + ql * -uy, qd_ * uy + ql * ux
+            sfx += fx
+            sfy += fy
+            cx, cy = node_com[i]
+            terms.append(((cx + rxs[i]) - plat_x) * fy - ((cy + rys[i]) - plat_y) * fx)
+        q = half_rho * areas[nl] * speed[nl]  # platform: C_d 1.05, no lift
+        qd_, ql = q * 1.05, q * 0.0
+        ux, uy = vx[nl], vy[nl]
+        force = [((qd_ * ux + ql * -uy) + sfx, (qd_ * uy + ql * ux) + sfy)]
+        b = self.params.bundle
+        cd_c, cl_amp = float(b.drag_coefficient), float(b.lift_amplitude)
+        for i in range(nl + 1, nl + 5):  # conductors
+            q = half_rho * areas[i] * speed[i]
+            qd_, ql = q * cd_c, q * (cl_amp * sin(2.0 * sigma[i]))
+            ux, uy = vx[i], vy[i]
+            force.append((qd_ * ux + ql * -uy, qd_ * uy + ql * ux))
+        weight = arm_moment = 0.0
+        for m, (cx, cy), i12 in zip(self._masses_f, com, self._inertia_f):
+            rcx, rcy = cx - plat_x, cy - plat_y
+            weight += m * rcx
+            arm_moment += m * ((rcx * rcx + rcy * rcy) + i12)
         moment = float(_np_sum(terms) - GRAVITY * weight)
-        sfx, sfy = fx[0], fy[0]
-        for i in range(1, nl):
-            sfx += fx[i]
-            sfy += fy[i]
-        force = [(fx[nl] + sfx, fy[nl] + sfy)] + list(zip(fx[nl + 1:], fy[nl + 1:]))
-        torque = [moment, 0.0, 0.0, 0.0, 0.0]
-        self._arm_moment = float(_np_sum([m * ((rcx * rcx + rcy * rcy) + i12) for m, (rcx, rcy), i12
-                                          in zip(self._masses_f, rcs, self._inertia_f)]))
+        self._arm_moment = float(arm_moment)
         self.applied_conductor_wind = np.array(force[1:])
-        return force, torque
+        return force, [moment, 0.0, 0.0, 0.0, 0.0]
 
     def step(self, u: np.ndarray) -> None:
         """Advance one control step (0.1 s) with joint torques ``u`` (already within the limits).
@@ -412,18 +416,23 @@ class World:
                    for a, b, c in zip(pts1[:-1], pts1[1:], self._com)]
         omega = [(a1 - a0) / dt for a1, a0 in zip(ang1, self._ang)]
         self._link_omega_f, self._com_vel_f = omega, com_vel
-        self._place_links((self._pts, self._ang), omega, com_vel, move=False)
+        set_v, set_w = _lib.cpBodySetVelocity, _lib.cpBodySetAngularVelocity
+        for p, v, w in zip(self._link_ptrs, com_vel, omega):  # the links already sit at _pts/_ang
+            set_v(p, v)
+            set_w(p, w)
         force, torque = self._loads()
         _lib.cpBodySetMoment(self._ptrs[0], self._platform_moment + self._arm_moment)
         loads = list(zip(self._ptrs, force, torque))
         set_force, set_torque, step, sub_dt = _lib.cpBodySetForce, _lib.cpBodySetTorque, self._space_step, self._dt
-        for _ in range(PHYSICS_SUBSTEPS):
+        for sub in range(PHYSICS_SUBSTEPS):
             for p, fv, t in loads:
                 set_force(p, fv)
-                set_torque(p, t)
+                if t != 0.0 or sub == 0:  # Chipmunk zeroes forces and torques after every step
+                    set_torque(p, t)
             step(sub_dt)
         self.time += CONTROL_DT
         self.q = np.array(q_new)
+        self._q_f = q_new
         self._state = self._gather()
         self._place_links(self._arm_pose(q_new, self._state[0]), omega, com_vel)
         self._damper_cache.clear()
@@ -443,20 +452,26 @@ class World:
     def read(self) -> WorldState:
         st = np.array(self._state)
         pts = np.array(self._pts)
-        tool_angle = self._ang[3]
-        pose = geometry.ArmPose(
-            base=pts[0], shoulder=pts[1], elbow=pts[2], wrist=pts[3],
-            tool_left=np.array(self._tool_left()), tool_tip=pts[4], tool_angle=tool_angle,
-        )
+        pose = geometry._frozen(geometry.ArmPose, base=pts[0], shoulder=pts[1], elbow=pts[2], wrist=pts[3],
+                                tool_left=np.array(self._tool_left()), tool_tip=pts[4], tool_angle=self._ang[3])
         q = self.q.copy()
-        finite = bool(np.isfinite(st).all() and np.isfinite(q).all())
-        max_speed = float(np.hypot(st[:, 3], st[:, 4]).max()) if finite else float("inf")
+        total = float(st.sum()) + sum(self._q_f)  # finite iff every entry is (else exact check below)
+        finite = total - total == 0.0 or bool(np.isfinite(st).all() and np.isfinite(q).all())
+        max_speed = max(np.hypot(st[:, 3], st[:, 4]).tolist()) if finite else float("inf")
         return WorldState(st[0, :3], st[0, 3:6], q, self.qd.copy(), st[1:, :2], st[1:, 3:5], pose,
                           self.last_wind.copy(), finite, max_speed)
+
+    def _bolt_head_f(self, k: int) -> tuple[float, float]:
+        """``damper_now(k).bolt_head`` as floats, from the gathered state (call right after a step)."""
+        row = self._state[1 + k]
+        rx, ry = self._rest_f[k]
+        bx, by = self._bolt_heads_f[k]
+        return bx + (row[0] - rx), by + (row[1] - ry)
 
     def set_q(self, q: np.ndarray) -> None:
         """Place the arm at rest at ``q`` (used at reset, before any physics step)."""
         self.q = np.array(q, dtype=float)
+        self._q_f = self.q.tolist()
         self.qd = np.zeros(4)
         self._link_omega = np.zeros(4)
         self._com_vel = np.zeros((4, 2))
@@ -496,8 +511,19 @@ class World:
         caps = {"base_link": (*p[0], *p[1], r), "upper_arm": (*p[1], *p[2], r), "forearm": (*p[2], *p[3], r),
                 "wrist_link": (*p[3], *tl, r), "tool": (*tl, *p[4], rt)}
         seg = geometry._seg_dist
-        return [f"{a}-{b}" for a, b in geometry.NON_ADJACENT
-                if seg(*caps[a][:4], *caps[b][:4]) < caps[a][4] + caps[b][4]]
+        hits = []
+        for a, b in geometry.NON_ADJACENT:
+            ax0, ay0, ax1, ay1, ra = caps[a]
+            bx0, by0, bx1, by1, rb = caps[b]
+            reach = ra + rb
+            # bounding boxes further apart than the radii (plus 1 nm against rounding): no contact
+            far = reach + 1e-9
+            if (min(bx0, bx1) - max(ax0, ax1) > far or min(ax0, ax1) - max(bx0, bx1) > far
+                    or min(by0, by1) - max(ay0, ay1) > far or min(ay0, ay1) - max(by0, by1) > far):
+                continue
+            if seg(ax0, ay0, ax1, ay1, bx0, by0, bx1, by1) < reach:
+                hits.append(f"{a}-{b}")
+        return hits
 
     def damper_now(self, k: int) -> geometry.DamperGeometry:
         """Damper ``k`` moved with its sub-conductor's current displacement."""
@@ -508,8 +534,9 @@ class World:
         pos = _lib.cpBodyGetPosition(self._ptrs[1 + k])
         rx, ry = self._rest_f[k]
         off = np.array((pos.x - rx, pos.y - ry))
-        out = geometry.DamperGeometry(d.conductor, d.head, d.clamp + off, d.weight + off, d.bolt_root + off,
-                                      d.bolt_head + off, d.axis_out, d.bolt_radius, d.travel)
+        out = geometry._frozen(geometry.DamperGeometry, conductor=d.conductor, head=d.head, clamp=d.clamp + off,
+                               weight=d.weight + off, bolt_root=d.bolt_root + off, bolt_head=d.bolt_head + off,
+                               axis_out=d.axis_out, bolt_radius=d.bolt_radius, travel=d.travel)
         self._damper_cache[k] = out
         return out
 
