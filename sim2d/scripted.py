@@ -24,13 +24,14 @@ import numpy as np
 from sim2d import geometry
 from sim2d.envs import SUB_POLICIES
 
-GAIN = 4.0  # 1/s, joint-space proportional gain
+GAIN = 4.0  # 1/s, joint-space proportional gain (global phase)
+LOCAL_GAIN = 9.0  # 1/s, near dead-beat at 10 Hz for the local phases (with feed-forward of the line's motion)
 WAYPOINT_TOL = 0.04  # rad
 APPROACH_SPEED = 0.08  # m/s along the bolt axis
 TIGHTEN_SPEED = 0.03  # m/s
 PLAN_MARGIN = 0.02  # m of clearance required on planned configurations
 EDGE_MARGIN = 0.012  # m of clearance along planned edges
-AXIS_MARGIN = 0.008  # m of clearance along the approach / tightening line
+AXIS_MARGINS = (0.008, 0.015, 0.025, 0.04)  # m: clearance levels along the approach line, best first
 REPLAN_EVERY = 5  # control steps between planning attempts after a failure
 SAFETY_MARGIN = 0.006  # m: the online guard's clearance for the next global step
 EDGE_STEP = 0.06  # rad between collision checks along a joint-space edge
@@ -77,6 +78,8 @@ class ScriptedController:
             self._episodes += 1
             self._rng = np.random.default_rng([self._seed, self._episodes])
             self._retry_in = 0
+            self._local_checked = False
+            self._reconfiguring = False
             self._plan: list[np.ndarray] | None = None
             self._goal_branch: tuple[float, float] | None = None
             self._phase_reached = 0
@@ -93,11 +96,18 @@ class ScriptedController:
         self._sync()
         ep = self.episode
         q = ep.state.q
-        if phase == "global":
-            q_star = self._global_target(q)
-        else:
-            q_star = self._axis_servo(q, phase)
-        u = self._rate_to_torque(q_star - q)
+        if phase != "global" and not self._local_checked:
+            self._local_checked = True
+            if not self._axis_line_free(q):  # re-configure at the stand-off before approaching
+                self._plan, self._goal_branch = None, None
+                self._reconfiguring = True
+        if phase == "global" or self._reconfiguring:
+            u = self._rate_to_torque(self._global_target(q) - q)
+            if phase != "global" and self._plan is not None and len(self._plan) == 1 \
+                    and float(np.max(np.abs(self._plan[0] - q))) < WAYPOINT_TOL:
+                self._reconfiguring = False
+        else:  # dead-beat tracking of the moving bolt: reach the predicted pose in one step
+            u = self._rate_to_torque(self._axis_servo(q, phase) - q, gain=LOCAL_GAIN)
         # online guard against the moving line: if the next configuration would touch, hold still
         # (and re-plan the global path), rather than drive into the obstacle
         q_next = q + u / np.array(ep.params.robot.joint_damping) * 0.1
@@ -110,9 +120,9 @@ class ScriptedController:
             return self._back_off(q)
         return u
 
-    def _rate_to_torque(self, dq: np.ndarray) -> np.ndarray:
+    def _rate_to_torque(self, dq: np.ndarray, gain: float = GAIN) -> np.ndarray:
         robot = self.episode.params.robot
-        rates = GAIN * dq
+        rates = gain * dq
         rmax = np.array(robot.max_rates) * self._action_fraction()
         scale = float(np.max(np.abs(rates) / rmax))
         if scale > 1.0:
@@ -141,27 +151,34 @@ class ScriptedController:
         return all(self._free(a + (b - a) * t, scene, margin) for t in np.linspace(0.0, 1.0, n)[1:])
 
     def _goal_configs(self, scene) -> list[np.ndarray]:
-        """Collision-free IK solutions of the stand-off pose whose approach line is also free."""
+        """Collision-free IK solutions of the stand-off pose whose approach line is also free,
+        the ones with the most clearance along that line first."""
         ep = self.episode
         robot, th = ep.params.robot, ep.params.thresholds
         d = scene.target_damper()
         tool_angle = math.atan2(-d.axis_out[1], -d.axis_out[0])
-        out = []
+        scored = []
         for base in np.linspace(robot.joint_lower[0], robot.joint_upper[0], 25):
             for q in geometry.inverse_kinematics(d.bolt_head + th.standoff * d.axis_out, tool_angle,
                                                  ep.state.platform, robot, float(base)):
-                ok = self._free(q, scene, PLAN_MARGIN)
-                for s, margin in ((0.05, AXIS_MARGIN), (0.0, AXIS_MARGIN), (-d.travel, 0.003)):
-                    # approach and feed along the axis with the same base angle and elbow branch
-                    if not ok:
-                        break
-                    sols = geometry.inverse_kinematics(d.bolt_head + s * d.axis_out, tool_angle,
+                if not self._free(q, scene, PLAN_MARGIN):
+                    continue
+                line = []
+                for s_ax in (0.05, 0.0, -d.travel):  # approach and feed, same base angle and elbow branch
+                    sols = geometry.inverse_kinematics(d.bolt_head + s_ax * d.axis_out, tool_angle,
                                                        ep.state.platform, robot, float(base))
                     sols = [x for x in sols if np.sign(x[2]) == np.sign(q[2])]
-                    ok = bool(sols) and self._free(sols[0], self._scene(0.0), margin)
-                if ok:
-                    out.append(q)
-        return out
+                    if not sols:
+                        break
+                    line.append(sols[0])
+                if len(line) < 3 or not self._free(line[2], self._scene(0.0), 0.003):
+                    continue
+                clearance = max((m for m in AXIS_MARGINS if all(self._free(x, self._scene(0.0), m) for x in line[:2])),
+                                default=None)
+                if clearance is not None:
+                    scored.append((clearance, q))
+        scored.sort(key=lambda cq: -cq[0])
+        return [q for _, q in scored]
 
     def _via_configs(self, scene, n: int = 60) -> list[np.ndarray]:
         ep = self.episode
@@ -195,7 +212,8 @@ class ScriptedController:
         goals = self._goal_configs(scene)
         if not goals:
             return None
-        for g in sorted(goals, key=lambda g: float(np.sum(np.abs(g - q0)))):
+        best = goals[: max(1, len(goals) // 2)]  # the better-cleared half, nearest first
+        for g in sorted(best, key=lambda g: float(np.sum(np.abs(g - q0)))):
             if self._edge_free(q0, g, scene, EDGE_MARGIN):
                 return [g]
         nodes = [q0, *self._via_configs(scene), *goals]
@@ -265,11 +283,13 @@ class ScriptedController:
         d = ep.world.damper_now(ep.world.target)
         return d.bolt_head + ep.params.thresholds.standoff * d.axis_out
 
-    def _solve(self, tip: np.ndarray, branch: tuple[float, float], q: np.ndarray) -> np.ndarray | None:
+    def _solve(self, tip: np.ndarray, branch: tuple[float, float], q: np.ndarray,
+               platform: np.ndarray | None = None) -> np.ndarray | None:
         ep = self.episode
         d = ep.world.damper_now(ep.world.target)
         ang = math.atan2(-d.axis_out[1], -d.axis_out[0])
-        sols = geometry.inverse_kinematics(tip, ang, ep.state.platform, ep.params.robot, branch[0])
+        plat = ep.state.platform if platform is None else platform
+        sols = geometry.inverse_kinematics(tip, ang, plat, ep.params.robot, branch[0])
         if not sols:
             return None
         return min(sols, key=lambda s: float(np.sum(np.abs(s - q))))
@@ -277,22 +297,37 @@ class ScriptedController:
     def _axis_servo(self, q: np.ndarray, phase: str) -> np.ndarray:
         ep = self.episode
         d = ep.world.damper_now(ep.world.target)
-        pose = ep.state.pose
+        state = ep.state
+        pose = state.pose
+        dt = 0.1
         head0 = d.bolt_head
+        head_next = head0 + dt * state.conductor_vel[ep.world.target]  # feed-forward of the sway
+        platform_next = state.platform + dt * state.platform_vel
         s_now = float((pose.tool_tip - head0) @ d.axis_out)  # axial position of the tip, + outside
         if phase == "approach":
             s_goal, speed = 0.0, APPROACH_SPEED
         else:
             s_goal, speed = -d.travel - 0.002, TIGHTEN_SPEED
-        s_des = max(s_goal, s_now - speed * 0.1 * 2.0)
+        s_des = max(s_goal, s_now - speed * dt * 2.0)
         # lateral error is corrected first: hold axial position while far off the axis
         lateral = float(np.hypot(*((pose.tool_tip - head0) - s_now * d.axis_out)))
-        if lateral > 0.004 and s_now < 0.03:
+        if lateral > 0.006 and s_now < 0.03:
             s_des = max(s_now, 0.01)
-        tip = head0 + s_des * d.axis_out
-        sol = self._solve(tip, (float(q[0]), 0.0), q)
+        sol = self._solve(head_next + s_des * d.axis_out, (float(q[0]), 0.0), q, platform_next)
         return q if sol is None else sol
 
+    def _axis_line_free(self, q: np.ndarray) -> bool:
+        """Can the socket slide in along the bolt axis with the current base angle and elbow branch?"""
+        ep = self.episode
+        d = ep.world.damper_now(ep.world.target)
+        s_now = float((ep.state.pose.tool_tip - d.bolt_head) @ d.axis_out)
+        if s_now < 0.02:
+            return True  # already on the head
+        for s_ax, margin in ((0.5 * s_now, AXIS_MARGINS[0]), (0.0, AXIS_MARGINS[0]), (-d.travel, 0.003)):
+            sol = self._solve(d.bolt_head + s_ax * d.axis_out, (float(q[0]), 0.0), q)
+            if sol is None or np.sign(sol[2]) != np.sign(q[2]) or not self._free(sol, self._scene(0.0), margin):
+                return False
+        return True
 
     def _back_off(self, q: np.ndarray) -> np.ndarray:
         """Blocked near the bolt (the line moved the head off the tool's axis): retreat 2 cm along
