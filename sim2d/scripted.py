@@ -76,7 +76,9 @@ class ScriptedController:
         if id(world) != self._world_id:
             self._world_id = id(world)
             self._episodes += 1
-            self._rng = np.random.default_rng([self._seed, self._episodes])
+            # seeded by the episode's own start state, so an episode plans the same wherever it runs
+            start = np.round(self.episode.state.q * 1e6).astype(np.int64) % (2**31)
+            self._rng = np.random.default_rng([self._seed, *start.tolist()])
             self._retry_in = 0
             self._local_checked = False
             self._reconfiguring = False
@@ -313,8 +315,15 @@ class ScriptedController:
         lateral = float(np.hypot(*((pose.tool_tip - head0) - s_now * d.axis_out)))
         if lateral > 0.006 and s_now < 0.03:
             s_des = max(s_now, 0.01)
-        sol = self._solve(head_next + s_des * d.axis_out, (float(q[0]), 0.0), q, platform_next)
-        return q if sol is None else sol
+        sol = self._solve(head_next + s_des * d.axis_out, (self._approach_base(q), 0.0), q, platform_next)
+        if sol is None or float(np.max(np.abs(sol - q))) > 0.6:  # a branch flip, not a servo step
+            self._plan, self._goal_branch, self._reconfiguring = None, None, True
+            return q
+        return sol
+
+    def _approach_base(self, q: np.ndarray) -> float:
+        """Base angle held during the local phases: the planned goal's, else the current one."""
+        return self._goal_branch[0] if self._goal_branch is not None else float(q[0])
 
     def _axis_line_free(self, q: np.ndarray) -> bool:
         """Can the socket slide in along the bolt axis with the current base angle and elbow branch?"""
@@ -324,8 +333,8 @@ class ScriptedController:
         if s_now < 0.02:
             return True  # already on the head
         for s_ax, margin in ((0.5 * s_now, AXIS_MARGINS[0]), (0.0, AXIS_MARGINS[0]), (-d.travel, 0.003)):
-            sol = self._solve(d.bolt_head + s_ax * d.axis_out, (float(q[0]), 0.0), q)
-            if sol is None or np.sign(sol[2]) != np.sign(q[2]) or not self._free(sol, self._scene(0.0), margin):
+            sol = self._solve(d.bolt_head + s_ax * d.axis_out, (self._approach_base(q), 0.0), q)
+            if sol is None or float(np.max(np.abs(sol - q))) > 0.8 or not self._free(sol, self._scene(0.0), margin):
                 return False
         return True
 
@@ -335,7 +344,7 @@ class ScriptedController:
         ep = self.episode
         d = ep.world.damper_now(ep.world.target)
         s_now = float((ep.state.pose.tool_tip - d.bolt_head) @ d.axis_out)
-        sol = self._solve(d.bolt_head + (s_now + 0.02) * d.axis_out, (float(q[0]), 0.0), q)
+        sol = self._solve(d.bolt_head + (s_now + 0.02) * d.axis_out, (self._approach_base(q), 0.0), q)
         if sol is not None:
             u = self._rate_to_torque(sol - q)
             q_next = q + u / np.array(ep.params.robot.joint_damping) * 0.1
