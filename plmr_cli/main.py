@@ -34,6 +34,7 @@ def _register() -> None:
         info_cmd,
         render_cmd,
         reproduce_cmd,
+        scripted_cmd,
         train_cmd,
     )
 

@@ -1,0 +1,58 @@
+"""``plmr scripted``: evaluate the scripted reference controller (the task without learning)."""
+from __future__ import annotations
+
+import json
+from enum import Enum
+
+import typer
+
+from plmr_cli.main import app
+
+
+class ScriptedTask(str, Enum):
+    global_ = "global"
+    approach = "approach"
+    tighten = "tighten"
+    single = "single"
+    master = "master"
+
+
+class Damper(str, Enum):
+    fd5 = "FD-5"
+    fdz5f = "FDZ-5F"
+
+
+class Difficulty(str, Enum):
+    low = "low"
+    high = "high"
+
+
+@app.command("scripted")
+def scripted(
+    policy: ScriptedTask = typer.Option(ScriptedTask.single, "--policy", help="Task: a sub-task, the full task (single) or the master env."),
+    damper: Damper = typer.Option(Damper.fd5, "--damper", help="Damper model."),
+    difficulty: Difficulty = typer.Option(Difficulty.low, "--difficulty", help="Difficulty level."),
+    episodes: int = typer.Option(100, "--episodes", min=1, max=100_000, help="Seeded episodes."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Episode i is reset with seed + i."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object (aggregates and rows)."),
+) -> None:
+    """Success, collision, path length and completion time of the scripted reference controller."""
+    import sim2d
+    from agents.evaluate import evaluate_policy
+    from sim2d.scripted import ScriptedController, ScriptedMaster
+
+    env = sim2d.make_env(policy.value, damper=damper.value, difficulty=difficulty.value)
+    ctrl = ScriptedMaster(env) if policy is ScriptedTask.master else ScriptedController(env)
+    result = evaluate_policy(ctrl, lambda: env, episodes, seed)
+    result = {"controller": "scripted", "policy": policy.value, "damper": damper.value,
+              "difficulty": difficulty.value, **result}
+    if as_json:
+        typer.echo(json.dumps(result, default=float))
+        return
+    typer.echo(
+        f"scripted controller, {policy.value} on {damper.value}/{difficulty.value}, seeds {seed}..{seed + episodes - 1}: "
+        f"success {100 * result['success_rate']:.1f}%, collision {100 * result['collision_rate']:.1f}%, "
+        f"path {result['path_length_mean']:.2f} ± {result['path_length_std']:.2f} m, "
+        f"time {result['completion_time_mean']:.1f} ± {result['completion_time_std']:.1f} s "
+        f"({result['wall_time_s']:.0f} s wall)"
+    )
