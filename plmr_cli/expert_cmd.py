@@ -1,1 +1,184 @@
-"""Placeholder: commands are registered here by their owner."""
+"""``plmr expert collect|fit|evaluate``: the imitation expert of the global policy (Sect. 2.2.3).
+
+* ``collect``  — roll the planner expert (RRT forest) out in ``plmr/GlobalAvoid-v0`` into D = {<S, u*>}
+  (cached by config hash; ``--out`` names the .npz);
+* ``fit``      — fit the random-forest learnable expert on D (collects D first if needed);
+* ``evaluate`` — success / collision of the planner expert or the forest as a policy, on separately
+  seeded episodes.
+"""
+from __future__ import annotations
+
+import json
+import math
+from enum import Enum
+from pathlib import Path
+
+import typer
+
+from plmr_cli.errors import UserError
+from plmr_cli.main import app
+
+expert_app = typer.Typer(help="Imitation expert of the global policy: planner dataset, random forest, evaluation.",
+                         no_args_is_help=True)
+app.add_typer(expert_app, name="expert")
+
+EVAL_SEED_OFFSET = 1_000_000  #: evaluation episode i is reset with seed + EVAL_SEED_OFFSET + i (not D's seeds)
+
+
+class DamperName(str, Enum):
+    fd5 = "FD-5"
+    fdz5f = "FDZ-5F"
+
+
+class DifficultyName(str, Enum):
+    low = "low"
+    high = "high"
+
+
+class ExpertKind(str, Enum):
+    planner = "planner"
+    forest = "forest"
+
+
+def _out_file(out: Path | None, suffix: str) -> Path | None:
+    if out is None:
+        return None
+    if out.suffix != suffix:
+        raise UserError(f"invalid --out {str(out)!r}: allowed a file name ending in {suffix}")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create folder {str(out.parent)!r}: {exc.strerror or exc}") from None
+    return out
+
+
+def _fmt(x: float, pct: bool = False) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    return f"{100 * x:.1f}%" if pct else f"{x:.4g}"
+
+
+def _clean(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+DAMPER = typer.Option(DamperName.fd5, "--damper", help="Damper model.")
+DIFFICULTY = typer.Option(DifficultyName.low, "--difficulty", help="Task difficulty.")
+EPISODES = typer.Option(100, "--episodes", min=1, max=1_000_000, help="Planner-expert episodes in the dataset.")
+SEED = typer.Option(0, "--seed", min=0, help="Dataset episode i is reset with seed + i.")
+CACHE = typer.Option(None, "--cache", help="Cache folder (default $PLMR_CACHE_DIR or ./cache).")
+JSON = typer.Option(False, "--json", help="Print one JSON object.")
+
+
+@expert_app.command("collect")
+def collect(
+    damper: DamperName = DAMPER, difficulty: DifficultyName = DIFFICULTY, episodes: int = EPISODES, seed: int = SEED,
+    out: Path | None = typer.Option(None, "--out", help="Dataset file (.npz; a .json manifest goes beside it)."),
+    cache: Path | None = CACHE, as_json: bool = JSON,
+) -> None:
+    """Roll out the planner expert and save D = {<S, u*>} (reused when the same config exists)."""
+    from agents.expert.dataset import collect_dataset
+
+    out = _out_file(out, ".npz")
+    ds = collect_dataset(damper.value, difficulty.value, episodes, seed, cache_dir=cache, out=out)
+    info = {"path": str(ds.path), "samples": len(ds), "episodes": int(len(ds.episodes["success"])),
+            "expert_success_rate": ds.success_rate,
+            "expert_collision_rate": float(sum(ds.episodes["collision"]) / max(len(ds.episodes["collision"]), 1)),
+            "wall_time_s": ds.info.get("wall_time_s"), "planner": ds.info.get("planner")}
+    if as_json:
+        typer.echo(json.dumps(_clean(info)))
+        return
+    typer.echo(f"dataset {info['path']}: {info['samples']} samples from {info['episodes']} episodes "
+               f"({damper.value}, {difficulty.value}); planner-expert success {_fmt(info['expert_success_rate'], True)}, "
+               f"collision {_fmt(info['expert_collision_rate'], True)}")
+
+
+@expert_app.command("fit")
+def fit(
+    damper: DamperName = DAMPER, difficulty: DifficultyName = DIFFICULTY, episodes: int = EPISODES, seed: int = SEED,
+    data: Path | None = typer.Option(None, "--data", help="Dataset file from 'plmr expert collect --out' (default: the cached one for these options)."),
+    out: Path | None = typer.Option(None, "--out", help="Forest file (.joblib; a .json manifest goes beside it)."),
+    trees: int = typer.Option(100, "--trees", min=1, max=10_000, help="Trees in the random forest."),
+    cache: Path | None = CACHE, as_json: bool = JSON,
+) -> None:
+    """Fit the random-forest learnable expert on D and report its held-out R^2 and MSE."""
+    import sim2d
+    from agents.expert.dataset import Dataset, collect_dataset, default_cache_dir
+    from agents.expert.forest import ForestConfig, fit_or_load_forest
+
+    out = _out_file(out, ".joblib")
+    if data is not None:
+        if not data.is_file() or not data.with_suffix(".json").is_file():
+            raise UserError(f"--data {str(data)!r}: no dataset there (need the .npz and its .json)")
+        try:
+            ds = Dataset.load(data)
+        except (OSError, ValueError, KeyError) as exc:
+            raise UserError(f"--data {str(data)!r}: unreadable dataset ({type(exc).__name__})") from None
+    else:
+        ds = collect_dataset(damper.value, difficulty.value, episodes, seed, cache_dir=cache)
+    env = sim2d.make_env("global", damper=damper.value, difficulty=difficulty.value)
+    low, high = env.action_space.low, env.action_space.high
+    env.close()
+    forest = fit_or_load_forest(ds, low, high, ForestConfig(n_estimators=trees), cache_dir=cache or default_cache_dir(),
+                                out=out)
+    m = forest.metrics
+    info = {"samples": len(ds), "dataset": str(ds.path), "heldout": m.get("heldout"), "train": m.get("train")}
+    if as_json:
+        typer.echo(json.dumps(_clean(info)))
+        return
+    h = m.get("heldout") or {}
+    typer.echo(f"random forest ({trees} trees) on {len(ds)} samples: held-out R^2 {_fmt(h.get('r2'))}, "
+               f"MSE {_fmt(h.get('mse_nm2'))} N·m^2 ({_fmt(h.get('mse_normalised'))} normalised), "
+               f"per joint R^2 {[round(v, 3) for v in h.get('r2_per_joint', [])]}")
+
+
+@expert_app.command("evaluate")
+def evaluate(
+    damper: DamperName = DAMPER, difficulty: DifficultyName = DIFFICULTY,
+    episodes: int = typer.Option(20, "--episodes", min=1, max=100_000, help="Evaluation episodes."),
+    seed: int = typer.Option(0, "--seed", min=0, help=f"Episode i is reset with seed + {EVAL_SEED_OFFSET} + i."),
+    policy: ExpertKind = typer.Option(ExpertKind.planner, "--policy", help="planner (the RRT-forest expert) or forest (the fitted random forest)."),
+    forest_file: Path | None = typer.Option(None, "--forest", help="Forest file from 'plmr expert fit --out' (--policy forest)."),
+    out: Path | None = typer.Option(None, "--out", help="Write the result (aggregates and rows) to this .json file."),
+    as_json: bool = JSON,
+) -> None:
+    """Success, collision, path length and time of the planner expert or the random forest as a policy."""
+    import sim2d
+    from agents.evaluate import evaluate_policy
+    from agents.expert.forest import ForestExpert
+    from agents.expert.planner import PlannerExpert
+
+    out = _out_file(out, ".json")
+    env = sim2d.make_env("global", damper=damper.value, difficulty=difficulty.value)
+    if policy is ExpertKind.planner:
+        pol = PlannerExpert(env, seed=seed)
+    else:
+        if forest_file is None:
+            raise UserError("--policy forest needs --forest FILE (from 'plmr expert fit --out FILE')")
+        if not forest_file.is_file():
+            raise UserError(f"--forest {str(forest_file)!r}: no such file")
+        try:
+            pol = ForestExpert.load(forest_file)
+        except Exception as exc:  # noqa: BLE001 - any unpickling problem is the same user error
+            raise UserError(f"--forest {str(forest_file)!r}: not a forest file ({type(exc).__name__})") from None
+    result = evaluate_policy(pol, lambda: env, episodes, seed + EVAL_SEED_OFFSET)
+    result = {"policy": policy.value, "damper": damper.value, "difficulty": difficulty.value, **result}
+    if isinstance(pol, PlannerExpert):
+        result["planner"] = pol.stats.as_dict()
+    if out is not None:
+        from agents.io import atomic_write_json
+
+        atomic_write_json(out, _clean(result))
+    if as_json:
+        typer.echo(json.dumps(_clean(result)))
+        return
+    typer.echo(f"{policy.value} expert on plmr/GlobalAvoid-v0 ({damper.value}, {difficulty.value}), "
+               f"{episodes} episodes: success {_fmt(result['success_rate'], True)}, collision "
+               f"{_fmt(result['collision_rate'], True)}, path {_fmt(result['path_length_mean'])} m, "
+               f"time {_fmt(result['completion_time_mean'])} s, {result['wall_time_s']:.1f} s wall")

@@ -53,7 +53,8 @@ class PlannerConfig(BaseModel):
     edge_margin: float = Field(0.015, ge=0.0, le=0.1, description="Clearance along planned segments (m).")
     resolution: float = Field(0.01, gt=0.0, le=0.05, description="Max arm-point motion between checked samples of a segment (m); <= edge_margin makes segments provably free.")
     recheck_margin: float = Field(0.006, ge=0.0, le=0.1, description="Clearance below which the remaining path counts as blocked while executing (m).")
-    axis_margin: float = Field(0.008, ge=0.0, le=0.1, description="Clearance of the approach line along the bolt axis at a goal (m).")
+    axis_margin: float = Field(0.008, ge=0.0, le=0.1, description="Clearance of the tool 5 cm before the bolt head on the approach line of a goal (m).")
+    head_margin: float = Field(0.004, ge=0.0, le=0.1, description="Clearance of the tool at the bolt head on the approach line of a goal (m).")
     extend: float = Field(1.0, gt=0.0, le=2.0, description="RRT extension length, in lever-arm-weighted joint distance (m of arm motion).")
     max_iters: int = Field(400, gt=0, le=100_000, description="RRT-Connect iterations per planning call.")
     goal_bias: float = Field(0.15, ge=0.0, le=1.0, description="Probability of sampling a goal root (or, for the goal forest, the start) instead of a random configuration.")
@@ -134,8 +135,16 @@ class RRTForestPlanner:
 
     # ------------------------------------------------------------------ goals
     def goal_configs(self, scene: geometry.SceneGeometry, checker: SceneChecker | None = None,
-                     approach_scene: geometry.SceneGeometry | None = None) -> list[np.ndarray]:
-        """Free IK solutions of the stand-off pose whose approach line along the bolt axis is free."""
+                     approach_scene: geometry.SceneGeometry | None = None,
+                     q0: np.ndarray | None = None) -> list[np.ndarray]:
+        """Free IK solutions of the stand-off pose whose approach line along the bolt axis is free.
+
+        The approach line (tool tip 5 cm in front of the head and at the head, same base angle and
+        elbow branch) must be free with ``axis_margin`` and ``head_margin``. The feed to the bottom of
+        the bolt is *not* required (it is the tightening policy's business, and with FDZ-5F's short
+        head protrusion the socket meets the clamp face there). Ordered by clearance (1 cm bins,
+        most first) and then, when ``q0`` is given, by time to reach from ``q0`` at the rate limits.
+        """
         c = self.config
         checker = checker or self.checker(scene)
         d = scene.target_damper()
@@ -149,16 +158,24 @@ class RRTForestPlanner:
         if not cands:
             return []
         cands_arr = np.array(cands)
-        ok = checker.free(cands_arr, c.node_margin)
-        # approach and feed along the axis with the same base angle and elbow branch
+        score = checker.clearance(cands_arr, 0.05)
+        ok = score >= c.node_margin
         line_checker = checker if approach_scene is None else self.checker(approach_scene)
-        for s, margin in ((0.05, c.axis_margin), (0.0, c.axis_margin), (-d.travel, 0.003)):
+        for s, margin in ((0.05, c.axis_margin), (0.0, c.head_margin)):
             for i in np.nonzero(ok)[0]:
                 sols = geometry.inverse_kinematics(head + s * axis, ang, scene.platform, self.robot,
                                                    float(cands_arr[i, 0]))
                 sols = [x for x in sols if np.sign(x[2]) == np.sign(cands_arr[i, 2])]
-                ok[i] = bool(sols) and bool(line_checker.free(sols[0][None], margin)[0])
-        return [q for q, good in zip(cands_arr, ok) if good]
+                if not sols:
+                    ok[i] = False
+                    continue
+                cl = float(line_checker.clearance(sols[0][None], 0.05)[0])
+                ok[i] = cl >= margin
+                score[i] = min(score[i], cl)
+        keep = [i for i in np.nonzero(ok)[0]]
+        t = (lambda i: _time_to(q0, cands_arr[i], self.rates)) if q0 is not None else (lambda i: 0.0)
+        keep.sort(key=lambda i: (-math.floor(score[i] / 0.01), t(i)))
+        return [cands_arr[i] for i in keep]
 
     # ------------------------------------------------------------------ planning
     def plan(self, q0: np.ndarray, scene: geometry.SceneGeometry,
@@ -211,11 +228,10 @@ class RRTForestPlanner:
 
     def _plan(self, q0, checker, scene, approach_scene) -> Plan | None:
         c = self.config
-        goals = self.goal_configs(scene, checker, approach_scene)
+        goals = self.goal_configs(scene, checker, approach_scene, q0)
         if not goals:
             self.stats.failures += 1
             return None
-        goals.sort(key=lambda g: _time_to(q0, g, self.rates))
         goals = goals[: c.max_goals]
         self._m0 = self.root_margin(q0, checker, c.edge_margin)
         for g in goals[: c.direct_tries]:

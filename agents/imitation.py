@@ -1,0 +1,259 @@
+"""Imitation initialisation of the global obstacle-avoidance actor (Sect. 2.2.3, eq. 5).
+
+The chain of the paper: planner expert -> dataset D = {<S, u*>} -> random forest (the learnable
+expert pi*_g) -> actor initialised by minimising eq. 5 in its "pi* known" form,
+
+    L_g = 1/K_g sum_i |pi*_g(S_i) - pi_theta(S_i)|^2,
+
+-> DDPG fine-tuning under wind (the trainer). Here:
+
+1. D is collected with the planner expert (:func:`agents.expert.dataset.collect_dataset`, cached).
+2. The random forest is fitted on D (:func:`agents.expert.forest.fit_or_load_forest`, cached) and its
+   held-out fit is reported.
+3. Behaviour cloning: the actor minimises eq. 5 over D, with pi*(S) = ``label_source`` — the
+   planner's own labels u* (default: the planner *is* the expert pi*; the forest is its learnable
+   stand-in) or the forest's predictions. The loss is computed on torques normalised by the action
+   bounds (u / u_limit), so the 5 N·m wrist counts like the 40 N·m shoulder; we report it in both
+   units.
+4. DAgger aggregation (Ross et al. 2011): ``dagger_rounds`` rounds, each rolling out the current actor
+   (deterministic) for ``dagger_episodes`` episodes while the planner expert labels every visited
+   state from the env's true state; the labelled states join D and the actor is trained again.
+5. Critic (optional, ``critic_steps > 0``): regressed onto the discounted Monte-Carlo returns of
+   the expert's episodes in D at the expert's actions, Q(S, u*) ~ sum_k gamma^k r_k, so DDPG's first
+   actor updates do not follow a random critic away from the cloned behaviour. The targets are
+   copied into the target networks.
+
+:func:`init_actor_from_expert` is the hook of ``plmr train --init imitation``;
+:func:`pretrain_global_actor` is the same on an agent you build yourself (e.g. the Fig. 4b runner).
+"""
+from __future__ import annotations
+
+import copy
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+
+from agents.expert.dataset import Dataset, collect_dataset, default_cache_dir
+from agents.expert.forest import ForestConfig, fit_or_load_forest
+from agents.expert.planner import PlannerConfig
+from agents.io import atomic_write_bytes, atomic_write_json, config_hash, manifest
+
+
+class ImitationConfig(BaseModel):
+    """Settings of the imitation initialisation (dataset, forest, behaviour cloning, DAgger, critic)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    episodes: int = Field(100, gt=0, le=100_000, description="Planner-expert episodes in D.")
+    data_seed: int = Field(0, ge=0, description="Episode i of D is reset with data_seed + i.")
+    label_source: str = Field("planner", pattern="^(planner|forest)$", description="pi* of eq. 5: the planner's labels u* or the random forest's predictions.")
+    epochs: int = Field(40, gt=0, le=10_000, description="Passes over the (aggregated) data per training phase.")
+    batch_size: int = Field(256, gt=0, description="Mini-batch size of behaviour cloning.")
+    lr: float = Field(1e-3, gt=0.0, description="Adam learning rate of behaviour cloning.")
+    weight_decay: float = Field(0.0, ge=0.0, description="Adam weight decay of behaviour cloning.")
+    holdout: float = Field(0.2, ge=0.0, lt=1.0, description="Fraction of D's episodes held out to report eq. 5's loss.")
+    dagger_rounds: int = Field(3, ge=0, le=100, description="DAgger rounds (0: plain behaviour cloning on D).")
+    dagger_episodes: int = Field(20, gt=0, le=100_000, description="Actor roll-outs per DAgger round, labelled by the planner expert.")
+    dagger_epochs: int = Field(15, gt=0, le=10_000, description="Passes over the aggregated data after each DAgger round.")
+    critic_steps: int = Field(2000, ge=0, le=1_000_000, description="Critic regression steps onto Monte-Carlo returns of D (0: leave the critic as initialised).")
+    planner: PlannerConfig = Field(default_factory=PlannerConfig, description="Planner expert settings.")
+    forest: ForestConfig = Field(default_factory=ForestConfig, description="Random-forest settings.")
+
+
+def eq5_loss(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, scale: np.ndarray) -> dict[str, float]:
+    """Eq. 5 (pi* known): mean over samples of |pi*(S) - pi_theta(S)|^2, in N·m^2 and normalised units."""
+    if len(obs) == 0:
+        return {"nm2": float("nan"), "normalised": float("nan")}
+    with torch.no_grad():
+        pred = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+    diff = pred - np.asarray(target, np.float32)
+    return {"nm2": float(np.mean(np.sum(diff ** 2, axis=1))),
+            "normalised": float(np.mean(np.sum((diff / scale) ** 2, axis=1)))}
+
+
+def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, *, epochs: int, batch_size: int,
+                    lr: float, weight_decay: float = 0.0, seed: int = 0) -> list[float]:
+    """Minimise eq. 5 (normalised torques) by Adam; returns the mean loss of every epoch."""
+    scale = actor.action_scale.detach()
+    bias = actor.action_bias.detach()
+    x = torch.as_tensor(np.asarray(obs, np.float32))
+    y = (torch.as_tensor(np.asarray(target, np.float32)) - bias) / scale
+    opt = torch.optim.Adam(actor.parameters(), lr=lr, weight_decay=weight_decay)
+    gen = torch.Generator().manual_seed(seed)
+    losses = []
+    actor.train()
+    for _ in range(epochs):
+        perm = torch.randperm(len(x), generator=gen)
+        total = 0.0
+        for k in range(0, len(x), batch_size):
+            idx = perm[k:k + batch_size]
+            pred = (actor(x[idx]) - bias) / scale
+            loss = torch.mean(torch.sum((pred - y[idx]) ** 2, dim=1))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        losses.append(total / max(len(x), 1))
+    actor.eval()
+    return losses
+
+
+def mc_returns(ds: Dataset, gamma: float) -> np.ndarray:
+    """Discounted return from every step to the end of its episode (0 after a truncation)."""
+    out = np.zeros(len(ds), np.float32)
+    g, last_ep = 0.0, None
+    for i in range(len(ds) - 1, -1, -1):
+        if ds.episode[i] != last_ep:
+            g, last_ep = 0.0, ds.episode[i]
+        g = float(ds.rewards[i]) + gamma * g
+        out[i] = g
+    return out
+
+
+def pretrain_critic(agent: Any, ds: Dataset, steps: int, *, batch_size: int = 256, seed: int = 0) -> dict[str, float]:
+    """Regress the critic onto Monte-Carlo returns of D at the expert's actions; copy into the target."""
+    gamma = float(agent.config.gamma)
+    x = torch.as_tensor(ds.obs)
+    a = torch.as_tensor(ds.executed)
+    g = torch.as_tensor(mc_returns(ds, gamma))
+    opt = torch.optim.Adam(agent.critic.parameters(), lr=agent.config.critic_lr)
+    gen = torch.Generator().manual_seed(seed)
+    first = last = float("nan")
+    for k in range(steps):
+        idx = torch.randint(0, len(x), (min(batch_size, len(x)),), generator=gen)
+        loss = torch.mean((agent.critic(x[idx], a[idx]) - g[idx]) ** 2)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if k == 0:
+            first = float(loss)
+        last = float(loss)
+    agent.critic_target.load_state_dict(agent.critic.state_dict())
+    return {"critic_mc_loss_first": first, "critic_mc_loss_last": last, "return_mean": float(g.mean())}
+
+
+def _dagger_round(actor_policy: Any, damper: str, difficulty: str, cfg: ImitationConfig, seed: int, round_: int,
+                  cache_dir: Path) -> Dataset:
+    from agents.expert.dataset import DatasetConfig, rollout
+
+    dcfg = DatasetConfig(damper=damper, difficulty=difficulty, episodes=cfg.dagger_episodes,
+                         seed=cfg.data_seed + 100_000 * (round_ + 1) + 10_000 * seed, planner=cfg.planner,
+                         tag=f"dagger-{round_}")
+    return rollout(dcfg, driver=actor_policy, beta=0.0)
+
+
+class _ActorPolicy:
+    def __init__(self, actor: torch.nn.Module) -> None:
+        self.actor = actor
+
+    @torch.no_grad()
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        return self.actor(torch.as_tensor(np.asarray(obs, np.float32))[None])[0].numpy()
+
+
+def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "low", *,
+                          imitation: ImitationConfig | None = None, seed: int = 0,
+                          cache_dir: str | Path | None = None, reuse: bool = True,
+                          log: Any = None) -> dict[str, Any]:
+    """Initialise ``agent``'s actor (and optionally critic) by imitation; returns an info dict.
+
+    ``agent`` is a :class:`agents.ddpg.DDPG` on ``plmr/GlobalAvoid-v0``'s spaces. The dataset and the
+    forest are cached under ``cache_dir/expert`` by config hash; the cloned actor (and critic) too,
+    keyed by (imitation config, damper, difficulty, seed, the agent's initial weights' hash), so
+    several DDPG seeds of a figure reuse the expensive parts and a repeated call is cheap.
+    """
+    torch.set_num_threads(1)
+    cfg = imitation or ImitationConfig()
+    cache = Path(cache_dir or default_cache_dir())
+    say = log or (lambda msg: None)
+    t0 = time.perf_counter()
+    low = np.asarray(agent.action_space.low, np.float32)
+    high = np.asarray(agent.action_space.high, np.float32)
+    scale = (high - low) / 2.0
+    init_hash = config_hash({k: v.tolist() for k, v in agent.actor.state_dict().items()})
+    key = config_hash({"imitation": cfg.model_dump(mode="json"), "damper": damper, "difficulty": difficulty,
+                       "seed": seed, "actor_init": init_hash, "critic_steps": cfg.critic_steps})
+    result_path = cache / "expert" / f"bc-{key}.pt"
+    if reuse and result_path.is_file() and result_path.with_suffix(".json").is_file():
+        state = torch.load(result_path, map_location="cpu", weights_only=True)
+        agent.actor.load_state_dict(state["actor"])
+        agent.actor_target.load_state_dict(state["actor"])
+        if state.get("critic") is not None:
+            agent.critic.load_state_dict(state["critic"])
+            agent.critic_target.load_state_dict(state["critic"])
+        info = json.loads(result_path.with_suffix(".json").read_text())["info"]
+        info["cached"] = True
+        return info
+
+    say(f"imitation: dataset of {cfg.episodes} planner-expert episodes ({damper}, {difficulty})")
+    ds = collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache)
+    say(f"imitation: {len(ds)} samples, expert success {ds.success_rate:.0%}; fitting the random forest")
+    forest = fit_or_load_forest(ds, low, high, cfg.forest, cache_dir=cache)
+    train, test = ds.split(cfg.holdout, seed) if cfg.holdout > 0 else (np.ones(len(ds), bool), np.zeros(len(ds), bool))
+
+    def labels(obs: np.ndarray, u_star: np.ndarray) -> np.ndarray:
+        return forest.predict(obs) if cfg.label_source == "forest" else u_star
+
+    y_all = labels(ds.obs, ds.actions)
+    info: dict[str, Any] = {
+        "dataset": str(ds.path), "dataset_samples": len(ds), "dataset_expert_success": ds.success_rate,
+        "forest_metrics": forest.metrics, "label_source": cfg.label_source,
+        "eq5_heldout_before": eq5_loss(agent.actor, ds.obs[test], y_all[test], scale),
+    }
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        losses = behaviour_clone(agent.actor, ds.obs[train], y_all[train], epochs=cfg.epochs,
+                                 batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed)
+        info["eq5_heldout_after_bc"] = eq5_loss(agent.actor, ds.obs[test], y_all[test], scale)
+        info["bc_train_loss"] = [losses[0], losses[-1]]
+        say(f"imitation: eq. 5 held-out loss {info['eq5_heldout_before']['normalised']:.3f} -> "
+            f"{info['eq5_heldout_after_bc']['normalised']:.3f} (normalised)")
+        obs_agg, y_agg = [ds.obs[train]], [y_all[train]]
+        rounds = []
+        for r in range(cfg.dagger_rounds):
+            part = _dagger_round(_ActorPolicy(agent.actor), damper, difficulty, cfg, seed, r, cache)
+            rounds.append({"round": r, "samples": len(part), "actor_success": part.success_rate,
+                           "actor_collision": float(np.mean(part.episodes["collision"]))})
+            say(f"imitation: DAgger round {r + 1}/{cfg.dagger_rounds}: actor success {part.success_rate:.0%} "
+                f"on {cfg.dagger_episodes} episodes, {len(part)} states labelled")
+            obs_agg.append(part.obs)
+            y_agg.append(labels(part.obs, part.actions))
+            behaviour_clone(agent.actor, np.concatenate(obs_agg), np.concatenate(y_agg), epochs=cfg.dagger_epochs,
+                            batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed + r + 1)
+        info["dagger"] = rounds
+        info["eq5_heldout_after"] = eq5_loss(agent.actor, ds.obs[test], y_all[test], scale)
+        info["aggregated_samples"] = int(sum(len(o) for o in obs_agg))
+        if cfg.critic_steps > 0:
+            info["critic"] = pretrain_critic(agent, ds, cfg.critic_steps, batch_size=cfg.batch_size, seed=seed)
+    agent.actor_target.load_state_dict(agent.actor.state_dict())
+    info["wall_time_s"] = time.perf_counter() - t0
+    state = {"actor": copy.deepcopy(agent.actor.state_dict()),
+             "critic": copy.deepcopy(agent.critic.state_dict()) if cfg.critic_steps > 0 else None}
+    import io as _io
+
+    buf = _io.BytesIO()
+    torch.save(state, buf)
+    atomic_write_bytes(result_path, buf.getvalue())
+    atomic_write_json(result_path.with_suffix(".json"), manifest(cfg, seeds=[seed], kind="expert-bc", damper=damper,
+                                                                 difficulty=difficulty, info=info))
+    info["cached"] = False
+    info["bc_checkpoint"] = str(result_path)
+    return info
+
+
+def init_actor_from_expert(agent: Any, config: Any, *, env_factory: Any = None, seed: int = 0,
+                           out_dir: str | Path | None = None, imitation: ImitationConfig | None = None,
+                           cache_dir: str | Path | None = None) -> dict[str, Any]:
+    """``plmr train --policy global --init imitation``: :func:`pretrain_global_actor` for the run's
+    damper and difficulty (``config`` is the :class:`agents.trainer.TrainConfig`); the info dict is
+    stored in the run's checkpoint metadata and written to ``out_dir/imitation.json``."""
+    info = pretrain_global_actor(agent, config.damper, config.difficulty, imitation=imitation, seed=seed,
+                                 cache_dir=cache_dir)
+    if out_dir is not None:
+        atomic_write_json(Path(out_dir) / "imitation.json", info)
+    return info

@@ -1,0 +1,225 @@
+"""The imitation expert of the global policy: collision checker, RRT-forest planner, dataset, random
+forest, behaviour cloning (eq. 5), CLI. Fast tests only, unless marked slow."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import sim2d
+from agents.expert.checker import SceneChecker, edge_samples
+from agents.expert.planner import PlannerConfig, PlannerExpert, RRTForestPlanner, rate_to_torque
+from sim2d import geometry
+
+
+@pytest.fixture(scope="module")
+def scene_env():
+    env = sim2d.make_env("global", damper="FD-5", difficulty="low", wind=0.0)
+    env.reset(seed=6)  # a start from which no straight segment reaches a goal (needs the roadmap / forest)
+    yield env
+    env.close()
+
+
+def _parts(env):
+    ep = env.unwrapped.episode
+    return ep, ep.scene(), ep.params.robot
+
+
+def _collides(q, scene, robot, margin=0.0) -> bool:
+    return bool(geometry.collisions(geometry.forward_kinematics(q, scene.platform, robot), scene, robot, margin=margin))
+
+
+@pytest.mark.parametrize(("damper", "difficulty", "seed"), [("FD-5", "low", 0), ("FDZ-5F", "high", 1)])
+def test_batched_checker_agrees_with_geometry_collisions(damper, difficulty, seed):
+    env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
+    env.reset(seed=seed)
+    ep, scene, robot = _parts(env)
+    checker = SceneChecker(scene, robot)
+    q = np.random.default_rng(seed).uniform(robot.joint_lower, robot.joint_upper, (400, 4))
+    for margin in (0.0, 0.01):
+        ref = np.array([_collides(x, scene, robot, margin) for x in q])
+        assert 0.2 < ref.mean() < 0.95  # both outcomes are exercised
+        np.testing.assert_array_equal(checker.hits(q, margin), ref)
+    env.close()
+
+
+def test_planner_path_is_collision_free_at_fine_interpolation(scene_env):
+    ep, scene, robot = _parts(scene_env)
+    planner = RRTForestPlanner(robot, ep.params.thresholds, PlannerConfig(), np.random.default_rng(0))
+    q0 = ep.state.q.copy()
+    plan = planner.plan(q0, scene, ep.world.scene_geometry(ep.state, 0.0))
+    assert plan is not None and plan.kind in ("roadmap", "forest")
+    pts = [q0] + plan.waypoints
+    for a, b in zip(pts[:-1], pts[1:]):
+        for q in edge_samples(a, b, robot, 0.003):  # <= 3 mm of arm motion between checks
+            assert not _collides(q, scene, robot), (a, b, q)
+            assert geometry.within_limits(q, robot)
+    # the end is the global sub-goal: tool tip at the stand-off point, on the bolt axis
+    t = ep.targets()
+    pose = geometry.forward_kinematics(pts[-1], scene.platform, robot)
+    assert np.hypot(*(pose.tool_tip - t.standoff_tip)) < 1e-6
+    assert abs(float(geometry.wrap_angle(pose.tool_angle - t.tool_angle))) < 1e-6
+
+
+def test_segment_through_an_obstacle_is_rejected(scene_env):
+    ep, scene, robot = _parts(scene_env)
+    checker = SceneChecker(scene, robot)
+    planner = RRTForestPlanner(robot, ep.params.thresholds)
+    rng = np.random.default_rng(3)
+    found = 0
+    for _ in range(3000):
+        a, b = rng.uniform(robot.joint_lower, robot.joint_upper, (2, 4))
+        if _collides(a, scene, robot, 0.02) or _collides(b, scene, robot, 0.02):
+            continue
+        mid = 0.5 * (a + b)
+        if not _collides(mid, scene, robot):
+            continue
+        assert not checker.edge_free(a, b, margin=0.0, resolution=0.01)
+        assert not planner.path_free(a, [b], checker, 0.0, from_current=False)
+        assert checker.free_fraction(a, b, 0.0, 0.01) < 0.5 + 1e-9
+        found += 1
+        if found >= 5:
+            break
+    assert found >= 5
+
+
+def test_expert_torques_respect_the_action_space():
+    env = sim2d.make_env("global")
+    robot = env.unwrapped.episode.params.robot
+    for dq in (np.array([3.0, -2.0, 1.0, 0.5]), np.array([1e-3, 0.0, -2e-3, 0.0])):
+        u = rate_to_torque(dq, robot, env.action_space)
+        assert env.action_space.contains(u)
+        rates = u / np.array(robot.joint_damping)
+        # uniform scaling: the commanded rates point along dq
+        np.testing.assert_allclose(rates / np.linalg.norm(rates), dq / np.linalg.norm(dq), atol=1e-6)
+    u = rate_to_torque(np.array([1e-3, 0.0, -2e-3, 0.0]), robot, env.action_space)
+    np.testing.assert_allclose(u / np.array(robot.joint_damping) * 0.1, [1e-3, 0.0, -2e-3, 0.0], atol=1e-7)
+    env.close()
+
+
+def test_planner_expert_is_a_deterministic_policy():
+    rows = []
+    for _ in range(2):
+        env = sim2d.make_env("global", wind=0.0)
+        expert = PlannerExpert(env, seed=0)
+        obs, _ = env.reset(seed=0)
+        acts = []
+        for _ in range(5):
+            u = expert.predict(obs, deterministic=True)
+            assert env.action_space.contains(u)
+            acts.append(u)
+            obs, *_ = env.step(u)
+        rows.append(np.array(acts))
+        env.close()
+    np.testing.assert_array_equal(rows[0], rows[1])
+
+
+def test_dataset_is_saved_atomically_and_reused(tmp_path):
+    from agents.expert.dataset import collect_dataset
+
+    ds = collect_dataset("FD-5", "low", 1, 0, wind=0.0, cache_dir=tmp_path)
+    assert ds.path is not None and ds.path.is_file() and len(ds) > 0
+    meta = json.loads(ds.path.with_suffix(".json").read_text())
+    assert meta["config"]["episodes"] == 1 and "config_hash" in meta and "git_commit" in meta
+    assert ds.obs.shape == (len(ds), 25) and ds.actions.shape == (len(ds), 4)
+    assert not list(tmp_path.rglob("*.tmp"))
+    mtime = ds.path.stat().st_mtime_ns
+    again = collect_dataset("FD-5", "low", 1, 0, wind=0.0, cache_dir=tmp_path)
+    assert again.path.stat().st_mtime_ns == mtime  # loaded, not recomputed
+    np.testing.assert_array_equal(again.obs, ds.obs)
+    np.testing.assert_array_equal(again.actions, ds.actions)
+
+
+def _synthetic(n_episodes=30, steps=20, seed=0):
+    """A dataset with a smooth, learnable expert: u* = clip(K (g - q)) in torque units."""
+    from agents.expert.dataset import Dataset
+
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(-1, 1, (n_episodes * steps, 25)).astype(np.float32)
+    high = np.array([40.0, 40.0, 20.0, 5.0], np.float32)
+    act = np.clip(high * np.tanh(obs[:, 3:7] - 0.5 * obs[:, 15:19]), -high, high).astype(np.float32)
+    ep = np.repeat(np.arange(n_episodes), steps).astype(np.int32)
+    z = np.zeros(len(obs), np.float32)
+    eps = {"success": np.ones(n_episodes, bool), "collision": np.zeros(n_episodes, bool)}
+    return Dataset(obs, act, ep, np.tile(np.arange(steps), n_episodes).astype(np.int32), z, z.astype(bool), act,
+                   eps, {"synthetic": seed}), -high, high
+
+
+def test_forest_predicts_within_the_action_space(tmp_path):
+    from agents.expert.forest import ForestConfig, ForestExpert, fit_forest
+
+    ds, low, high = _synthetic()
+    ds.actions[::7] *= 3.0  # labels outside the bounds must not leak out of predict
+    forest = fit_forest(ds, low, high, ForestConfig(n_estimators=10))
+    one = forest.predict(ds.obs[0])
+    many = forest.predict(ds.obs[:50] * 5.0)
+    assert one.shape == (4,) and many.shape == (50, 4) and one.dtype == np.float32
+    assert np.all(many >= low) and np.all(many <= high)
+    assert forest.metrics["heldout"]["r2"] > 0.5
+    path = forest.save(tmp_path / "f.joblib")
+    np.testing.assert_array_equal(ForestExpert.load(path).predict(ds.obs[:5]), forest.predict(ds.obs[:5]))
+
+
+def test_behaviour_cloning_lowers_eq5_loss_on_heldout_states():
+    from agents.config import DDPGConfig
+    from agents.ddpg import DDPG
+    from agents.imitation import behaviour_clone, eq5_loss
+
+    torch.set_num_threads(1)
+    ds, low, high = _synthetic(40)
+    env = sim2d.make_env("global")
+    agent = DDPG(env.observation_space, env.action_space, DDPGConfig(), seed=0)
+    env.close()
+    train, test = ds.split(0.25, 0)
+    before = eq5_loss(agent.actor, ds.obs[test], ds.actions[test], high)
+    behaviour_clone(agent.actor, ds.obs[train], ds.actions[train], epochs=30, batch_size=64, lr=1e-3)
+    after = eq5_loss(agent.actor, ds.obs[test], ds.actions[test], high)
+    assert after["normalised"] < 0.3 * before["normalised"]
+    assert after["nm2"] < before["nm2"]
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["expert", "collect", "--damper", "XX"], "--damper"),
+    (["expert", "collect", "--episodes", "0"], "--episodes"),
+    (["expert", "collect", "--out", "{tmp}/d.txt"], ".npz"),
+    (["expert", "fit", "--data", "{tmp}/missing.npz"], "no dataset"),
+    (["expert", "evaluate", "--policy", "forest"], "--forest"),
+    (["expert", "evaluate", "--policy", "forest", "--forest", "{tmp}/nope.joblib"], "no such file"),
+    (["expert", "evaluate", "--difficulty", "extreme"], "--difficulty"),
+])
+def test_cli_bad_values_exit_2_with_one_line(argv, needle, tmp_path, capsys):
+    main = pytest.importorskip("plmr_cli.main").main
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err and "\n" not in err and needle in err, err
+
+
+# ----------------------------------------------------------------------------------- slow checks
+@pytest.mark.slow
+def test_planner_expert_solves_most_low_difficulty_episodes():
+    from agents.evaluate import evaluate_policy
+
+    env = sim2d.make_env("global", damper="FD-5", difficulty="low")
+    result = evaluate_policy(PlannerExpert(env, seed=0), lambda: env, 10, 1_000_000)
+    assert result["success_rate"] >= 0.8 and result["collision_rate"] <= 0.1
+
+
+@pytest.mark.slow
+def test_imitation_on_real_data_lowers_eq5_loss(tmp_path):
+    from agents.config import DDPGConfig
+    from agents.ddpg import DDPG
+    from agents.imitation import ImitationConfig, pretrain_global_actor
+
+    env = sim2d.make_env("global")
+    agent = DDPG(env.observation_space, env.action_space, DDPGConfig(), seed=0)
+    env.close()
+    cfg = ImitationConfig(episodes=8, dagger_rounds=1, dagger_episodes=3, epochs=20, dagger_epochs=5,
+                          critic_steps=50)
+    info = pretrain_global_actor(agent, "FD-5", "low", imitation=cfg, seed=0, cache_dir=tmp_path)
+    assert info["eq5_heldout_after"]["normalised"] < info["eq5_heldout_before"]["normalised"]
+    again = pretrain_global_actor(DDPG(agent.obs_space, agent.action_space, DDPGConfig(), seed=0), "FD-5", "low",
+                                  imitation=cfg, seed=0, cache_dir=tmp_path)
+    assert again["cached"]
