@@ -24,6 +24,7 @@ from sim2d import geometry
 from sim2d.params import RobotParams
 
 _TINY = 1e-18
+COARSE_STRIDE = 8  #: samples skipped by the first, coarse pass of :meth:`SceneChecker.edge_free`
 
 
 def _point_seg(px, py, ax, ay, bx, by):
@@ -200,9 +201,16 @@ class SceneChecker:
                   chunk: int = 96) -> bool:
         """True when every sample of the segment q0 -> q1 (see :func:`edge_samples`) is free.
 
-        Checks in chunks from the start, so an edge blocked early costs little.
+        Checks every ``COARSE_STRIDE``-th sample first, then the rest in chunks, so a blocked edge is
+        usually rejected for a fraction of its samples.
         """
         samples = edge_samples(q0, q1, self.robot, resolution)
+        if len(samples) > 4 * COARSE_STRIDE:  # coarse pass first: a blocked stretch is usually found at 1/8 cost
+            if np.any(self.hits(samples[::COARSE_STRIDE], margin)):
+                return False
+            keep = np.ones(len(samples), dtype=bool)
+            keep[::COARSE_STRIDE] = False
+            samples = samples[keep]
         for k in range(0, len(samples), chunk):
             if np.any(self.hits(samples[k:k + chunk], margin)):
                 return False
