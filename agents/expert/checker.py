@@ -31,8 +31,9 @@ def _point_seg(px, py, ax, ay, bx, by):
     """Distance of points p to segments a-b (all arrays, broadcast)."""
     dx, dy = bx - ax, by - ay
     den = dx * dx + dy * dy
-    t = ((px - ax) * dx + (py - ay) * dy) / np.where(den <= _TINY, 1.0, den)
-    t = np.where(den <= _TINY, 0.0, np.clip(t, 0.0, 1.0))
+    degenerate = den <= _TINY
+    t = ((px - ax) * dx + (py - ay) * dy) / np.where(degenerate, 1.0, den)
+    t = np.where(degenerate, 0.0, np.minimum(np.maximum(t, 0.0), 1.0))
     ex, ey = px - (ax + t * dx), py - (ay + t * dy)
     return np.sqrt(ex * ex + ey * ey)
 
@@ -122,6 +123,7 @@ class SceneChecker:
         self.allowed[0, excluded] = False
         # polygons for the end-point-inside test (crossing number, as geometry._point_in_poly)
         self.polys = [np.asarray(pl, float) for pl in polys]
+        self.poly_arr = np.stack(self.polys)  # (P, 4, 2): all obstacle polygons are quadrilaterals
         self.poly_lo = np.array([pl.min(axis=0) for pl in self.polys])
         self.poly_hi = np.array([pl.max(axis=0) for pl in self.polys])
         # point 0 (base) belongs only to the base link, which may touch the platform (last polygon)
@@ -186,9 +188,16 @@ class SceneChecker:
                       & (pts[..., 1, None] >= self.poly_lo[:, 1]) & (pts[..., 1, None] <= self.poly_hi[:, 1]))
         inside_box &= self.point_allowed
         n, k, pi = np.nonzero(inside_box)
-        for idx in range(n.size):
-            if out[n[idx]] > -np.inf and _point_in_poly(pts[n[idx], k[idx]], self.polys[pi[idx]]):
-                out[n[idx]] = -np.inf
+        if n.size:
+            p = pts[n, k]  # (K, 2) points, crossing-number test against their polygon's edges
+            x, y = p[:, 0:1], p[:, 1:2]
+            e0, e1 = self.poly_arr[pi], np.roll(self.poly_arr[pi], -1, axis=1)  # (K, V, 2)
+            x0, y0, x1, y1 = e0[..., 0], e0[..., 1], e1[..., 0], e1[..., 1]
+            straddle = (y0 > y) != (y1 > y)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xc = (x1 - x0) * (y - y0) / (y1 - y0) + x0
+            inside = (np.sum(straddle & (x < xc), axis=1) % 2) == 1
+            out[n[inside]] = -np.inf
         # self collisions of non-adjacent links
         ai, bi, aj, bj = a[:, self._self_i], b[:, self._self_i], a[:, self._self_j], b[:, self._self_j]
         d = _seg_seg(ai[..., 0], ai[..., 1], bi[..., 0], bi[..., 1], aj[..., 0], aj[..., 1], bj[..., 0], bj[..., 1])

@@ -422,27 +422,18 @@ class RRTForestPlanner:
 
 
 def _dense_dijkstra(w: np.ndarray, source: int, targets: set[int]) -> list[int] | None:
-    """Shortest path on a dense weight matrix (inf = no edge) from ``source`` to any of ``targets``."""
-    n = len(w)
-    dist = np.full(n, np.inf)
-    dist[source] = 0.0
-    prev = np.full(n, -1)
-    done = np.zeros(n, dtype=bool)
-    while True:
-        cand = np.where(done, np.inf, dist)
-        i = int(np.argmin(cand))
-        if not np.isfinite(cand[i]):
-            return None
-        if i in targets:
-            path = [i]
-            while prev[path[-1]] >= 0:
-                path.append(int(prev[path[-1]]))
-            return path[::-1]
-        done[i] = True
-        nd = dist[i] + w[i]
-        better = nd < dist
-        dist[better] = nd[better]
-        prev[better] = i
+    """Shortest path on a dense weight matrix (inf = no edge) from ``source`` to the nearest of ``targets``."""
+    from scipy.sparse.csgraph import dijkstra
+
+    dist, prev = dijkstra(w, directed=False, indices=source, return_predecessors=True)
+    tgt = sorted(targets)
+    best = tgt[int(np.argmin(dist[tgt]))]
+    if not np.isfinite(dist[best]):
+        return None
+    path = [best]
+    while path[-1] != source:
+        path.append(int(prev[path[-1]]))
+    return path[::-1]
 
 
 class _Forest:
