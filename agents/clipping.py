@@ -10,9 +10,11 @@ MATLAB offers two norm-based methods:
 """
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import torch
+
+_ONE = torch.ones(())
 
 
 @torch.no_grad()
@@ -53,3 +55,31 @@ def add_l2_to_grads_(module: torch.nn.Module, factor: float) -> None:
     for name, p in module.named_parameters():
         if p.grad is not None and not name.endswith("bias"):
             p.grad.add_(p, alpha=factor)
+
+
+@torch.no_grad()
+def clip_grads_per_parameter_(grads: Sequence[torch.Tensor], threshold: float) -> torch.Tensor:
+    """:func:`clip_grad_per_parameter_` on a list of gradient tensors, as list-wide ``torch._foreach_*`` ops.
+
+    Same rule: every tensor whose L2 norm exceeds ``threshold`` is scaled by ``threshold / norm``, the
+    others by exactly 1 (``fmin`` also maps a NaN ratio, i.e. a NaN norm, to 1, as the ``where`` above
+    does). Returns the norms before clipping, one per tensor (a 1-D tensor).
+    """
+    norms = torch.stack(torch._foreach_norm(grads))
+    torch._foreach_mul_(grads, torch.fmin(threshold / norms, _ONE).unbind())
+    return norms
+
+
+@torch.no_grad()
+def l2_and_clip_(grads: Sequence[torch.Tensor], weight_idx: Sequence[int], weights: Sequence[torch.Tensor],
+                 factor: float, threshold: float) -> torch.Tensor:
+    """MATLAB's gradient pipeline on a list of gradients: ``g += factor * w`` for the weights, then clip.
+
+    ``grads[i]`` for ``i`` in ``weight_idx`` are the weight gradients, ``weights`` the matching weights
+    (biases get no L2, ``BiasL2Factor = 0``); then :func:`clip_grads_per_parameter_` at ``threshold``.
+    """
+    if threshold <= 0:
+        raise ValueError(f"gradient threshold must be > 0, got {threshold!r}")
+    if factor != 0 and weight_idx:
+        torch._foreach_add_([grads[i] for i in weight_idx], list(weights), alpha=factor)
+    return clip_grads_per_parameter_(grads, threshold)

@@ -8,6 +8,14 @@
 * Actor (eq. 4): ascend (1/K) sum_i grad_A Q(S_i, mu(S_i)) grad_theta mu(S_i), i.e. minimise -mean Q.
 * Every update: L2 (weights only) added to the gradients, per-parameter "l2norm" clipping at the gradient
   threshold, Adam step; critic first, then actor on the updated critic, then target smoothing with tau.
+
+The update runs that math with as few ops as eager PyTorch allows (:mod:`agents.fused`): functional
+forwards on the modules' own parameters (bit-identical to the module forwards), the critic's state path
+of the actor step without autograd (it depends on no actor parameter), gradients from
+``torch.autograd.grad`` (never stored in ``.grad``), L2 and clipping as list-wide ``torch._foreach_*``
+ops, one ``torch._fused_adam_`` call per network on the state held by the (still ``torch.optim.Adam``)
+``actor_opt``/``critic_opt``, and one ``lerp_`` per network for the soft update (parameters live in one
+contiguous buffer per network). ``torch.compile`` is not used: on these nets it costs more than it saves.
 """
 from __future__ import annotations
 
@@ -17,11 +25,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from torch.nn import functional as F
 
 from agents.base import Batch, Explorer, OffPolicyAgent
-from agents.clipping import add_l2_to_grads_, clip_grad_per_parameter_
 from agents.config import DDPGConfig
-from agents.networks import Actor, Critic, obs_to_tensor, soft_update_
+from agents.fused import GradStep, flatten_parameters_, is_flat_in, linear_layers, linear_stack
+from agents.networks import Actor, Critic, obs_to_tensor
 from agents.noise import OrnsteinUhlenbeckNoise
 
 
@@ -94,6 +103,31 @@ class DDPG(OffPolicyAgent):
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
         self.n_updates = 0
+        self._build_fast_path()
+
+    def _build_fast_path(self) -> None:
+        """Flat parameter buffers, functional layer lists and fused optimiser steps (see the module doc)."""
+        c = self.config
+        self._flat = {name: flatten_parameters_(getattr(self, name))
+                      for name in ("actor", "critic", "actor_target", "critic_target")}
+        self._actor_layers = linear_layers(self.actor.body)
+        self._actor_target_layers = linear_layers(self.actor_target.body)
+        self._critic_state = linear_layers(self.critic.state_path)
+        self._critic_target_state = linear_layers(self.critic_target.state_path)
+        self._critic_step = GradStep(self.critic, self.critic_opt, c.l2, c.grad_threshold)
+        self._actor_step = GradStep(self.actor, self.actor_opt, c.l2, c.grad_threshold)
+
+    @staticmethod
+    def _actor_forward(actor: Actor, layers: list, obs: torch.Tensor) -> torch.Tensor:
+        """``actor(obs)``, functionally (bit-identical)."""
+        return torch.tanh(linear_stack(layers, obs)) * actor.action_scale + actor.action_bias
+
+    @staticmethod
+    def _critic_head(critic: Critic, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The rest of ``critic(obs, action)`` given ``state = critic.state_path(obs)`` (bit-identical)."""
+        a = (action - critic.action_bias) / critic.action_scale
+        joined = torch.relu_(state + F.linear(a, critic.action_path.weight, critic.action_path.bias))
+        return F.linear(joined, critic.out.weight, critic.out.bias).squeeze(-1)
 
     # ---- acting -------------------------------------------------------------------------------
     @torch.no_grad()
@@ -123,7 +157,9 @@ class DDPG(OffPolicyAgent):
     @torch.no_grad()
     def critic_targets(self, batch: Batch) -> torch.Tensor:
         """y of eq. 3 for a batch, from the target actor and target critic."""
-        q_next = self.critic_target(batch.next_obs, self.actor_target(batch.next_obs))
+        next_obs = batch.next_obs
+        mu_next = self._actor_forward(self.actor_target, self._actor_target_layers, next_obs)
+        q_next = self._critic_head(self.critic_target, linear_stack(self._critic_target_state, next_obs), mu_next)
         return ddpg_targets(batch.rewards, batch.terminated, q_next, self.config.gamma)
 
     def update(self, batch: Batch) -> dict[str, float]:
@@ -132,26 +168,27 @@ class DDPG(OffPolicyAgent):
         y = self.critic_targets(batch)
 
         # Critic: eq. 2.
-        q = self.critic(obs, actions)
-        critic_loss = torch.mean((y - q) ** 2)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        add_l2_to_grads_(self.critic, c.l2)
-        clip_grad_per_parameter_(self.critic.parameters(), c.grad_threshold)
-        self.critic_opt.step()
+        critic = self.critic
+        q = self._critic_head(critic, linear_stack(self._critic_state, obs), actions)
+        critic_loss = F.mse_loss(q, y)  # = mean((y - q)^2) of eq. 2, bit-identical, as one op each way
+        self._critic_step(critic_loss)  # grads, + L2 on weights, per-parameter clip, Adam
 
-        # Actor: eq. 4, gradient through the (just updated) critic w.r.t. actor parameters only.
-        actor_loss = -self.critic(obs, self.actor(obs)).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward(inputs=list(self.actor.parameters()))
-        add_l2_to_grads_(self.actor, c.l2)
-        clip_grad_per_parameter_(self.actor.parameters(), c.grad_threshold)
-        self.actor_opt.step()
+        # Actor: eq. 4, gradient through the (just updated) critic w.r.t. actor parameters only. The
+        # critic's state path does not depend on the actor, so it runs without autograd.
+        with torch.no_grad():
+            state = linear_stack(self._critic_state, obs)
+        actor_loss = -self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs)).mean()
+        self._actor_step(actor_loss)
 
-        soft_update_(self.critic_target, self.critic, c.tau)
-        soft_update_(self.actor_target, self.actor, c.tau)
+        # Soft target updates (eq. of Sect. 4, tau): one lerp per network on its flat parameter buffer. The
+        # buffers (action bounds) are constants, equal in online and target networks.
+        with torch.no_grad():
+            flat = self._flat
+            flat["critic_target"].lerp_(flat["critic"], c.tau)
+            flat["actor_target"].lerp_(flat["actor"], c.tau)
         self.n_updates += 1
-        return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "q_mean": q.detach().mean().item()}
+        critic_l, actor_l, q_mean = torch.stack([critic_loss.detach(), actor_loss.detach(), q.detach().mean()]).tolist()
+        return {"critic_loss": critic_l, "actor_loss": actor_l, "q_mean": q_mean}
 
     # ---- persistence --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
@@ -173,3 +210,10 @@ class DDPG(OffPolicyAgent):
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.n_updates = int(state["n_updates"])
+        # Module.load_state_dict copies into the flat views in place (the layout survives); Adam's
+        # load_state_dict replaces its state tensors, so the fused steps re-bind to them.
+        if all(is_flat_in(getattr(self, name), flat) for name, flat in self._flat.items()):
+            self._actor_step.adam.bind()
+            self._critic_step.adam.bind()
+        else:
+            self._build_fast_path()

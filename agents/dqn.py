@@ -9,6 +9,10 @@
 
 * Every update: L2 (weights only), per-parameter "l2norm" clipping, Adam step, target smoothing with tau.
 
+As in :mod:`agents.ddpg`, the update runs with few ops (:mod:`agents.fused`): functional forwards
+(bit-identical to the modules), ``torch.autograd.grad``, list-wide L2 and clipping, one fused Adam call on
+the state of the (still ``torch.optim.Adam``) ``opt``, one ``lerp_`` for the soft update.
+
 Discrete spaces with ``start != 0`` (the master's Discrete(3, start=-1) for {-1, 0, 1}) are handled:
 network output i is env action ``start + i``; replay and explorers hold env actions.
 """
@@ -20,11 +24,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from torch.nn import functional as F
 
 from agents.base import Batch, Explorer, OffPolicyAgent
-from agents.clipping import add_l2_to_grads_, clip_grad_per_parameter_
 from agents.config import DQNConfig
-from agents.networks import QNetwork, obs_to_tensor, soft_update_
+from agents.fused import GradStep, flatten_parameters_, is_flat_in, linear_layers, linear_stack
+from agents.networks import QNetwork, obs_to_tensor
 
 
 def td_targets(q_online_next: torch.Tensor, q_target_next: torch.Tensor, rewards: torch.Tensor,
@@ -114,6 +119,14 @@ class DQN(OffPolicyAgent):
         self.qnet_target = copy.deepcopy(self.qnet).requires_grad_(False)
         self.opt = torch.optim.Adam(self.qnet.parameters(), lr=config.lr)
         self.n_updates = 0
+        self._build_fast_path()
+
+    def _build_fast_path(self) -> None:
+        """Flat parameter buffers, functional layer lists and the fused optimiser step."""
+        self._flat = {name: flatten_parameters_(getattr(self, name)) for name in ("qnet", "qnet_target")}
+        self._layers = linear_layers(self.qnet.body)
+        self._target_layers = linear_layers(self.qnet_target.body)
+        self._step = GradStep(self.qnet, self.opt, self.config.l2, self.config.grad_threshold)
 
     @property
     def algo(self) -> str:  # type: ignore[override]
@@ -141,27 +154,26 @@ class DQN(OffPolicyAgent):
     @torch.no_grad()
     def targets(self, batch: Batch) -> torch.Tensor:
         """y of eq. 3 for a batch (DDQN or DQN according to ``config.double``)."""
-        q_online_next = self.qnet(batch.next_obs) if self.config.double else None
-        q_target_next = self.qnet_target(batch.next_obs)
-        return td_targets(q_online_next if q_online_next is not None else q_target_next, q_target_next,
-                          batch.rewards, batch.terminated, self.config.gamma, self.config.double)
+        next_obs = batch.next_obs
+        q_target_next = linear_stack(self._target_layers, next_obs)
+        q_online_next = linear_stack(self._layers, next_obs) if self.config.double else q_target_next
+        return td_targets(q_online_next, q_target_next, batch.rewards, batch.terminated, self.config.gamma,
+                          self.config.double)
 
     def update(self, batch: Batch) -> dict[str, float]:
-        c = self.config
         idx = batch.actions.long().reshape(-1) - self.start
-        if bool((idx < 0).any()) or bool((idx >= self.n_actions).any()):
+        lo, hi = torch.aminmax(idx)
+        if int(lo) < 0 or int(hi) >= self.n_actions:
             raise ValueError(f"batch holds actions outside {self.action_space!r}")
         y = self.targets(batch)
-        q = self.qnet(batch.obs).gather(1, idx.unsqueeze(1)).squeeze(1)
-        loss = torch.mean((y - q) ** 2)
-        self.opt.zero_grad(set_to_none=True)
-        loss.backward()
-        add_l2_to_grads_(self.qnet, c.l2)
-        clip_grad_per_parameter_(self.qnet.parameters(), c.grad_threshold)
-        self.opt.step()
-        soft_update_(self.qnet_target, self.qnet, c.tau)
+        q = linear_stack(self._layers, batch.obs).gather(1, idx.unsqueeze(1)).squeeze(1)
+        loss = F.mse_loss(q, y)  # = mean((y - q)^2) of eq. 2, bit-identical, as one op each way
+        self._step(loss)  # grads, + L2 on weights, per-parameter clip, Adam
+        with torch.no_grad():
+            self._flat["qnet_target"].lerp_(self._flat["qnet"], self.config.tau)
         self.n_updates += 1
-        return {"q_loss": loss.item(), "q_mean": q.detach().mean().item()}
+        q_loss, q_mean = torch.stack([loss.detach(), q.detach().mean()]).tolist()
+        return {"q_loss": q_loss, "q_mean": q_mean}
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -176,3 +188,8 @@ class DQN(OffPolicyAgent):
         self.qnet_target.load_state_dict(state["qnet_target"])
         self.opt.load_state_dict(state["opt"])
         self.n_updates = int(state["n_updates"])
+        # Module.load_state_dict copies into the flat views in place; Adam's replaces its state tensors.
+        if all(is_flat_in(getattr(self, name), flat) for name, flat in self._flat.items()):
+            self._step.adam.bind()
+        else:
+            self._build_fast_path()
