@@ -86,32 +86,33 @@ class FusedAdam:
         self.params: list[torch.Tensor] = list(group["params"])
         self.exp_avgs: list[torch.Tensor] = []
         self.exp_avg_sqs: list[torch.Tensor] = []
-        self.steps: list[torch.Tensor] = []
+        step_values: list[float] = []
         for p in self.params:
             state = self.opt.state[p]
             if len(state) == 0:  # what torch.optim.Adam._init_group creates on the first step
                 state["step"] = torch.tensor(0.0, dtype=torch.float32)
                 state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
                 state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-            step = state["step"]
-            if not torch.is_tensor(step):
-                step = state["step"] = torch.tensor(float(step), dtype=torch.float32)
-            elif step.dtype != torch.float32:
-                step = state["step"] = step.to(torch.float32)
+            step_values.append(float(state["step"]))
             for key in ("exp_avg", "exp_avg_sq"):
                 t = state[key]
                 if t.dtype != p.dtype or t.device != p.device or t.shape != p.shape or not t.is_contiguous():
                     state[key] = t.to(dtype=p.dtype, device=p.device).contiguous().reshape(p.shape)
             self.exp_avgs.append(state["exp_avg"])
             self.exp_avg_sqs.append(state["exp_avg_sq"])
-            self.steps.append(step)
+        # Adam keeps one float32 0-d "step" tensor per parameter; here they are 0-d views of one vector,
+        # so the per-step increment is a single op (a list-wide add on 0-d tensors costs ~5x more).
+        self.step_buffer = torch.tensor(step_values, dtype=torch.float32)
+        self.steps: list[torch.Tensor] = list(self.step_buffer.unbind())
+        for p, step in zip(self.params, self.steps):
+            self.opt.state[p]["step"] = step
 
     @torch.no_grad()
     def step(self, grads: Sequence[torch.Tensor]) -> None:
         """One Adam step with these gradients (one per parameter, in ``opt``'s order)."""
         g = self.group
         beta1, beta2 = g["betas"]
-        torch._foreach_add_(self.steps, 1.0)
+        self.step_buffer.add_(1.0)
         torch._fused_adam_(self.params, list(grads), self.exp_avgs, self.exp_avg_sqs, [], self.steps,
                            lr=float(g["lr"]), beta1=float(beta1), beta2=float(beta2), weight_decay=0.0,
                            eps=float(g["eps"]), amsgrad=False, maximize=False)
