@@ -50,6 +50,8 @@ class Episode:
         self._rest_f = self.rest.ravel().tolist()
         self._rest_platform_y = 0.5 * self.params.bundle.spacing - self.params.robot.platform_drop
         self._eval_cache: tuple | None = None
+        self._snap: tuple | None = None  #: the world's float readout of the current state
+        self._state_obj = None  #: the current WorldState, built from _snap on first use
 
     # ------------------------------------------------------------------ reset
     def _draw_wind(self, rng: np.random.Generator) -> WindSpec:
@@ -101,6 +103,7 @@ class Episode:
         else:
             raise RuntimeError(f"no collision-free start of kind {start!r} after settling")
         self.state = state
+        self._snap = self.world._snapshot()  # the same instant, as floats
         self._last_tip = tuple(self.state.pose.tool_tip.tolist())
 
     def _sample_start(self, rng: np.random.Generator, start: str, state) -> np.ndarray:
@@ -157,25 +160,25 @@ class Episode:
         world = self.world
         world.step(u)
         self.time += CONTROL_DT
-        state = world.read()
-        fault = (not state.finite) or state.max_speed > self.params.max_body_speed
-        if fault:
+        snap = world._snapshot()
+        if world._faulty(snap, self.params.max_body_speed):
             return StepReport(False, [], True, effort)
-        self.state = state
-        pose = state.pose
+        self._snap, self._state_obj = snap, None  # the WorldState is built only if asked for
+        pts, ang, cs, sn = snap[1], snap[2], snap[3], snap[4]
         th = self.params.thresholds
         target = world.target
         dmp = world.dampers[target]  # its bolt axis and travel; the head moves with the conductor
-        tlx, tly = pose.tool_left.tolist()
-        tipx, tipy = pose.tool_tip.tolist()
+        tipx, tipy = pts[4]
+        tl = world._tool_length
+        tlx, tly = tipx - tl * cs[3], tipy - tl * sn[3]
         bhx, bhy = world._bolt_head_f(target)
         ax, ay = dmp.axis_out.tolist()
-        engaged = geometry._engaged(tlx, tly, tipx, tipy, pose.tool_angle, bhx, bhy, ax, ay,
+        engaged = geometry._engaged(tlx, tly, tipx, tipy, ang[3], bhx, bhy, ax, ay,
                                     self.progress * dmp.travel, self.params.robot.tool_length,
                                     th.engage_coax_tol, th.engage_ang_tol)
         if engaged:  # the socket feeds along the axis: the bolt advances (planar stand-in for turning)
             damper = world.damper_now(target)
-            depth = float((damper.bolt_head - pose.tool_tip) @ damper.axis_out)
+            depth = float((damper.bolt_head - np.array((tipx, tipy))) @ damper.axis_out)
             self.progress = min(1.0, max(self.progress, depth / damper.travel))
         lx, ly = self._last_tip
         self.path_length += float(math.hypot(tipx - lx, tipy - ly))
@@ -190,16 +193,49 @@ class Episode:
         return StepReport(bool(contacts), sorted(contacts), False, effort)
 
     # ------------------------------------------------------------------ readout
+    @property
+    def state(self):
+        """The :class:`~sim2d.world.WorldState` after the last step (or reset)."""
+        st = self._state_obj
+        if st is None:
+            if self._snap is None:
+                raise AttributeError("Episode.state: reset the episode first")
+            st = self._state_obj = self.world._state_from(self._snap)
+        return st
+
+    @state.setter
+    def state(self, value) -> None:
+        self._state_obj, self._snap = value, None
+
+    def _floats(self) -> tuple:
+        """(body rows, joint points, tool-left point, tool angle, q, qd, wind) of the current state
+        as floats: from the world's snapshot, or from an assigned WorldState."""
+        snap = self._snap
+        if snap is not None:
+            rows, pts, ang, cs, sn, q, _, qd, wind = snap
+            tip = pts[4]
+            tl = self.world._tool_length
+            return rows, pts, (tip[0] - tl * cs[3], tip[1] - tl * sn[3]), ang[3], q, qd.tolist(), wind.tolist()
+        s = self._state_obj
+        p = s.pose
+        rows = [(*s.platform.tolist(), *s.platform_vel.tolist())]
+        rows += [(x, y, 0.0, vx, vy, 0.0) for (x, y), (vx, vy) in zip(s.conductors.tolist(), s.conductor_vel.tolist())]
+        pts = [tuple(v.tolist()) for v in (p.base, p.shoulder, p.elbow, p.wrist, p.tool_tip)]
+        return (rows, pts, tuple(p.tool_left.tolist()), float(p.tool_angle), s.q.tolist(), s.qd.tolist(),
+                s.wind.tolist())
+
     def _evaluate(self) -> tuple[tasks.Targets, tasks.Errors, tasks.Metrics, list[float]]:
         """Targets, errors, metrics of the current state, computed once per state and progress."""
-        st, w = self.state, self.world
+        w = self.world
+        key = self._snap if self._snap is not None else self._state_obj
         c = self._eval_cache
-        if c is not None and c[0] is st and c[1] == self.progress and c[2] == w._version and c[3] == w.target:
+        if c is not None and c[0] is key and c[1] == self.progress and c[2] == w._version and c[3] == w.target:
             return c[4]
+        _, pts, tool_left, tool_angle = self._floats()[:4]
         dmp = w.dampers[w.target]
-        out = tasks._evaluate(st.pose, *w._bolt_head_f(w.target), dmp.axis_out, dmp.travel, self.progress,
-                              self.params.robot, self.params.thresholds)
-        self._eval_cache = (st, self.progress, w._version, w.target, out)
+        out = tasks._evaluate(*pts[0], *pts[3], *pts[4], *tool_left, tool_angle, *w._bolt_head_f(w.target),
+                              dmp.axis_out, dmp.travel, self.progress, self.params.robot, self.params.thresholds)
+        self._eval_cache = (key, self.progress, w._version, w.target, out)
         return out
 
     def targets(self) -> tasks.Targets:
@@ -210,15 +246,14 @@ class Episode:
 
     def _full_state_vector(self, rng: np.random.Generator | None) -> np.ndarray:
         """The float64 Table 1 vector with the observation disturbance (before NaN/range cleanup)."""
-        s = self.state
         tail = self._evaluate()[3]
-        px, py, pa = s.platform.tolist()
+        rows, _, _, _, q, qd, wind = self._floats()
+        px, py, pa, vx, vy, w = rows[0]
         rest = self._rest_f
-        cond = s.conductors.ravel().tolist()
-        x = np.array([px - 0.0, py - self._rest_platform_y, pa - 0.0, *s.platform_vel.tolist(), *s.q.tolist(),
-                      *s.qd.tolist(), *[c - r for c, r in zip(cond, rest)], *tail])
+        x = np.array([px - 0.0, py - self._rest_platform_y, pa - 0.0, vx, vy, w, *q, *qd,
+                      *[c - r for c, r in zip([v for row in rows[1:] for v in row[:2]], rest)], *tail])
         if rng is not None:
-            speed = float(math.hypot(*s.wind.tolist()))
+            speed = float(math.hypot(*wind))
             sigma = self.params.obs_noise_at_max_wind * speed / MAX_WIND
             if sigma > 0:
                 x += rng.normal(0.0, sigma, x.shape)

@@ -131,11 +131,19 @@ def evaluate(pose: ArmPose, damper: DamperGeometry, progress: float, robot: Robo
     same order as those functions, so the same numbers), plus the Table 1 entries from ``D`` on
     (see :data:`INDICATORS`) as floats, for :func:`full_state`-style vectors."""
     bhx, bhy = _xy(damper.bolt_head)
-    return _evaluate(pose, bhx, bhy, damper.axis_out, damper.travel, progress, robot, th)
+    bx, by = _xy(pose.base)
+    wx, wy = _xy(pose.wrist)
+    px, py = _xy(pose.tool_tip)
+    lx, ly = _xy(pose.tool_left)
+    return _evaluate(bx, by, wx, wy, px, py, lx, ly, pose.tool_angle, bhx, bhy, damper.axis_out, damper.travel,
+                     progress, robot, th)
 
 
-def _evaluate(pose: ArmPose, bhx: float, bhy: float, axis: np.ndarray, travel: float, progress: float,
+def _evaluate(bx: float, by: float, wx: float, wy: float, px: float, py: float, lx: float, ly: float,
+              pose_angle: float, bhx: float, bhy: float, axis: np.ndarray, travel: float, progress: float,
               robot: RobotParams, th: TaskThresholds) -> tuple[Targets, Errors, Metrics, list[float]]:
+    """:func:`evaluate` on floats: arm base, wrist, tool tip and tool-left points, tool angle, and the
+    target's bolt head (loose), axis and travel."""
     ax, ay = _xy(axis)
     advance = progress * travel
     hx, hy = bhx - advance * ax, bhy - advance * ay
@@ -149,14 +157,11 @@ def _evaluate(pose: ArmPose, bhx: float, bhy: float, axis: np.ndarray, travel: f
     t = _frozen(Targets, standoff_tip=np.array((stx, sty)), standoff_wrist=np.array((swx, swy)), head=head,
                 bottom=np.array((btx, bty)), tool_angle=tool_angle, axis_l=np.array((alx, aly)), axis_r=head,
                 axis_out=axis)
-    wx, wy = _xy(pose.wrist)
-    px, py = _xy(pose.tool_tip)
-    lx, ly = _xy(pose.tool_left)
     e_wp = (swx - wx, swy - wy)
     e_st = (stx - px, sty - py)
     e_hd = (hx - px, hy - py)
     e_bt = (btx - px, bty - py)
-    e_ta = _wrap(tool_angle - pose.tool_angle)
+    e_ta = _wrap(tool_angle - pose_angle)
     eps_tc = _coax_err(lx, ly, px, py, alx, aly, hx, hy)
     eps_wp, eps_st, eps_hd, eps_bt = math.hypot(*e_wp), math.hypot(*e_st), math.hypot(*e_hd), math.hypot(*e_bt)
     # the cached norms are pre-filled (math.hypot of the same doubles as the properties)
@@ -171,7 +176,6 @@ def _evaluate(pose: ArmPose, bhx: float, bhy: float, axis: np.ndarray, travel: f
         m_ta=metr(abs(e_ta), th.metric_scale_ta),
         m_tc=metr(eps_tc, th.metric_scale_tc),
     )
-    bx, by = _xy(pose.base)
     tail = [hx - bx, hy - by, ax, ay, m.m_wp, *e_wp, m.m_tp_global, *e_st, m.m_tp_local, *e_hd,
             m.m_ta, e_ta, m.m_tc, m.m_tp_bottom, progress]
     return t, e, m, tail

@@ -235,6 +235,8 @@ class World:
     # on all nodes, and sums follow numpy's summation order (see :func:`_np_sum`).
     def _finish_build(self) -> None:
         r = self.params.robot
+        if len(r.link_lengths) != 4:
+            raise ValueError("the planar arm has four joints (base, shoulder, elbow, wrist)")
         self._ptrs = [b._body for b in (self.platform, *self.conductors)]
         self._link_ptrs = [b._body for b in self.links]
         self._space_step = self.space.step
@@ -248,7 +250,7 @@ class World:
         self._lower_f, self._upper_f = self._lower.tolist(), self._upper.tolist()
         self._damping_f = self._damping.tolist()
         self._offsets_f = self._node_offsets.tolist()
-        self._areas_f = self._node_areas.tolist()
+        self._area_rho_f = (0.5 * AIR_DENSITY * self._node_areas).tolist()  # (0.5*rho)*A, as eq. 6 groups it
         self._inertia_f = (self._lengths ** 2 / 12.0).tolist()
         self._base_mount = float(r.base_mount)
         self._tool_length = float(r.tool_length)
@@ -265,58 +267,78 @@ class World:
         self._place_links(self._arm_pose(self.q, self._state[0][:3]), np.zeros(4))
 
     def _gather(self) -> list[tuple[float, float, float, float, float, float]]:
-        """x, y, angle, vx, vy, omega of the platform and the 4 conductor nodes (5 rows of floats)."""
+        """x, y, angle, vx, vy, omega of the platform and the 4 conductor nodes (5 rows of floats).
+
+        The conductor nodes have an infinite moment of inertia, so their angle and angular
+        velocity stay exactly 0 and are not read back."""
         get_p, get_v = _lib.cpBodyGetPosition, _lib.cpBodyGetVelocity
-        get_a, get_w = _lib.cpBodyGetAngle, _lib.cpBodyGetAngularVelocity
-        rows = []
-        for p in self._ptrs:
-            pos = get_p(p)
-            vel = get_v(p)
-            rows.append((pos.x, pos.y, get_a(p), vel.x, vel.y, get_w(p)))
+        ptrs = self._ptrs
+        p = ptrs[0]
+        pos, vel = get_p(p), get_v(p)
+        rows = [(pos.x, pos.y, _lib.cpBodyGetAngle(p), vel.x, vel.y, _lib.cpBodyGetAngularVelocity(p))]
+        for p in ptrs[1:]:
+            pos, vel = get_p(p), get_v(p)
+            rows.append((pos.x, pos.y, 0.0, vel.x, vel.y, 0.0))
         return rows
+
+    def _arm_pose_f(self, q: list[float], px: float, py: float, pa: float):
+        """Joint points (5 of x, y) base..tool tip, absolute link angles (4) and their cosines and
+        sines for joints ``q`` on the platform pose ``(px, py, pa)``.
+
+        The order of operations is that of the array form: angles ``pa + cumsum(q)``, points
+        ``base + cumsum(lengths * (cos, sin))``."""
+        cos, sin = math.cos, math.sin
+        q0, q1, q2, q3 = q
+        c1 = q0 + q1
+        c2 = c1 + q2
+        ang = [pa + q0, pa + c1, pa + c2, pa + (c2 + q3)]
+        cs = [cos(a) for a in ang]
+        sn = [sin(a) for a in ang]
+        l0, l1, l2, l3 = self._lengths_f
+        bm = self._base_mount
+        bx, by = px + bm * -sin(pa), py + bm * cos(pa)
+        sx, sy = l0 * cs[0], l0 * sn[0]
+        p1 = (bx + sx, by + sy)
+        sx, sy = sx + l1 * cs[1], sy + l1 * sn[1]
+        p2 = (bx + sx, by + sy)
+        sx, sy = sx + l2 * cs[2], sy + l2 * sn[2]
+        p3 = (bx + sx, by + sy)
+        sx, sy = sx + l3 * cs[3], sy + l3 * sn[3]
+        return [(bx, by), p1, p2, p3, (bx + sx, by + sy)], ang, cs, sn
 
     def _arm_pose(self, q, platform) -> tuple[list[tuple[float, float]], list[float]]:
         """Joint points (5 of x, y) base..tool tip and absolute link angles (4) for ``q`` on ``platform``."""
         q = q.tolist() if isinstance(q, np.ndarray) else [float(v) for v in q]
-        px, py, pa = float(platform[0]), float(platform[1]), float(platform[2])
-        cos, sin = math.cos, math.sin
-        c = q[0]
-        cum = [c]
-        for v in q[1:]:
-            c = c + v
-            cum.append(c)
-        ang = [pa + v for v in cum]
-        bm = self._base_mount
-        bx, by = px + bm * -sin(pa), py + bm * cos(pa)
-        pts = [(bx, by)]
-        sx = sy = 0.0
-        for k, (length, a) in enumerate(zip(self._lengths_f, ang)):
-            dx, dy = length * cos(a), length * sin(a)
-            sx, sy = (dx, dy) if k == 0 else (sx + dx, sy + dy)
-            pts.append((bx + sx, by + sy))
+        pts, ang, _, _ = self._arm_pose_f(q, float(platform[0]), float(platform[1]), float(platform[2]))
         return pts, ang
 
-    def _place_links(self, arm, link_omega, com_vel=None, move: bool = True) -> None:
-        """Put the links at ``arm`` = (points, angles) with the given rates; ``move=False`` only
-        sets the rates (the links already sit at ``arm``)."""
+    def _place_links(self, arm, link_omega, com_vel=None) -> None:
+        """Put the links at ``arm`` = (points, angles) with the given rates."""
         pts, ang = arm
         pts = [tuple(p) for p in pts.tolist()] if isinstance(pts, np.ndarray) else pts
         ang = ang.tolist() if isinstance(ang, np.ndarray) else list(ang)
-        com = [(0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])) for a, b in zip(pts[:-1], pts[1:])]
         omega = link_omega.tolist() if isinstance(link_omega, np.ndarray) else list(link_omega)
         if com_vel is None:
             vel = [(0.0, 0.0)] * 4
         else:
             vel = [tuple(v) for v in com_vel.tolist()] if isinstance(com_vel, np.ndarray) else com_vel
+        self._set_links(pts, ang, [math.cos(a) for a in ang], [math.sin(a) for a in ang], omega, vel)
+
+    def _set_links(self, pts, ang, cs, sn, omega, vel) -> None:
+        com = [(0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])) for a, b in zip(pts[:-1], pts[1:])]
         set_p, set_a = _lib.cpBodySetPosition, _lib.cpBodySetAngle
         set_v, set_w = _lib.cpBodySetVelocity, _lib.cpBodySetAngularVelocity
-        for p, c, a, v, w in zip(self._link_ptrs, com, ang, vel, omega):
-            if move:
+        if vel is None:  # positions only (the rates are already set)
+            for p, c, a in zip(self._link_ptrs, com, ang):
                 set_p(p, c)
                 set_a(p, a)
-            set_v(p, v)
-            set_w(p, w)
-        self._pts, self._ang, self._com = pts, ang, com
+        else:
+            for p, c, a, v, w in zip(self._link_ptrs, com, ang, vel, omega):
+                set_p(p, c)
+                set_a(p, a)
+                set_v(p, v)
+                set_w(p, w)
+        self._pts, self._ang, self._com, self._cs, self._sn = pts, ang, com, cs, sn
 
     def _loads(self) -> tuple[list[tuple[float, float]], list[float]]:
         """Force (5 of fx, fy) and torque (5) on platform and conductors for this control step.
@@ -332,52 +354,55 @@ class World:
         lift on the platform, and the conductor coefficients on the sub-conductor nodes.
         """
         st = self._state
-        ang, com = self._ang, self._com
+        ang, com, cs, sn = self._ang, self._com, self._cs, self._sn
         wx, wy = self.last_wind.tolist()
-        cos, sin = math.cos, math.sin
-        # link mesh nodes: offsets from the link centres, velocities, relative wind
-        rxs, rys, vx, vy, node_ang, node_com = [], [], [], [], [], []
-        for a, (cvx, cvy), wk, offs, c in zip(ang, self._com_vel_f, self._link_omega_f, self._offsets_f, com):
-            ck, sk = cos(a), sin(a)
-            for off in offs:
+        sin = math.sin
+        plat_x, plat_y = st[0][0], st[0][1]
+        # link mesh nodes: offsets from the link centres -> lever arms about the platform centre,
+        # node velocities -> relative wind
+        vx, vy, lx, ly = [], [], [], []
+        for k in range(4):
+            ck, sk, wk = cs[k], sn[k], self._link_omega_f[k]
+            cvx, cvy = self._com_vel_f[k]
+            cx, cy = com[k]
+            for off in self._offsets_f[k]:
                 rx, ry = off * ck, off * sk
-                rxs.append(rx)
-                rys.append(ry)
                 vx.append(wx - (cvx + wk * -ry))
                 vy.append(wy - (cvy + wk * rx))
-                node_ang.append(a)
-                node_com.append(c)
+                lx.append((cx + rx) - plat_x)
+                ly.append((cy + ry) - plat_y)
         for row in st:  # platform, then the conductor nodes
             vx.append(wx - row[3])
             vy.append(wy - row[4])
         v = np.array((vx, vy))
         sigma = np.arctan2(v[1], v[0]).tolist()
         speed = np.hypot(v[0], v[1]).tolist()
-        nl = self._n_link_nodes
-        half_rho = 0.5 * AIR_DENSITY
-        areas = self._areas_f
-        plat_x, plat_y = st[0][0], st[0][1]
+        nl, npl = self._n_link_nodes, self._n_per_link
+        arho = self._area_rho_f
         terms = []
         sfx = sfy = 0.0
-        for i in range(nl):  # links: flat-plate coefficients against the angle to the link axis
-            x = sigma[i] - node_ang[i]
-            s = sin(x)
-            q = half_rho * areas[i] * speed[i]
-            qd_, ql = q * (0.1 + 1.1 * s * s), q * (0.55 * sin(2.0 * x))
-            ux, uy = vx[i], vy[i]
-            fx, fy = qd_ * ux + ql * -uy, qd_ * uy + ql * ux
-            sfx += fx
-            sfy += fy
-            cx, cy = node_com[i]
-            terms.append(((cx + rxs[i]) - plat_x) * fy - ((cy + rys[i]) - plat_y) * fx)
-        q = half_rho * areas[nl] * speed[nl]  # platform: C_d 1.05, no lift
+        i = 0
+        for k in range(4):  # links: flat-plate coefficients against the angle to the link axis
+            a = ang[k]
+            for _ in range(npl):
+                x = sigma[i] - a
+                s = sin(x)
+                q = arho[i] * speed[i]
+                qd_, ql = q * (0.1 + 1.1 * s * s), q * (0.55 * sin(2.0 * x))
+                ux, uy = vx[i], vy[i]
+                fx, fy = qd_ * ux + ql * -uy, qd_ * uy + ql * ux
+                sfx += fx
+                sfy += fy
+                terms.append(lx[i] * fy - ly[i] * fx)
+                i += 1
+        q = arho[nl] * speed[nl]  # platform: C_d 1.05, no lift
         qd_, ql = q * 1.05, q * 0.0
         ux, uy = vx[nl], vy[nl]
         force = [((qd_ * ux + ql * -uy) + sfx, (qd_ * uy + ql * ux) + sfy)]
         b = self.params.bundle
         cd_c, cl_amp = float(b.drag_coefficient), float(b.lift_amplitude)
         for i in range(nl + 1, nl + 5):  # conductors
-            q = half_rho * areas[i] * speed[i]
+            q = arho[i] * speed[i]
             qd_, ql = q * cd_c, q * (cl_amp * sin(2.0 * sigma[i]))
             ux, uy = vx[i], vy[i]
             force.append((qd_ * ux + ql * -uy, qd_ * uy + ql * ux))
@@ -410,8 +435,9 @@ class World:
             v = qk + (uk / b) * dt
             q_new.append(hi if v > hi else (lo if v < lo else v))
         self.qd = np.array([(a - b) / dt for a, b in zip(q_new, q_old)])
+        # link rates: from the present pose to the pose at the platform's predicted next pose
         p0 = self._state[0]
-        pts1, ang1 = self._arm_pose(q_new, (p0[0] + dt * p0[3], p0[1] + dt * p0[4], p0[2] + dt * p0[5]))
+        pts1, ang1, _, _ = self._arm_pose_f(q_new, p0[0] + dt * p0[3], p0[1] + dt * p0[4], p0[2] + dt * p0[5])
         com_vel = [(((0.5 * (a[0] + b[0])) - c[0]) / dt, ((0.5 * (a[1] + b[1])) - c[1]) / dt)
                    for a, b, c in zip(pts1[:-1], pts1[1:], self._com)]
         omega = [(a1 - a0) / dt for a1, a0 in zip(ang1, self._ang)]
@@ -421,20 +447,28 @@ class World:
             set_v(p, v)
             set_w(p, w)
         force, torque = self._loads()
-        _lib.cpBodySetMoment(self._ptrs[0], self._platform_moment + self._arm_moment)
-        loads = list(zip(self._ptrs, force, torque))
+        ptrs = self._ptrs
+        _lib.cpBodySetMoment(ptrs[0], self._platform_moment + self._arm_moment)
         set_force, set_torque, step, sub_dt = _lib.cpBodySetForce, _lib.cpBodySetTorque, self._space_step, self._dt
         for sub in range(PHYSICS_SUBSTEPS):
-            for p, fv, t in loads:
+            for p, fv in zip(ptrs, force):
                 set_force(p, fv)
-                if t != 0.0 or sub == 0:  # Chipmunk zeroes forces and torques after every step
+            # Chipmunk zeroes forces and torques after every step: the conductors' zero torques
+            # need setting only once, the platform's moment every sub-step
+            if sub == 0:
+                for p, t in zip(ptrs, torque):
                     set_torque(p, t)
+            else:
+                set_torque(ptrs[0], torque[0])
             step(sub_dt)
         self.time += CONTROL_DT
         self.q = np.array(q_new)
         self._q_f = q_new
-        self._state = self._gather()
-        self._place_links(self._arm_pose(q_new, self._state[0]), omega, com_vel)
+        self._state = st = self._gather()
+        p0 = st[0]
+        pts, ang, cs, sn = self._arm_pose_f(q_new, p0[0], p0[1], p0[2])
+        # kinematic bodies keep the rates set above through the space step: only move them
+        self._set_links(pts, ang, cs, sn, None, None)
         self._damper_cache.clear()
         self._version += 1
 
@@ -445,21 +479,51 @@ class World:
 
     # ------------------------------------------------------------------ readout
     def _tool_left(self) -> tuple[float, float]:
-        tip, a3 = self._pts[4], self._ang[3]
+        tip = self._pts[4]
         tl = self._tool_length
-        return (tip[0] - tl * math.cos(a3), tip[1] - tl * math.sin(a3))
+        return (tip[0] - tl * self._cs[3], tip[1] - tl * self._sn[3])
 
     def read(self) -> WorldState:
-        st = np.array(self._state)
-        pts = np.array(self._pts)
+        return self._state_from(self._snapshot())
+
+    def _snapshot(self) -> tuple:
+        """The float readout of this instant, by reference (every step replaces these objects
+        rather than mutating them): body rows, joint points, link angles, their cosines and
+        sines, q (list and array), qd, wind. :meth:`_state_from` turns it into a WorldState."""
+        return (self._state, self._pts, self._ang, self._cs, self._sn, self._q_f, self.q, self.qd, self.last_wind)
+
+    def _state_from(self, snap: tuple) -> WorldState:
+        rows, pts_f, ang, cs, sn, _, q_arr, qd_arr, wind = snap
+        st = np.array(rows)
+        pts = np.array(pts_f)
+        tip = pts_f[4]
+        tl = self._tool_length
         pose = geometry._frozen(geometry.ArmPose, base=pts[0], shoulder=pts[1], elbow=pts[2], wrist=pts[3],
-                                tool_left=np.array(self._tool_left()), tool_tip=pts[4], tool_angle=self._ang[3])
-        q = self.q.copy()
-        total = float(st.sum()) + sum(self._q_f)  # finite iff every entry is (else exact check below)
+                                tool_left=np.array((tip[0] - tl * cs[3], tip[1] - tl * sn[3])), tool_tip=pts[4],
+                                tool_angle=ang[3])
+        q = q_arr.copy()
+        total = float(st.sum()) + float(q.sum())  # finite iff every entry is (else exact check below)
         finite = total - total == 0.0 or bool(np.isfinite(st).all() and np.isfinite(q).all())
         max_speed = max(np.hypot(st[:, 3], st[:, 4]).tolist()) if finite else float("inf")
-        return WorldState(st[0, :3], st[0, 3:6], q, self.qd.copy(), st[1:, :2], st[1:, 3:5], pose,
-                          self.last_wind.copy(), finite, max_speed)
+        return WorldState(st[0, :3], st[0, 3:6], q, qd_arr.copy(), st[1:, :2], st[1:, 3:5], pose,
+                          wind.copy(), finite, max_speed)
+
+    @staticmethod
+    def _faulty(snap: tuple, max_speed: float) -> bool:
+        """``not state.finite or state.max_speed > max_speed`` for the WorldState of ``snap``,
+        decided on floats (numpy's hypot, as WorldState uses, only for a speed within 1e-9 of
+        the limit)."""
+        rows, q = snap[0], snap[5]
+        total = sum(map(sum, rows)) + sum(q)
+        if not total - total == 0.0:
+            if not all(math.isfinite(v) for row in rows for v in row) or not all(math.isfinite(v) for v in q):
+                return True
+        fast = max(math.hypot(r[3], r[4]) for r in rows)
+        if fast > max_speed * (1.0 + 1e-9):
+            return True
+        if fast < max_speed * (1.0 - 1e-9):
+            return False
+        return max(np.hypot([r[3] for r in rows], [r[4] for r in rows]).tolist()) > max_speed
 
     def _bolt_head_f(self, k: int) -> tuple[float, float]:
         """``damper_now(k).bolt_head`` as floats, from the gathered state (call right after a step)."""
