@@ -76,12 +76,38 @@ def eq5_loss(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, scale:
             "normalised": float(np.mean(np.sum((diff / scale) ** 2, axis=1)))}
 
 
+def _first_linear(actor: torch.nn.Module) -> torch.nn.Linear:
+    return next(m for m in actor.modules() if isinstance(m, torch.nn.Linear))
+
+
 def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, *, epochs: int, batch_size: int,
-                    lr: float, weight_decay: float = 0.0, seed: int = 0) -> list[float]:
-    """Minimise eq. 5 (normalised torques) by Adam; returns the mean loss of every epoch."""
+                    lr: float, weight_decay: float = 0.0, seed: int = 0, normalise_inputs: bool = False,
+                    min_std: float = 0.01) -> list[float]:
+    """Minimise eq. 5 (normalised torques) by Adam; returns the mean loss of every epoch.
+
+    With ``normalise_inputs`` the actor is trained on standardised observations ((S - mean) / std,
+    std floored at ``min_std``) and the standardisation is then folded exactly into its first layer
+    (W <- W / std, b <- b - W mean / std), so the result is the same actor architecture on raw
+    observations (what DDPG fine-tunes).
+    """
     scale = actor.action_scale.detach()
     bias = actor.action_bias.detach()
-    x = torch.as_tensor(np.asarray(obs, np.float32))
+    obs = np.asarray(obs, np.float32)
+    if normalise_inputs:
+        mean = obs.mean(axis=0)
+        std = np.maximum(obs.std(axis=0), min_std).astype(np.float32)
+        first = _first_linear(actor)
+        with torch.no_grad():  # express the current actor in standardised coordinates
+            w = first.weight.clone()
+            first.bias.add_(w @ torch.as_tensor(mean))
+            first.weight.mul_(torch.as_tensor(std))
+        losses = behaviour_clone(actor, (obs - mean) / std, target, epochs=epochs, batch_size=batch_size, lr=lr,
+                                 weight_decay=weight_decay, seed=seed)
+        with torch.no_grad():  # fold the standardisation back into the first layer
+            first.weight.div_(torch.as_tensor(std))
+            first.bias.sub_(first.weight @ torch.as_tensor(mean))
+        return losses
+    x = torch.as_tensor(obs)
     y = (torch.as_tensor(np.asarray(target, np.float32)) - bias) / scale
     opt = torch.optim.Adam(actor.parameters(), lr=lr, weight_decay=weight_decay)
     gen = torch.Generator().manual_seed(seed)
@@ -131,8 +157,8 @@ def pretrain_critic(agent: Any, ds: Dataset, steps: int, *, batch_size: int = 25
         loss.backward()
         opt.step()
         if k == 0:
-            first = float(loss)
-        last = float(loss)
+            first = float(loss.detach())
+        last = float(loss.detach())
     agent.critic_target.load_state_dict(agent.critic.state_dict())
     return {"critic_mc_loss_first": first, "critic_mc_loss_last": last, "return_mean": float(g.mean())}
 

@@ -6,7 +6,8 @@ state) gives the label u*, and the observation S is what the global policy itsel
 25-dim observation, with its wind-driven disturbance). By default the expert's own action is
 executed; with a ``driver`` policy and ``beta < 1`` the executed action is the driver's with
 probability ``1 - beta`` per step while the label stays the expert's (DAgger-style aggregation,
-Ross et al. 2011).
+Ross et al. 2011); with ``action_noise`` the executed expert action carries Gaussian noise (DART,
+Laskey et al. 2017), so D also covers the states just off the expert's path, labelled by the expert.
 
 Files (``<cache>/expert/dataset-<hash>.npz`` and ``.json``, both written atomically): arrays ``obs``
 (N, 25) float32, ``actions`` (N, 4) float32 (u*, N·m), ``executed`` (N, 4), ``rewards`` (N,),
@@ -51,6 +52,7 @@ class DatasetConfig(BaseModel):
     seed: int = Field(0, ge=0, description="Episode i is reset with seed + i.")
     wind: float | None = Field(None, description="Mean wind speed (m/s); None draws it from the difficulty.")
     planner: PlannerConfig = Field(default_factory=PlannerConfig, description="Planner expert settings.")
+    action_noise: float = Field(0.0, ge=0.0, le=2.0, description="Std of Gaussian noise added to the *executed* expert action, in units of the action half-range (DART-style noise injection, Laskey et al. 2017; the label stays the expert's).")
     tag: str = Field("", description="Free label that separates otherwise equal configs (e.g. a DAgger round).")
 
 
@@ -150,6 +152,8 @@ def rollout(cfg: DatasetConfig, *, driver: Any = None, beta: float = 1.0, rng_se
             while not done:
                 u_star = np.clip(expert.predict(obs), low, high).astype(np.float32)
                 act = u_star
+                if cfg.action_noise > 0:
+                    act = np.clip(u_star + cfg.action_noise * high * mix.standard_normal(4), low, high).astype(np.float32)
                 if driver is not None and mix.random() >= beta:
                     act = np.clip(predict_action(driver, obs, True), low, high).astype(np.float32)
                 nxt, r, term, trunc, info = env.step(act)
@@ -191,14 +195,14 @@ def dataset_path(cfg: DatasetConfig, cache_dir: str | Path | None = None) -> Pat
 def collect_dataset(damper: str = "FD-5", difficulty: str = "low", episodes: int = 100, seed: int = 0, *,
                     planner: PlannerConfig | None = None, wind: float | None = None, cache_dir: str | Path | None = None,
                     out: str | Path | None = None, tag: str = "", driver: Any = None, beta: float = 1.0,
-                    reuse: bool = True, progress: Any = None) -> Dataset:
+                    action_noise: float = 0.0, reuse: bool = True, progress: Any = None) -> Dataset:
     """D for (damper, difficulty): loaded from the cache when the same config was collected before.
 
     ``out`` overrides the file path (its ``.json`` sidecar goes beside it). With a ``driver`` the
     config must carry a distinct ``tag`` (the driver's identity is not part of the hash).
     """
     cfg = DatasetConfig(damper=damper, difficulty=difficulty, episodes=episodes, seed=seed, wind=wind,
-                        planner=planner or PlannerConfig(), tag=tag)
+                        planner=planner or PlannerConfig(), action_noise=action_noise, tag=tag)
     if driver is not None and not tag:
         raise ValueError("a dataset rolled out with a driver policy needs a tag (the driver is not hashed)")
     path = Path(out) if out is not None else dataset_path(cfg, cache_dir)

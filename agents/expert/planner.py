@@ -66,12 +66,14 @@ class PlannerConfig(BaseModel):
     connect_k: int = Field(3, gt=0, le=100, description="Other trees a new node tries to connect to (their nearest nodes), per iteration.")
     connect_radius: float = Field(8.0, gt=0.0, le=10.0, description="Longest straight connection tried between trees (m of arm motion, lever-arm weighted).")
     min_progress: float = Field(0.01, gt=0.0, le=1.0, description="Smallest partial extension kept (m of arm motion).")
+    goal_order: str = Field("clearance_time", pattern="^(clearance|clearance_time)$", description="Order of the goal configurations: by clearance alone (the same goal from any start: easier to imitate) or by 1 cm clearance bins, then time to reach from the start.")
     base_angles: int = Field(25, gt=0, le=500, description="Base angles swept when solving the goal pose by IK.")
     max_goals: int = Field(12, gt=0, le=500, description="Goal configurations kept as roots of the goal forest (the fastest to reach).")
     direct_tries: int = Field(6, ge=0, le=500, description="Goals tried by a straight segment before growing trees.")
     shortcut_iters: int = Field(30, ge=0, le=10_000, description="Random shortcut attempts on a found path.")
     recheck_every: int = Field(3, gt=0, le=1000, description="Control steps between re-checks of the remaining path on the moving scene.")
     retry_every: int = Field(3, gt=0, le=1000, description="Control steps to wait (holding still) after a failed planning call.")
+    goal_shortcut: bool = Field(False, description="While executing, drop the remaining waypoints as soon as the straight segment to the goal is free (checked every step).")
     waypoint_tol: float = Field(1e-3, gt=0.0, le=0.5, description="Max joint error (rad) at which a waypoint counts as reached.")
 
 
@@ -93,6 +95,7 @@ class PlannerStats:
     failures: int = 0
     repairs: int = 0
     replans: int = 0
+    shortcuts: int = 0
     checks: int = 0
     plan_time_s: float = 0.0
     iterations: list[int] = field(default_factory=list)
@@ -174,7 +177,10 @@ class RRTForestPlanner:
                 score[i] = min(score[i], cl)
         keep = [i for i in np.nonzero(ok)[0]]
         t = (lambda i: _time_to(q0, cands_arr[i], self.rates)) if q0 is not None else (lambda i: 0.0)
-        keep.sort(key=lambda i: (-math.floor(score[i] / 0.01), t(i)))
+        if c.goal_order == "clearance":  # a function of the scene only: the same goal from any start
+            keep.sort(key=lambda i: -score[i])
+        else:
+            keep.sort(key=lambda i: (-math.floor(score[i] / 0.01), t(i)))
         return [cands_arr[i] for i in keep]
 
     # ------------------------------------------------------------------ planning
@@ -594,6 +600,19 @@ class PlannerExpert:
         if sols:
             self.plan.waypoints[-1] = min(sols, key=lambda s: float(np.sum(np.abs(s - q))))
 
+    def _shortcut_to_goal(self, q: np.ndarray) -> None:
+        """Go straight for the goal as soon as the straight segment to it is free (checked every step),
+        so the expert's action depends on the current state rather than on where the path began."""
+        c = self.config
+        scene, _ = self._scenes()
+        checker = self.planner.checker(scene)
+        goal = self.plan.waypoints[-1]
+        m0 = self.planner.root_margin(q, checker, c.edge_margin)
+        if self.planner._root_edge_free(q, goal, checker, m0):
+            self.plan.waypoints = [goal]
+            self.stats.shortcuts += 1
+        self.stats.checks += checker.n_checked
+
     def target(self) -> np.ndarray:
         """The joint configuration the controller steers to this step (current waypoint)."""
         self._sync()
@@ -613,6 +632,8 @@ class PlannerExpert:
                 if self.plan is None:
                     return q
         self._track_goal(q)
+        if self.config.goal_shortcut and len(self.plan.waypoints) > 1:
+            self._shortcut_to_goal(q)
         wps = self.plan.waypoints
         while len(wps) > 1 and float(np.max(np.abs(wps[0] - q))) < self.config.waypoint_tol:
             wps.pop(0)
