@@ -50,15 +50,21 @@ def base_point(platform: np.ndarray, robot: RobotParams) -> np.ndarray:
 
 def forward_kinematics(q: np.ndarray, platform: np.ndarray, robot: RobotParams) -> ArmPose:
     """Arm points for joints ``q`` and platform pose ``(x, y, angle)``."""
-    base = base_point(platform, robot)
-    angle = float(platform[2])
-    points = [base]
+    px, py, angle = float(platform[0]), float(platform[1]), float(platform[2])
+    bm = robot.base_mount
+    x, y = px - math.sin(angle) * bm, py + math.cos(angle) * bm  # base_point
+    points = [(x, y)]
     for k in range(4):
         angle += float(q[k])
-        points.append(points[-1] + robot.link_lengths[k] * np.array([math.cos(angle), math.sin(angle)]))
-    tip = points[4]
-    d3 = (tip - points[3]) / robot.link_lengths[3]
-    return ArmPose(base, points[1], points[2], points[3], tip - robot.tool_length * d3, tip, angle)
+        length = robot.link_lengths[k]
+        x, y = x + length * math.cos(angle), y + length * math.sin(angle)
+        points.append((x, y))
+    l3, tl = robot.link_lengths[3], robot.tool_length
+    (wx, wy), (tx, ty) = points[3], points[4]
+    dx, dy = (tx - wx) / l3, (ty - wy) / l3
+    base, shoulder, elbow, wrist, tip = (np.array(p) for p in points)
+    return _frozen(ArmPose, base=base, shoulder=shoulder, elbow=elbow, wrist=wrist,
+                   tool_left=np.array((tx - tl * dx, ty - tl * dy)), tool_tip=tip, tool_angle=angle)
 
 
 def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
@@ -71,24 +77,29 @@ def inverse_kinematics(
     """Joint solutions (0, 1 or 2 elbow branches) putting the tool tip at ``tip`` along ``tool_angle``,
     for a given relative base angle."""
     l0, l1, l2, l3 = robot.link_lengths
-    pa = float(platform[2])
-    wrist = np.asarray(tip) - l3 * np.array([math.cos(tool_angle), math.sin(tool_angle)])
+    px, py, pa = float(platform[0]), float(platform[1]), float(platform[2])
+    base_angle = float(base_angle)
+    tool_angle = float(tool_angle)
+    wx, wy = float(tip[0]) - l3 * math.cos(tool_angle), float(tip[1]) - l3 * math.sin(tool_angle)
     a0 = pa + base_angle
-    shoulder = base_point(platform, robot) + l0 * np.array([math.cos(a0), math.sin(a0)])
-    d = wrist - shoulder
-    r2 = float(d @ d)
+    bm = robot.base_mount
+    sx, sy = (px - math.sin(pa) * bm) + l0 * math.cos(a0), (py + math.cos(pa) * bm) + l0 * math.sin(a0)
+    d = np.array((wx - sx, wy - sy))
+    r2 = float(d @ d)  # numpy's dot (its rounding differs from x*x + y*y)
     cos_e = (r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2)
     if abs(cos_e) > 1.0:
         return []
+    dx, dy = d.tolist()
+    lo, hi = robot.joint_lower, robot.joint_upper
     sols = []
     for sign in (1.0, -1.0):
         q2 = sign * math.acos(cos_e)
-        a1 = math.atan2(d[1], d[0]) - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
-        q1 = float(wrap_angle(a1 - a0))
-        q3 = float(wrap_angle(tool_angle - a1 - q2))
-        q = np.array([base_angle, q1, q2, q3])
-        if within_limits(q, robot):
-            sols.append(q)
+        a1 = math.atan2(dy, dx) - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
+        q1 = _wrap(a1 - a0)
+        q3 = _wrap(tool_angle - a1 - q2)
+        q = (base_angle, q1, q2, q3)
+        if all(v >= low - 1e-9 for v, low in zip(q, lo)) and all(v <= up + 1e-9 for v, up in zip(q, hi)):
+            sols.append(np.array(q))
     return sols
 
 
@@ -305,7 +316,7 @@ def collisions(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margi
     hits: list[str] = []
     caps = {name: (float(a[0]), float(a[1]), float(b[0]), float(b[1]), r)
             for name, (a, b, r) in robot_capsules(pose, robot).items()}
-    obstacles = _scene_obstacles(scene, robot)
+    obstacles = _scene_obstacles_cached(scene, robot)
     engaged = tool_engaged(pose, scene.target_damper(), scene.bolt_progress, robot, coax_tol, ang_tol)
     target_bolt = f"bolt{scene.target_damper().conductor}"
     for name, (ax, ay, bx, by, r) in caps.items():
@@ -333,6 +344,19 @@ def collisions(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margi
         if _seg_dist(*a0[:4], *a1[:4]) < a0[4] + a1[4] + margin:
             hits.append(f"{one}-{other}")
     return hits
+
+
+_OBSTACLES_CACHE: list = [None, None, None]  # scene, robot, obstacles (one entry: the planners and
+# the start sampler test many poses against one scene)
+
+
+def _scene_obstacles_cached(scene: SceneGeometry, robot: RobotParams) -> list[tuple[str, str, object, tuple]]:
+    c = _OBSTACLES_CACHE
+    if c[0] is scene and c[1] is robot:
+        return c[2]
+    out = _scene_obstacles(scene, robot)
+    c[0], c[1], c[2] = scene, robot, out
+    return out
 
 
 def _scene_obstacles(scene: SceneGeometry, robot: RobotParams) -> list[tuple[str, str, object, tuple]]:
