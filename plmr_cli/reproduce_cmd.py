@@ -1,1 +1,71 @@
-"""Placeholder: commands are registered here by their owner."""
+"""``plmr reproduce fig4|fig5|table2|all``: a thin command over :func:`reproductions.runner.reproduce`."""
+from __future__ import annotations
+
+import os
+from enum import Enum
+from pathlib import Path
+
+import typer
+
+from plmr_cli.errors import UserError
+from plmr_cli.main import app
+
+
+class Artefact(str, Enum):
+    fig4 = "fig4"
+    fig5 = "fig5"
+    table2 = "table2"
+    all = "all"
+
+
+class PresetName(str, Enum):
+    smoke = "smoke"
+    quick = "quick"
+    paper = "paper"
+
+
+def _check_writable(folder: Path, what: str) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create {what} {str(folder)!r}: {exc.strerror or exc}") from None
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise UserError(f"{what} {str(folder)!r} is not writable")
+
+
+@app.command("reproduce")
+def reproduce(
+    artefact: Artefact = typer.Argument(..., help="What to reproduce: fig4, fig5, table2 or all (+ claims.md)."),
+    preset: PresetName = typer.Option(PresetName.quick, "--preset", help="Budgets, seeds and workers (reproductions/presets/*.toml)."),
+    seeds: int | None = typer.Option(None, "--seeds", min=1, max=100, help="Training seeds (default: the preset's)."),
+    workers: int | None = typer.Option(None, "--workers", min=1, max=64, help="Jobs run in parallel (default: the preset's)."),
+    out: Path = typer.Option(Path("results"), "--out", help="Results folder (artefacts; the policy cache goes in OUT/cache)."),
+    cache_dir: Path | None = typer.Option(None, "--cache", help="Policy cache folder (default OUT/cache)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue interrupted training runs; skip artefacts already written by the same plan."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress lines."),
+) -> None:
+    """Reproduce Fig. 4, Fig. 5 and/or Table 2 (and the claims report) with trained, cached policies."""
+    from agents.io import OutputLocked
+    from reproductions.preset import PresetError, load_preset
+    from reproductions.runner import ReproduceError
+    from reproductions.runner import reproduce as run
+
+    try:
+        chosen = load_preset(preset.value).with_overrides(seeds=seeds, workers=workers)
+    except (PresetError, ValueError) as exc:
+        raise UserError(str(exc).splitlines()[0]) from None
+    _check_writable(out, "output folder")
+    if cache_dir is not None:
+        _check_writable(cache_dir, "cache folder")
+    try:
+        summary = run(artefact.value, chosen, out, cache_dir=cache_dir, resume=resume, quiet=quiet)
+    except OutputLocked as exc:
+        raise UserError(str(exc)) from None
+    except ReproduceError as exc:
+        raise UserError(str(exc).splitlines()[0]) from None
+    except PermissionError as exc:
+        raise UserError(f"cannot write to {exc.filename or str(out)!r}: {exc.strerror}") from None
+    if not quiet:
+        verdicts = ", ".join(f"{k} {v}" for k, v in summary["claims"].items())
+        typer.echo(f"reproduced {artefact.value} (preset {chosen.name}) into {out} in {summary['wall_s']:.1f} s; "
+                   f"claims: {verdicts}")

@@ -1,0 +1,145 @@
+"""Trained policies (and their evaluations) cached by a hash of what produced them.
+
+Layout (default ``<out>/cache/``, i.e. ``results/cache/`` for ``plmr reproduce --out results``;
+``--cache DIR`` moves it)::
+
+    cache/
+      .gitignore                      "*": checkpoints are a few MB each and are not committed
+      train/<policy>-<key>/           one agents.trainer run folder (agent.pt, episodes.csv, summary.json, ...)
+      eval/<kind>-<key>.csv           per-episode rows of one evaluation (agents.evaluate.EVAL_ROW_FIELDS)
+      fig5/                           Fig. 5 traces and the chosen task seed
+      expert/                         the imitation expert's datasets and forests (PLMR_CACHE_DIR of agents.expert)
+
+``key`` = :func:`agents.io.config_hash` of: the full :class:`agents.trainer.TrainConfig` (all defaults
+filled in) with the master's sub-policy *paths* replaced by their own keys, plus
+:func:`code_fingerprint` (the source of the simulator and the learning code). Fig. 4, Fig. 5 and
+Table 2 ask for policies by config, so whatever one artefact trained the others reuse; a change of
+the simulator or the algorithms changes every key, so a stale policy is never reused.
+
+A training folder counts as finished when its ``summary.json`` and ``agent.pt`` exist. An unfinished
+folder (a killed run) is continued from its ``resume.pt`` with ``resume=True`` and restarted from
+scratch otherwise.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import shutil
+import time
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+from agents.io import atomic_write_text, config_hash
+
+CACHE_SCHEMA = 1
+#: source files whose content decides a trained policy (renderer, CLI and benchmarks excluded)
+_FINGERPRINT_EXCLUDE = {"render.py", "snapshot.py", "snapshot_builder.py", "bench.py"}
+
+
+@cache
+def code_fingerprint() -> str:
+    """Hash of the simulator and learning source (sim2d/**/*.py and data, agents/**/*.py incl. the expert)."""
+    import agents
+    import sim2d
+
+    h = hashlib.sha256()
+    for pkg in (sim2d, agents):
+        root = Path(pkg.__file__).resolve().parent
+        files = sorted([*root.rglob("*.py"), *root.rglob("*.toml")])
+        for f in files:
+            if f.name in _FINGERPRINT_EXCLUDE:
+                continue
+            h.update(f.relative_to(root.parent).as_posix().encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def ensure_cache_dir(cache_dir: Path) -> Path:
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    ignore = cache_dir / ".gitignore"
+    if not ignore.exists():
+        atomic_write_text(ignore, "# plmr policy cache: trained checkpoints, not committed\n*\n")
+    return cache_dir
+
+
+def train_key(config: dict[str, Any], sub_keys: dict[str, str] | None = None) -> str:
+    """Cache key of a training run (``config`` = ``TrainConfig.model_dump(mode='json')``)."""
+    cfg = dict(config)
+    cfg.pop("sub_policies", None)
+    return config_hash({"schema": CACHE_SCHEMA, "code": code_fingerprint(), "train": cfg,
+                        "sub_policies": dict(sorted((sub_keys or {}).items()))})
+
+
+def train_dir(cache_dir: Path, policy: str, key: str) -> Path:
+    return Path(cache_dir) / "train" / f"{policy}-{key}"
+
+
+def is_finished(folder: Path) -> bool:
+    return (folder / "summary.json").is_file() and (folder / "agent.pt").is_file()
+
+
+def train_cached(config: dict[str, Any], folder: str | Path, resume: bool = False) -> dict[str, Any]:
+    """Train ``config`` into ``folder`` unless it is already there; returns a small result dict.
+
+    The result holds ``path`` (agent.pt), ``cached`` (nothing trained now), ``wall_s`` / ``cpu_s`` of
+    this call, and the run's ``env_steps``, ``episodes`` and total training ``train_wall_s``.
+    """
+    from agents.trainer import TrainConfig, build_trainer
+
+    folder = Path(folder)
+    t0, c0 = time.perf_counter(), time.process_time()
+    cached = is_finished(folder)
+    if not cached:
+        cfg = TrainConfig.model_validate(config)
+        again = resume and (folder / "resume.pt").is_file()
+        if folder.exists() and not again:
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        trainer = build_trainer(cfg, folder, resume=again, quiet=True)
+        trainer.run()
+    summary = json.loads((folder / "summary.json").read_text())
+    return {
+        "path": str(folder / "agent.pt"), "folder": str(folder), "cached": cached,
+        "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+        "env_steps": int(summary["env_steps"]), "episodes": int(summary["episodes"]),
+        "train_wall_s": float(summary["wall_time_s"]), "imitation": _imitation_note(folder),
+    }
+
+
+def _imitation_note(folder: Path) -> Any:
+    try:
+        cfg = json.loads((folder / "config.json").read_text())
+    except OSError:
+        return None
+    return cfg.get("init")
+
+
+def eval_key(spec: dict[str, Any]) -> str:
+    return config_hash({"schema": CACHE_SCHEMA, "code": code_fingerprint(), "eval": spec})
+
+
+def eval_path(cache_dir: Path, kind: str, key: str) -> Path:
+    return Path(cache_dir) / "eval" / f"{kind}-{key}.csv"
+
+
+def write_rows(path: Path, fields: tuple[str, ...], rows: list[dict[str, Any]]) -> Path:
+    """Rows as CSV, atomically (floats with repr, NaN as empty)."""
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for row in rows:
+        w.writerow({k: _cell(v) for k, v in row.items()})
+    return atomic_write_text(path, buf.getvalue())
+
+
+def _cell(v: Any) -> Any:
+    if isinstance(v, bool):
+        return int(v)
+    if isinstance(v, float):
+        return "" if math.isnan(v) else repr(v)
+    return v

@@ -1,0 +1,91 @@
+"""Fig. 4: training curves (episode return vs episode), mean and spread over training seeds.
+
+Panels (Sect. 4.1), each on the Fig. 4 setting of the preset (``[fig4] damper, difficulty``):
+
+====  ==========================================  =========================================
+a     master policy: ``ddqn`` vs ``dqn``          ``plmr/Master-v0`` over the frozen sub-policies
+b     global policy: ``imitation`` vs ``ddpg``    imitation-initialised actor vs plain DDPG
+c     local policies: ``approach`` vs ``tighten``  ``plmr/LocalApproach-v0`` / ``plmr/LocalTighten-v0``
+====  ==========================================  =========================================
+
+Raw per-seed CSVs ``fig4/<panel>/<method>/seed<k>.csv`` with columns ``episode,env_steps,return,seed,
+success``: one row per finished training episode, copied from the training run's ``episodes.csv``.
+``env_steps`` counts 10 Hz control steps; for the master each decision counts as 10 (its 1 s period).
+When the imitation arm cannot run (``agents.imitation`` missing or failing), ``fig4/b/imitation/``
+holds ``UNAVAILABLE.txt`` with the reason instead of CSVs, and the figure says so — nothing is faked.
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+from agents.io import atomic_write_text
+from reproductions import cache
+from reproductions.preset import MASTER_STEP_WEIGHT
+
+FIELDS = ("episode", "env_steps", "return", "seed", "success")
+#: panel -> (title, [(method, plan role)])
+PANELS: dict[str, tuple[str, list[tuple[str, str]]]] = {
+    "a": ("(a) master policy", [("ddqn", "master-ddqn"), ("dqn", "master-dqn")]),
+    "b": ("(b) global obstacle avoidance", [("imitation", "global-imitation"), ("ddpg", "global-plain")]),
+    "c": ("(c) local approach and tightening", [("approach", "approach"), ("tighten", "tighten")]),
+}
+UNAVAILABLE = "UNAVAILABLE.txt"
+
+
+def convert_episodes(src: Path, dst: Path, seed: int, step_weight: int = 1) -> int:
+    """Trainer ``episodes.csv`` -> the Fig. 4 format; returns the number of episodes."""
+    rows = []
+    with open(src, newline="") as fh:
+        for r in csv.DictReader(fh):
+            rows.append({"episode": int(r["episode"]), "env_steps": int(r["env_steps"]) * step_weight,
+                         "return": float(r["return"]), "seed": seed, "success": int(r["success"])})
+    cache.write_rows(dst, FIELDS, rows)
+    return len(rows)
+
+
+def write_fig4(out_dir: Path, runs: dict[str, Any], seeds: int, setting: tuple[str, str],
+               unavailable: dict[str, str]) -> dict[str, Any]:
+    """Copy every arm's training episodes into ``out_dir``; ``runs`` maps plan run ids to PolicyRun.
+
+    ``unavailable`` maps a method (``imitation``) to the reason it did not run.
+    """
+    damper, diff = setting
+    written: dict[str, Any] = {}
+    for panel, (_, methods) in PANELS.items():
+        for method, role in methods:
+            folder = out_dir / panel / method
+            if folder.exists():
+                for old in folder.glob("*"):
+                    old.unlink()
+            if method in unavailable:
+                atomic_write_text(folder / UNAVAILABLE, f"{method} arm of Fig. 4{panel} not run: {unavailable[method]}\n")
+                written[f"{panel}/{method}"] = "unavailable"
+                continue
+            n = []
+            for seed in range(seeds):
+                run = runs[f"{role}/{damper}/{diff}/s{seed}"]
+                weight = MASTER_STEP_WEIGHT if run.policy == "master" else 1
+                n.append(convert_episodes(run.folder / "episodes.csv", folder / f"seed{seed}.csv", seed, weight))
+            written[f"{panel}/{method}"] = n
+    return written
+
+
+def read_curves(fig4_dir: Path) -> dict[str, dict[str, Any]]:
+    """``{panel: {method: [per-seed dict of lists] | "unavailable: reason"}}`` from the CSVs alone."""
+    out: dict[str, dict[str, Any]] = {}
+    for panel, (_, methods) in PANELS.items():
+        out[panel] = {}
+        for method, _ in methods:
+            folder = fig4_dir / panel / method
+            if (folder / UNAVAILABLE).is_file():
+                out[panel][method] = "unavailable: " + (folder / UNAVAILABLE).read_text().strip()
+                continue
+            seeds = []
+            for f in sorted(folder.glob("seed*.csv"), key=lambda p: int(p.stem[4:])):
+                with open(f, newline="") as fh:
+                    rows = list(csv.DictReader(fh))
+                seeds.append({k: [float(r[k]) for r in rows] for k in FIELDS})
+            out[panel][method] = seeds
+    return out

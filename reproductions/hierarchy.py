@@ -1,0 +1,237 @@
+"""The hierarchical agent and the single-policy baseline (Sect. 2.2.1, 3.2, 4.3), and their training plan.
+
+**Hierarchy.** Three DDPG operation policies (global obstacle avoidance, local approach, local
+tightening) are trained on their own envs; then a master (Double DQN, eq. 3; plain DQN for the
+Fig. 4a comparison) is trained on ``plmr/Master-v0`` over the *frozen* trained sub-policies: once
+per second it picks -1/0/1 (eq. 9) and the chosen sub-policy drives the joints for 10 control steps;
+its reward is eq. 12 (computed by :class:`sim2d.envs.MasterEnv`). :class:`HierarchicalAgent` is the
+resulting policy: the master's ``predict`` on the full state, with the env carrying the sub-policies.
+
+**Single-policy baseline.** One DDPG agent on ``plmr/FullTask-v0``: the global policy's network and
+hyperparameters (same :class:`agents.config.DDPGConfig`), all Table 1 indicators as its state, the
+staged Sect. 3.3 reward, and the *same total training budget in environment steps* as the whole
+hierarchy: ``global + approach + tighten + 10 * master decisions``
+(:attr:`reproductions.preset.Budgets.hierarchy_env_steps`; a master decision stands for one second
+= 10 control steps). Not counted on either side: the imitation expert's own planning (it produces a
+dataset, not env steps of the learner) — see docs/reproductions.md.
+
+:func:`plan_policies` lists every training run an artefact needs, each with its cache key and its
+folder in the cache (:mod:`reproductions.cache`), so Fig. 4, Fig. 5 and Table 2 name the same runs.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from reproductions import cache
+from reproductions.preset import MASTER_STEP_WEIGHT, Preset
+
+SUB_POLICIES = ("global", "approach", "tighten")
+MASTER_ALGOS = ("ddqn", "dqn")
+
+
+# --------------------------------------------------------------------------------------------------
+# Imitation availability (agents.imitation is written separately)
+# --------------------------------------------------------------------------------------------------
+def imitation_status() -> tuple[bool, str]:
+    """(available, reason): whether ``agents.imitation.init_actor_from_expert`` can be imported."""
+    try:
+        from agents import imitation  # type: ignore[attr-defined]
+    except Exception as exc:  # noqa: BLE001 - any import failure means "unavailable"
+        return False, f"agents.imitation cannot be imported ({type(exc).__name__}: {exc})"
+    if not callable(getattr(imitation, "init_actor_from_expert", None)):
+        return False, "agents.imitation has no init_actor_from_expert"
+    return True, "agents.imitation.init_actor_from_expert"
+
+
+# --------------------------------------------------------------------------------------------------
+# Training configs
+# --------------------------------------------------------------------------------------------------
+def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed: int, steps: int, *,
+                 algo: str | None = None, init: str = "none",
+                 sub_policies: dict[str, str] | None = None) -> dict[str, Any]:
+    """A full :class:`agents.trainer.TrainConfig` (as JSON data) for one run of ``preset``."""
+    from agents.trainer import TrainConfig
+
+    t = preset.train
+    data: dict[str, Any] = {
+        "policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "steps": int(steps),
+        "workers": t.apce_workers, "eval_every": t.eval_every, "eval_episodes": t.eval_episodes,
+        "checkpoint_every": t.checkpoint_every, "save_buffer": t.save_buffer, "init": init,
+        "sub_policies": dict(sub_policies or {}),
+    }
+    if policy == "master":
+        data["algo"] = algo or "ddqn"
+        data["dqn"] = dict(t.dqn)
+    else:
+        data["ddpg"] = dict(t.ddpg)  # the single policy uses the global policy's network and settings
+    return TrainConfig.model_validate(data).model_dump(mode="json")
+
+
+def single_policy_steps(preset: Preset) -> int:
+    """The single-policy budget: the hierarchy's total in env steps (master decisions x 10)."""
+    return preset.budgets.hierarchy_env_steps
+
+
+@dataclass
+class PolicyRun:
+    """One training run of the plan: what to train, its cache key and folder."""
+
+    run_id: str  #: e.g. "global/FD-5/low/s0" (role/damper/train-difficulty/seed)
+    role: str  #: global, global-plain, global-imitation, approach, tighten, master-ddqn, master-dqn, single
+    policy: str
+    damper: str
+    difficulty: str  #: the difficulty it is trained on
+    seed: int
+    config: dict[str, Any]
+    key: str
+    folder: Path
+    deps: tuple[str, ...] = ()
+
+    @property
+    def agent_path(self) -> Path:
+        return self.folder / "agent.pt"
+
+    @property
+    def unit_count(self) -> int:
+        return int(self.config["steps"])
+
+
+@dataclass
+class Plan:
+    """Every training run the requested artefacts need, with the facts they are built on."""
+
+    runs: dict[str, PolicyRun] = field(default_factory=dict)
+    imitation_available: bool = False
+    imitation_reason: str = ""
+    hierarchy_global_init: str = "none"
+    notes: list[str] = field(default_factory=list)
+
+    def add(self, run: PolicyRun) -> PolicyRun:
+        return self.runs.setdefault(run.run_id, run)
+
+
+def train_difficulty(preset: Preset, difficulty: str) -> str:
+    """The difficulty a setting's policies are trained on (``train.train_difficulty``)."""
+    return "high" if preset.train.train_difficulty == "high" else difficulty
+
+
+def run_id(role: str, damper: str, difficulty: str, seed: int) -> str:
+    return f"{role}/{damper}/{difficulty}/s{seed}"
+
+
+def plan_policies(preset: Preset, cache_dir: Path, settings: list[tuple[str, str]], *, fig4: bool) -> Plan:
+    """The training runs for the evaluation ``settings`` (damper, difficulty) and, if ``fig4``, Fig. 4's arms.
+
+    Per trained setting and seed: global (imitation-initialised if the preset asks and
+    ``agents.imitation`` is available, else plain DDPG), approach, tighten, the DDQN master over
+    those three, and the single-policy baseline. Fig. 4 adds, on its setting: the DQN master over
+    the same sub-policies, and whichever global arm (plain / imitation) the hierarchy does not use.
+    """
+    available, reason = imitation_status()
+    plan = Plan(imitation_available=available, imitation_reason=reason)
+    want_imitation = preset.train.global_init == "imitation"
+    plan.hierarchy_global_init = "imitation" if (want_imitation and available) else "none"
+    if want_imitation and not available:
+        plan.notes.append(f"global policy of the hierarchy trained as plain DDPG: imitation unavailable ({reason})")
+    b = preset.budgets
+    trained = sorted({(d, train_difficulty(preset, diff)) for d, diff in settings})
+    if fig4:
+        trained = sorted(set(trained) | {(preset.fig4.damper, train_difficulty(preset, preset.fig4.difficulty))})
+    for damper, diff in trained:
+        for seed in range(preset.seeds):
+            _plan_setting(plan, preset, cache_dir, damper, diff, seed)
+    if fig4:
+        damper, diff = preset.fig4.damper, train_difficulty(preset, preset.fig4.difficulty)
+        for seed in range(preset.seeds):
+            subs = {name: plan.runs[run_id(name, damper, diff, seed)] for name in SUB_POLICIES}
+            _add_master(plan, preset, cache_dir, "dqn", damper, diff, seed, subs)
+            for init in ("none", "imitation"):
+                if init == "imitation" and not (available and preset.fig4.imitation_arm):
+                    continue
+                role = "global-imitation" if init == "imitation" else "global-plain"
+                cfg = train_config(preset, "global", damper, diff, seed, b.global_, init=init)
+                plan.add(_run(role, "global", damper, diff, seed, cfg, cache_dir))
+    return plan
+
+
+def _run(role: str, policy: str, damper: str, diff: str, seed: int, cfg: dict[str, Any], cache_dir: Path,
+         subs: dict[str, PolicyRun] | None = None) -> PolicyRun:
+    sub_keys = {name: r.key for name, r in (subs or {}).items()}
+    key = cache.train_key(cfg, sub_keys)
+    return PolicyRun(run_id(role, damper, diff, seed), role, policy, damper, diff, seed, cfg, key,
+                     cache.train_dir(cache_dir, policy, key), tuple(r.run_id for r in (subs or {}).values()))
+
+
+def _plan_setting(plan: Plan, preset: Preset, cache_dir: Path, damper: str, diff: str, seed: int) -> None:
+    b = preset.budgets
+    subs: dict[str, PolicyRun] = {}
+    for name in SUB_POLICIES:
+        init = plan.hierarchy_global_init if name == "global" else "none"
+        cfg = train_config(preset, name, damper, diff, seed, b.by_policy()[name], init=init)
+        subs[name] = plan.add(_run(name, name, damper, diff, seed, cfg, cache_dir))
+    _add_master(plan, preset, cache_dir, "ddqn", damper, diff, seed, subs)
+    cfg = train_config(preset, "single", damper, diff, seed, single_policy_steps(preset))
+    plan.add(_run("single", "single", damper, diff, seed, cfg, cache_dir))
+
+
+def _add_master(plan: Plan, preset: Preset, cache_dir: Path, algo: str, damper: str, diff: str, seed: int,
+                subs: dict[str, PolicyRun]) -> PolicyRun:
+    paths = {name: str(r.agent_path) for name, r in subs.items()}
+    cfg = train_config(preset, "master", damper, diff, seed, preset.budgets.master, algo=algo, sub_policies=paths)
+    return plan.add(_run(f"master-{algo}", "master", damper, diff, seed, cfg, cache_dir, subs))
+
+
+def budget_table(preset: Preset) -> dict[str, int]:
+    """Env-step budget of each run kind (master also in decisions) — written into manifests."""
+    b = preset.budgets
+    return {"global": b.global_, "approach": b.approach, "tighten": b.tighten,
+            "master_decisions": b.master, "master_env_steps_counted": MASTER_STEP_WEIGHT * b.master,
+            "hierarchy_total_env_steps": b.hierarchy_env_steps, "single_policy_env_steps": single_policy_steps(preset)}
+
+
+# --------------------------------------------------------------------------------------------------
+# The hierarchical agent
+# --------------------------------------------------------------------------------------------------
+class HierarchicalAgent:
+    """Master policy over frozen sub-policies; ``predict(full_state) -> -1/0/1`` (eq. 9).
+
+    The sub-policies act inside :class:`sim2d.envs.MasterEnv` (built by :meth:`make_env`), which
+    runs the chosen one for 10 control steps per decision.
+    """
+
+    def __init__(self, master: Any, sub_policies: dict[str, Any]) -> None:
+        missing = [n for n in SUB_POLICIES if n not in sub_policies]
+        if missing:
+            raise ValueError(f"hierarchical agent needs sub-policies {missing}")
+        self.master = master
+        self.sub_policies = dict(sub_policies)
+
+    @classmethod
+    def load(cls, master_path: str | Path, sub_paths: dict[str, str | Path]) -> HierarchicalAgent:
+        from agents.checkpoint import load_policy
+
+        master = load_policy(master_path, expect_policy="master")
+        subs = {name: load_policy(p, expect_policy=name) for name, p in sub_paths.items()}
+        return cls(master, subs)
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> int:
+        from agents.base import predict_action
+
+        return int(np.asarray(predict_action(self.master, obs, deterministic)).item())
+
+    def make_env(self, damper: str, difficulty: str, **kwargs: Any):
+        import sim2d
+
+        return sim2d.make_env("master", damper=damper, difficulty=difficulty, sub_policies=self.sub_policies, **kwargs)
+
+
+def max_steps_for(kind: str, max_time_s: float) -> int | None:
+    """Env-step cap of an evaluation episode of ``kind`` for a cap in simulated seconds (None: the env's)."""
+    if max_time_s >= 100.0:
+        return None
+    return max(1, math.ceil(max_time_s)) if kind in ("hierarchical", "scripted") else max(1, round(10 * max_time_s))

@@ -1,0 +1,192 @@
+"""Reproduction presets: budgets, seeds and worker counts as data (``presets/<name>.toml``).
+
+A preset is validated by :class:`Preset` (pydantic, ``extra="forbid"`` everywhere, so a misspelt key
+is refused naming the key). The three shipped presets:
+
+* ``smoke``  — proves the pipeline and the artefact formats in well under 5 minutes (CI);
+* ``quick``  — a meaningful result on a 2-core laptop in at most 30 minutes;
+* ``paper``  — the paper's settings as far as they are known (Sect. 4), at least 5 seeds.
+
+Budgets are environment steps (10 Hz control steps) per training run; the master's budget is in
+decisions (one per second), and each decision counts as :data:`MASTER_STEP_WEIGHT` env steps when
+the hierarchy's total is matched by the single-policy baseline (see :mod:`reproductions.hierarchy`).
+"""
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+PRESET_NAMES = ("smoke", "quick", "paper")
+MASTER_STEP_WEIGHT = 10  #: env steps one master decision stands for (1 s at 10 Hz, Sect. 4)
+
+
+class PresetError(ValueError):
+    """A bad preset file or value: one line naming the file, the key and what is allowed."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, frozen=True)
+
+
+class Budgets(_Strict):
+    """Training budget of each policy of the hierarchy (the single policy gets their sum)."""
+
+    global_: int = Field(alias="global", ge=1, description="Global obstacle avoidance DDPG: env steps.")
+    approach: int = Field(ge=1, description="Local approach DDPG: env steps.")
+    tighten: int = Field(ge=1, description="Local tightening DDPG: env steps.")
+    master: int = Field(ge=1, description="Master DDQN/DQN: decisions (each = 10 env steps in the budget match).")
+
+    def by_policy(self) -> dict[str, int]:
+        return {"global": self.global_, "approach": self.approach, "tighten": self.tighten, "master": self.master}
+
+    @property
+    def hierarchy_env_steps(self) -> int:
+        """Sub-policies plus master, the master's decisions counted as 10 env steps each."""
+        return self.global_ + self.approach + self.tighten + MASTER_STEP_WEIGHT * self.master
+
+
+class TrainSettings(_Strict):
+    """How every training run is configured (passed to :class:`agents.trainer.TrainConfig`)."""
+
+    apce_workers: int = Field(1, ge=1, le=64, description="APCE workers inside one training run (paper: 16).")
+    global_init: Literal["imitation", "none"] = Field(
+        "imitation", description="Global policy of the hierarchy: imitation-initialised (paper) or plain DDPG; "
+                                 "falls back to 'none' (recorded) when agents.imitation is unavailable.")
+    train_difficulty: Literal["each", "high"] = Field(
+        "each", description="'each': policies of a Table 2 setting are trained on its own difficulty; "
+                            "'high': once per damper on the high difficulty, evaluated on both.")
+    eval_every: int = Field(0, ge=0, description="Trainer's own periodic evaluation (0: only at the end).")
+    eval_episodes: int = Field(0, ge=0, description="Episodes of the trainer's own evaluation (0: none).")
+    checkpoint_every: int = Field(0, ge=0, description="resume.pt every this many env steps (0: only at the end).")
+    save_buffer: bool = Field(False, description="Keep the replay buffer in resume.pt (exact resume, big files).")
+    ddpg: dict[str, Any] = Field(default_factory=dict, description="Overrides of agents.config.DDPGConfig.")
+    dqn: dict[str, Any] = Field(default_factory=dict, description="Overrides of agents.config.DQNConfig.")
+
+    @field_validator("ddpg")
+    @classmethod
+    def _check_ddpg(cls, value: dict[str, Any]) -> dict[str, Any]:
+        from agents.config import DDPGConfig
+
+        DDPGConfig(**value)
+        return value
+
+    @field_validator("dqn")
+    @classmethod
+    def _check_dqn(cls, value: dict[str, Any]) -> dict[str, Any]:
+        from agents.config import DQNConfig
+
+        if "double" in value:
+            raise ValueError("set the master algorithm by name (ddqn/dqn), not dqn.double")
+        DQNConfig(**value)
+        return value
+
+
+Damper = Literal["FD-5", "FDZ-5F"]
+DifficultyName = Literal["low", "high"]
+
+
+class Fig4Settings(_Strict):
+    damper: Damper = Field("FD-5", description="Setting whose training curves Fig. 4 shows.")
+    difficulty: DifficultyName = Field("low", description="Difficulty of the Fig. 4 setting.")
+    smooth: int = Field(20, ge=1, description="Moving-average window (episodes) of the plotted curves.")
+    imitation_arm: bool = Field(True, description="Train Fig. 4b's imitation arm (needs agents.imitation; its expert "
+                                                  "takes minutes per damper).")
+
+
+class Fig5Settings(_Strict):
+    damper: Damper = Field("FD-5", description="Setting of the Fig. 5 target task (its trained policies are used).")
+    difficulty: DifficultyName = Field("low", description="Difficulty of the Fig. 5 setting.")
+    training_seed: int = Field(0, ge=0, description="Which training seed's hierarchy drives Fig. 5.")
+    episode_seed: int = Field(5_000_000, ge=0, description="reset(seed=...) of the target task (same under every wind).")
+    beaufort: list[int] = Field([0, 2, 3], min_length=3, description="Wind loads (Beaufort levels 0-3), at least three.")
+    wind_angle_deg: float = Field(0.0, ge=-180.0, le=180.0, description="Mean wind direction (deg from +x).")
+    scripted_reference: bool = Field(True, description="Also trace the scripted reference under the same winds.")
+
+    @field_validator("beaufort")
+    @classmethod
+    def _levels(cls, value: list[int]) -> list[int]:
+        bad = [v for v in value if v not in (0, 1, 2, 3)]
+        if bad:
+            raise ValueError(f"Beaufort levels {bad}: allowed 0, 1, 2, 3")
+        if len(set(value)) != len(value):
+            raise ValueError("Beaufort levels must be distinct")
+        return value
+
+
+class Table2Settings(_Strict):
+    dampers: list[Damper] = Field(["FD-5", "FDZ-5F"], min_length=1)
+    difficulties: list[DifficultyName] = Field(["low", "high"], min_length=1)
+    episodes: int = Field(100, ge=1, description="Evaluation episodes per training seed (same seeds for every row).")
+    eval_seed: int = Field(2_000_000, ge=0, description="Evaluation episode i is reset with eval_seed + i.")
+    max_time_s: float = Field(100.0, gt=0.0, le=100.0, description="Evaluation episode cap in simulated seconds (paper: 100).")
+    scripted_episodes: int = Field(0, ge=0, description="Episodes of the scripted reference row per setting (0: no row).")
+    bootstrap: int = Field(2000, ge=100, description="Bootstrap resamples for the 95% CIs.")
+
+
+class Preset(_Strict):
+    """One reproduction preset (see the module docstring)."""
+
+    name: str
+    description: str
+    seeds: int = Field(ge=1, le=100, description="Training seeds 0..seeds-1 for every policy.")
+    workers: int = Field(1, ge=1, le=64, description="Training/evaluation jobs run in parallel (processes).")
+    budgets: Budgets
+    train: TrainSettings = Field(default_factory=TrainSettings)
+    fig4: Fig4Settings = Field(default_factory=Fig4Settings)
+    fig5: Fig5Settings = Field(default_factory=Fig5Settings)
+    table2: Table2Settings = Field(default_factory=Table2Settings)
+    notes: str = Field("", description="What this preset departs from in the paper, and why.")
+
+    @model_validator(mode="after")
+    def _fig5_seed(self) -> Preset:
+        if self.fig5.training_seed >= self.seeds:
+            raise ValueError(f"fig5.training_seed {self.fig5.training_seed} must be below seeds {self.seeds}")
+        return self
+
+    def with_overrides(self, seeds: int | None = None, workers: int | None = None) -> Preset:
+        """A copy with the command line's ``--seeds`` / ``--workers`` applied."""
+        data = self.model_dump(by_alias=True)
+        if seeds is not None:
+            data["seeds"] = seeds
+            data["fig5"]["training_seed"] = min(data["fig5"]["training_seed"], seeds - 1)
+        if workers is not None:
+            data["workers"] = workers
+        return Preset.model_validate(data)
+
+
+def _one_line(exc: ValidationError, source: str) -> str:
+    err = exc.errors(include_url=False)[0]
+    key = ".".join(str(p) for p in err.get("loc", ())) or "(preset)"
+    if err["type"] == "extra_forbid" or err["type"] == "extra_forbidden":
+        return f"{source}: unknown key {key!r}"
+    msg = str(err.get("msg", "invalid")).replace("Value error, ", "")
+    return f"{source}: invalid value {err.get('input')!r} for {key!r}: {msg}"
+
+
+def parse_preset(data: dict[str, Any], source: str = "preset") -> Preset:
+    try:
+        return Preset.model_validate(data)
+    except ValidationError as exc:
+        raise PresetError(_one_line(exc, source)) from None
+
+
+def load_preset(name_or_path: str | Path) -> Preset:
+    """A shipped preset by name (``smoke``, ``quick``, ``paper``) or a preset TOML file by path."""
+    if str(name_or_path) in PRESET_NAMES:
+        ref = resources.files("reproductions").joinpath("presets", f"{name_or_path}.toml")
+        text, source = ref.read_text(encoding="utf-8"), f"presets/{name_or_path}.toml"
+    else:
+        path = Path(name_or_path)
+        try:
+            text, source = path.read_text(encoding="utf-8"), str(path)
+        except OSError as exc:
+            raise PresetError(f"{path}: cannot read preset: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PresetError(f"{source}: not valid TOML: {exc}") from None
+    return parse_preset(data, source)

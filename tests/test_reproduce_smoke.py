@@ -1,0 +1,134 @@
+"""`plmr reproduce all --preset smoke`: every artefact exists with the right columns; plots redraw from CSVs.
+
+The whole smoke pipeline (training every policy on tiny budgets, Table 2 evaluations, Fig. 5 traces,
+figures, claims) runs once per test session into a temporary folder, through the CLI entry point.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from plmr_cli.main import main
+
+FIG4_COLUMNS = ["episode", "env_steps", "return", "seed", "success"]
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("reproduce") / "results"
+    assert main(["reproduce", "all", "--preset", "smoke", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def _header(path: Path) -> list[str]:
+    with open(path, newline="") as fh:
+        return next(csv.reader(fh))
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_fig4_raw_csvs(smoke):
+    for panel, methods in {"a": ("ddqn", "dqn"), "b": ("imitation", "ddpg"), "c": ("approach", "tighten")}.items():
+        for method in methods:
+            folder = smoke / "fig4" / panel / method
+            if (folder / "UNAVAILABLE.txt").is_file():  # the imitation arm, until agents.imitation exists
+                assert method == "imitation"
+                assert "not run" in (folder / "UNAVAILABLE.txt").read_text()
+                continue
+            files = sorted(folder.glob("seed*.csv"))
+            assert files, folder
+            for f in files:
+                assert _header(f) == FIG4_COLUMNS
+                assert _rows(f), f
+    for name in ("fig4.png", "fig4.svg", "manifest.json"):
+        assert (smoke / "fig4" / name).is_file()
+
+
+def test_fig5_trace_three_winds(smoke):
+    from reproductions.fig5 import OUTCOME_FIELDS, TRACE_FIELDS
+
+    trace = smoke / "fig5" / "trace.csv"
+    assert _header(trace) == list(TRACE_FIELDS)
+    rows = _rows(trace)
+    assert {r["beaufort"] for r in rows if r["agent"] == "hierarchical"} >= {"0", "2", "3"}
+    assert {r["active_policy"] for r in rows} <= {"", "global", "approach", "tighten"}
+    assert _header(smoke / "fig5" / "outcomes.csv") == list(OUTCOME_FIELDS)
+    for name in ("fig5.png", "fig5.svg", "manifest.json"):
+        assert (smoke / "fig5" / name).is_file()
+
+
+def test_table2_columns_and_rows(smoke):
+    from reproductions.table2 import EPISODE_FIELDS, PER_SEED_FIELDS, TABLE_FIELDS
+
+    folder = smoke / "table2"
+    assert _header(folder / "table2.csv") == list(TABLE_FIELDS)
+    assert _header(folder / "per_seed.csv") == list(PER_SEED_FIELDS)
+    assert _header(folder / "episodes.csv") == list(EPISODE_FIELDS)
+    rows = _rows(folder / "table2.csv")
+    got = {(r["damper"], r["difficulty"], r["architecture"]) for r in rows}
+    want = {(d, diff, a) for d in ("FD-5", "FDZ-5F") for diff in ("low", "high") for a in ("hierarchical", "single-policy")}
+    assert want <= got
+    md = (folder / "table2.md").read_text()
+    assert "paper (reference)" in md and "(ours)" in md
+    for name in ("table2.png", "table2.svg", "manifest.json", "table2_paper_reference.csv"):
+        assert (folder / name).is_file()
+
+
+def test_manifests_claims_timings(smoke):
+    for art in ("fig4", "fig5", "table2"):
+        m = json.loads((smoke / art / "manifest.json").read_text())
+        for key in ("config", "seeds", "versions", "git_commit", "stages", "wall_clock_s", "budgets"):
+            assert key in m, (art, key)
+        b = m["budgets"]  # single policy gets the hierarchy's total, master decisions x 10
+        assert b["single_policy_env_steps"] == b["global"] + b["approach"] + b["tighten"] + 10 * b["master_decisions"]
+    claims = (smoke / "claims.md").read_text()
+    for cid in ("C1", "C2", "C3", "C4", "C5", "C6"):
+        assert f"## {cid} — " in claims
+    verdicts = {r["claim"]: r["verdict"] for r in _rows(smoke / "claims.csv")}
+    assert set(verdicts) == {"C1", "C2", "C3", "C4", "C5", "C6"}
+    assert set(verdicts.values()) <= {"reproduced", "not reproduced", "inconclusive"}
+    assert (smoke / "timings.csv").is_file() and "paper" in (smoke / "timings.md").read_text()
+
+
+def test_plot_redraws_from_csv_alone(smoke, tmp_path):
+    """Copy only the Table 2 CSVs elsewhere and redraw the figure from them."""
+    from reproductions import plots
+
+    for name in ("table2.csv", "table2_paper_reference.csv"):
+        (tmp_path / name).write_bytes((smoke / "table2" / name).read_bytes())
+    written = plots.redraw("table2", tmp_path)
+    assert [p.name for p in written] == ["table2.png", "table2.svg"]
+    assert all(p.stat().st_size > 1000 for p in written)
+    # Fig. 4 from its raw per-seed CSVs only (no trainer folders, no manifest)
+    dst = tmp_path / "fig4"
+    for f in (smoke / "fig4").rglob("*"):
+        if f.is_file() and f.suffix in (".csv", ".txt"):
+            target = dst / f.relative_to(smoke / "fig4")
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(f.read_bytes())
+    assert (plots.redraw("fig4", dst)[0]).is_file()
+
+
+def test_resume_reuses_cache_and_skips_written_artefacts(smoke, capsys):
+    assert main(["reproduce", "table2", "--preset", "smoke", "--out", str(smoke), "--resume"]) == 0
+    err = capsys.readouterr().err
+    jobs, cached = re.search(r"(\d+) jobs \(\d+ training runs, (\d+) already cached\)", err).groups()
+    assert jobs == cached and "up to date (resume)" in err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["reproduce", "fig6", "--preset", "smoke"], "fig6"),
+    (["reproduce", "all", "--preset", "huge"], "huge"),
+    (["reproduce", "all", "--preset", "smoke", "--seeds", "0"], "--seeds"),
+])
+def test_bad_values_one_line_exit_2(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err
