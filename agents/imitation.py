@@ -51,6 +51,8 @@ class ImitationConfig(BaseModel):
 
     episodes: int = Field(100, gt=0, le=100_000, description="Planner-expert episodes in D.")
     data_seed: int = Field(0, ge=0, description="Episode i of D is reset with data_seed + i.")
+    action_noise: float = Field(0.0, ge=0.0, le=2.0, description="DART noise on the executed expert action while collecting D (units of the action half-range).")
+    normalise_inputs: bool = Field(False, description="Train on standardised observations and fold the standardisation into the actor's first layer.")
     label_source: str = Field("planner", pattern="^(planner|forest)$", description="pi* of eq. 5: the planner's labels u* or the random forest's predictions.")
     epochs: int = Field(40, gt=0, le=10_000, description="Passes over the (aggregated) data per training phase.")
     batch_size: int = Field(256, gt=0, description="Mini-batch size of behaviour cloning.")
@@ -217,7 +219,8 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
         return info
 
     say(f"imitation: dataset of {cfg.episodes} planner-expert episodes ({damper}, {difficulty})")
-    ds = collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache)
+    ds = collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache,
+                         action_noise=cfg.action_noise)
     say(f"imitation: {len(ds)} samples, expert success {ds.success_rate:.0%}; fitting the random forest")
     forest = fit_or_load_forest(ds, low, high, cfg.forest, cache_dir=cache)
     train, test = ds.split(cfg.holdout, seed) if cfg.holdout > 0 else (np.ones(len(ds), bool), np.zeros(len(ds), bool))
@@ -234,7 +237,8 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         losses = behaviour_clone(agent.actor, ds.obs[train], y_all[train], epochs=cfg.epochs,
-                                 batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed)
+                                 batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed,
+                                 normalise_inputs=cfg.normalise_inputs)
         info["eq5_heldout_after_bc"] = eq5_loss(agent.actor, ds.obs[test], y_all[test], scale)
         info["bc_train_loss"] = [losses[0], losses[-1]]
         say(f"imitation: eq. 5 held-out loss {info['eq5_heldout_before']['normalised']:.3f} -> "
@@ -250,7 +254,8 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
             obs_agg.append(part.obs)
             y_agg.append(labels(part.obs, part.actions))
             behaviour_clone(agent.actor, np.concatenate(obs_agg), np.concatenate(y_agg), epochs=cfg.dagger_epochs,
-                            batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed + r + 1)
+                            batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed + r + 1,
+                            normalise_inputs=cfg.normalise_inputs)
         info["dagger"] = rounds
         info["eq5_heldout_after"] = eq5_loss(agent.actor, ds.obs[test], y_all[test], scale)
         info["aggregated_samples"] = int(sum(len(o) for o in obs_agg))
