@@ -65,7 +65,7 @@ class PlanarLineEnv(gym.Env):
     def step(self, action):
         report = self.episode.step(np.asarray(action, dtype=float))
         if report.physics_fault:
-            return self._obs, 0.0, False, True, self._info(False, False, [], fault=True)
+            return self._obs.copy(), 0.0, False, True, self._info(False, False, [], fault=True)
         rew = self.episode.params.rewards
         th = self.episode.params.thresholds
         _, e, m = self.episode.errors()
@@ -203,6 +203,7 @@ class FullTaskEnv(PlanarLineEnv):
     def _info(self, success, collision, contacts, fault=False):
         info = super()._info(success, collision, contacts, fault)
         info["stage"] = SUB_POLICIES[getattr(self, "_phase", 0)]
+        self.active_policy = info["stage"]  # shown by the renderer
         return info
 
 
