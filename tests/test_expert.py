@@ -223,3 +223,28 @@ def test_imitation_on_real_data_lowers_eq5_loss(tmp_path):
     again = pretrain_global_actor(DDPG(agent.obs_space, agent.action_space, DDPGConfig(), seed=0), "FD-5", "low",
                                   imitation=cfg, seed=0, cache_dir=tmp_path)
     assert again["cached"]
+
+
+def test_trainer_hook_calls_init_actor_from_expert(tmp_path, monkeypatch):
+    """``plmr train --init imitation`` reaches agents.imitation.init_actor_from_expert with the run's
+    damper, difficulty and seed, and the info lands in out_dir/imitation.json (pretraining stubbed)."""
+    import agents.imitation as imitation
+    from agents.trainer import EnvFactory, build_agent, init_from_expert, make_config
+
+    seen = {}
+
+    def fake(agent, damper, difficulty, *, imitation=None, seed=0, cache_dir=None, **_):
+        seen.update(damper=damper, difficulty=difficulty, seed=seed)
+        return {"stub": True}
+
+    monkeypatch.setattr(imitation, "pretrain_global_actor", fake)
+    cfg = make_config(None, {"policy": "global", "damper": "FDZ-5F", "difficulty": "high", "init": "imitation",
+                             "seed": 3, "steps": 10})
+    factory = EnvFactory.from_config(cfg)
+    env = factory()
+    agent = build_agent(cfg, env)
+    env.close()
+    info = init_from_expert(agent, cfg, factory, tmp_path)
+    assert info == {"stub": True}
+    assert seen == {"damper": "FDZ-5F", "difficulty": "high", "seed": 3}
+    assert json.loads((tmp_path / "imitation.json").read_text()) == {"stub": True}
