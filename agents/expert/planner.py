@@ -75,6 +75,7 @@ class PlannerConfig(BaseModel):
     retry_every: int = Field(3, gt=0, le=1000, description="Control steps to wait (holding still) after a failed planning call.")
     goal_shortcut: bool = Field(False, description="While executing, drop the remaining waypoints as soon as the straight segment to the goal is free (checked every step).")
     waypoint_tol: float = Field(1e-3, gt=0.0, le=0.5, description="Max joint error (rad) at which a waypoint counts as reached.")
+    pass_tol: float = Field(0.05, ge=0.0, le=1.0, description="Max joint error (rad) within which a waypoint is passed when the straight segment from the current configuration to the next one is free (an arm pushed off the path, by noise or by another policy under DAgger, still advances).")
 
 
 @dataclass
@@ -635,9 +636,21 @@ class PlannerExpert:
         if self.config.goal_shortcut and len(self.plan.waypoints) > 1:
             self._shortcut_to_goal(q)
         wps = self.plan.waypoints
-        while len(wps) > 1 and float(np.max(np.abs(wps[0] - q))) < self.config.waypoint_tol:
-            wps.pop(0)
+        while len(wps) > 1:
+            err = float(np.max(np.abs(wps[0] - q)))
+            if err < self.config.waypoint_tol or (err < self.config.pass_tol and self._segment_free(q, wps[1])):
+                wps.pop(0)  # reached, or close enough and the way on to the next waypoint is free
+                continue
+            break
         return wps[0]
+
+    def _segment_free(self, q: np.ndarray, q_next: np.ndarray) -> bool:
+        scene, _ = self._scenes()
+        checker = self.planner.checker(scene)
+        m0 = self.planner.root_margin(q, checker, self.config.edge_margin)
+        ok = self.planner._root_edge_free(q, q_next, checker, m0)
+        self.stats.checks += checker.n_checked
+        return ok
 
     def action(self) -> np.ndarray:
         q_star = self.target()
