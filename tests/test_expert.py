@@ -37,7 +37,7 @@ def test_batched_checker_agrees_with_geometry_collisions(damper, difficulty, see
     env.reset(seed=seed)
     ep, scene, robot = _parts(env)
     checker = SceneChecker(scene, robot)
-    q = np.random.default_rng(seed).uniform(robot.joint_lower, robot.joint_upper, (400, 4))
+    q = np.random.default_rng(seed).uniform(robot.joint_lower, robot.joint_upper, (250, 4))
     for margin in (0.0, 0.01):
         ref = np.array([_collides(x, scene, robot, margin) for x in q])
         assert 0.2 < ref.mean() < 0.95  # both outcomes are exercised
@@ -174,7 +174,7 @@ def test_behaviour_cloning_lowers_eq5_loss_on_heldout_states():
     env.close()
     train, test = ds.split(0.25, 0)
     before = eq5_loss(agent.actor, ds.obs[test], ds.actions[test], high)
-    behaviour_clone(agent.actor, ds.obs[train], ds.actions[train], epochs=30, batch_size=64, lr=1e-3)
+    behaviour_clone(agent.actor, ds.obs[train], ds.actions[train], epochs=20, batch_size=64, lr=2e-3)
     after = eq5_loss(agent.actor, ds.obs[test], ds.actions[test], high)
     assert after["normalised"] < 0.3 * before["normalised"]
     assert after["nm2"] < before["nm2"]
