@@ -194,11 +194,15 @@ def claim_c3(fig4: dict[str, Any]) -> Claim:
         verdict, cause = REPRODUCED, ""
     elif hi < 0 or (higher and not steadier):
         verdict = NOT_REPRODUCED
-        cause = ("in our model the tightening episodes start with the socket already on the bolt head, so its dense "
+        cause = ("in our model a tightening episode starts with the socket already on the bolt head, so its dense "
                  "reward is high from the first step, while approach must first find the head" if hi < 0 else
                  "approach ends higher but its returns fluctuate more")
     else:
         verdict, cause = INCONCLUSIVE, "the difference is within the seed-to-seed noise"
+    if verdict != REPRODUCED and max(np.mean(fa), np.mean(ft)) < -150.0:
+        cause = ("both local policies still end most training episodes in a collision (final returns near the −200 "
+                 "penalty) at this budget, so the curves compare collision rates, not the converged reward levels "
+                 "of Fig. 4c")
     return Claim("C3", statement, verdict, rule, nums, cause)
 
 

@@ -41,7 +41,7 @@ ARTEFACTS = ("fig4", "fig5", "table2")
 COST_PER_STEP = {"global": 0.009, "approach": 0.009, "tighten": 0.009, "single": 0.009, "master": 0.03}
 COST_PER_EPISODE = {"hierarchical": 0.6, "single": 0.6, "scripted": 4.0}
 COST_TRACE = {"hierarchical": 1.5, "scripted reference": 6.0}
-IMITATION_EXTRA_S = 60.0
+IMITATION_EXTRA_S = 240.0  # expert dataset (once per damper), cloning and DAgger (per seed)
 
 
 class ReproduceError(RuntimeError):
@@ -267,18 +267,27 @@ def make_plan(req: Request) -> Planned:
     jobs: list[Job] = []
     key_of: dict[str, str] = {}
     seen: dict[str, Job] = {}
+    needed_keys = {plan.runs[r].key for r in needed}
     for rid in needed:
         run = plan.runs[rid]
         jkey = f"train:{run.key}"
         key_of[rid] = jkey
         if jkey in seen:
             continue
+        deps = tuple(f"train:{plan.runs[d].key}" for d in run.deps)
+        if run.config.get("init") == "imitation" and run.seed > 0:
+            # the expert's dataset and forest are shared by every seed of a setting: let seed 0 build them
+            # first instead of two processes planning the same 100 expert episodes side by side
+            first = next((r for r in plan.runs.values() if r.config.get("init") == "imitation" and r.seed == 0
+                          and (r.damper, r.difficulty) == (run.damper, run.difficulty)), None)
+            if first is not None and first.key != run.key and first.key in needed_keys:
+                deps += (f"train:{first.key}",)
         unit_cost = COST_PER_STEP[run.policy]
         cost = run.unit_count * unit_cost + (IMITATION_EXTRA_S if run.config.get("init") == "imitation" else 0.0)
         job = Job(jkey, f"train {run.role} {run.damper}/{run.difficulty} seed {run.seed}", "train",
                   "reproductions.cache:train_cached",
                   {"config": run.config, "folder": str(run.folder), "resume": req.resume},
-                  tuple(f"train:{plan.runs[d].key}" for d in run.deps), cost, cache.is_finished(run.folder),
+                  deps, cost, cache.is_finished(run.folder),
                   optional=(run.role == "global-imitation" and plan.hierarchy_global_init != "imitation"),
                   units=run.unit_count, unit_kind=f"{run.policy} {'decisions' if run.policy == 'master' else 'steps'}")
         seen[jkey] = job
