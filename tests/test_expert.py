@@ -216,10 +216,10 @@ def test_imitation_on_real_data_lowers_eq5_loss(tmp_path):
     env = sim2d.make_env("global")
     agent = DDPG(env.observation_space, env.action_space, DDPGConfig(), seed=0)
     env.close()
-    cfg = ImitationConfig(episodes=8, dagger_rounds=1, dagger_episodes=3, epochs=20, dagger_epochs=5,
-                          critic_steps=50)
+    cfg = ImitationConfig(episodes=30, dagger_rounds=1, dagger_episodes=3, dagger_epochs=5, critic_steps=50)
     info = pretrain_global_actor(agent, "FD-5", "low", imitation=cfg, seed=0, cache_dir=tmp_path)
-    assert info["eq5_heldout_after"]["normalised"] < info["eq5_heldout_before"]["normalised"]
+    assert info["eq5_heldout_after_bc"]["normalised"] < 0.8 * info["eq5_heldout_before"]["normalised"]
+    assert len(info["dagger"]) == 1 and info["aggregated_samples"] > info["dataset_samples"] * 0.5
     again = pretrain_global_actor(DDPG(agent.obs_space, agent.action_space, DDPGConfig(), seed=0), "FD-5", "low",
                                   imitation=cfg, seed=0, cache_dir=tmp_path)
     assert again["cached"]
