@@ -2,29 +2,12 @@
 from __future__ import annotations
 
 import json
-from enum import Enum
-
 import typer
 
 from plmr_cli.main import app
-
-
-class ScriptedTask(str, Enum):
-    global_ = "global"
-    approach = "approach"
-    tighten = "tighten"
-    single = "single"
-    master = "master"
-
-
-class Damper(str, Enum):
-    fd5 = "FD-5"
-    fdz5f = "FDZ-5F"
-
-
-class Difficulty(str, Enum):
-    low = "low"
-    high = "high"
+from plmr_cli.train_cmd import DamperName as Damper
+from plmr_cli.train_cmd import DifficultyName as Difficulty
+from plmr_cli.train_cmd import PolicyName as ScriptedTask
 
 
 @app.command("scripted")

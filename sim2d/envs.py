@@ -27,7 +27,24 @@ SUB_POLICIES = ("global", "approach", "tighten")
 LOCAL_ACTION_SCALE = 0.5  # Sect. 2.2.2: local policies' outputs are scaled to half the global range
 
 
-class PlanarLineEnv(gym.Env):
+class _SceneRendering:
+    """``snapshot()`` and ``render()`` shared by every plmr env (drawing imported only when asked)."""
+
+    def snapshot(self):
+        """A drawing-ready :class:`~sim2d.snapshot.SceneSnapshot` of the current instant."""
+        from sim2d.snapshot_builder import build_snapshot
+
+        return build_snapshot(self.episode, self.active_policy)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from sim2d.render import render_rgb
+
+        return render_rgb(self.snapshot())
+
+
+class PlanarLineEnv(_SceneRendering, gym.Env):
     """Base of the torque-level envs; see the subclasses' docstrings for each task's spec."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -94,20 +111,6 @@ class PlanarLineEnv(gym.Env):
             "target": int(ep.world.target), "head": ep.world.heads[ep.world.target],
             "wind_speed": float(ep.wind_spec.mean_speed),
         }
-
-    def snapshot(self):
-        """A drawing-ready :class:`~sim2d.snapshot.SceneSnapshot` of the current instant."""
-        from sim2d.snapshot_builder import build_snapshot
-
-        return build_snapshot(self.episode, self.active_policy)
-
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        from sim2d.render import render_rgb
-
-        return render_rgb(self.snapshot())
-
 
 class GlobalAvoidEnv(PlanarLineEnv):
     """Global obstacle avoidance sub-policy (Sect. 3.3.2, eq. 13).
@@ -214,7 +217,7 @@ def _predict(policy: Any, obs: np.ndarray) -> np.ndarray:
 
 
 
-class MasterEnv(gym.Env):
+class MasterEnv(_SceneRendering, gym.Env):
     """Master policy: choose the operation sub-policy once per second (Sect. 3.2-3.3.1, eq. 9, 12).
 
     **Description.** Every step the master picks -1 (global obstacle avoidance), 0 (local approach)
@@ -307,19 +310,6 @@ class MasterEnv(gym.Env):
         _, e, m = ep.errors()
         reward = tasks.master_reward(e, m, float(np.mean(efforts)), th, w)
         return self._full, float(reward), False, False, info
-
-    def snapshot(self):
-        from sim2d.snapshot_builder import build_snapshot
-
-        return build_snapshot(self.episode, self.active_policy)
-
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        from sim2d.render import render_rgb
-
-        return render_rgb(self.snapshot())
-
 
 ENV_CLASSES = {
     "global": GlobalAvoidEnv,
