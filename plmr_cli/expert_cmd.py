@@ -17,22 +17,13 @@ import typer
 
 from plmr_cli.errors import UserError
 from plmr_cli.main import app
+from plmr_cli.train_cmd import DamperName, DifficultyName
 
 expert_app = typer.Typer(help="Imitation expert of the global policy: planner dataset, random forest, evaluation.",
                          no_args_is_help=True)
 app.add_typer(expert_app, name="expert")
 
 EVAL_SEED_OFFSET = 1_000_000  #: evaluation episode i is reset with seed + EVAL_SEED_OFFSET + i (not D's seeds)
-
-
-class DamperName(str, Enum):
-    fd5 = "FD-5"
-    fdz5f = "FDZ-5F"
-
-
-class DifficultyName(str, Enum):
-    low = "low"
-    high = "high"
 
 
 class ExpertKind(str, Enum):
