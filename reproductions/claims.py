@@ -247,8 +247,9 @@ def claim_c5(fig5_dir: Path) -> Claim:
     statement = "Fig. 5b: joint trajectories change little across wind loads within Beaufort 3."
     rule = (f"learned hierarchy: for each windy run, the RMS over the common time span (≥ {C5_MIN_TIME:.0f} s) of "
             f"the joint-position difference to the no-wind run, max over the four joints. Reproduced: ≤ {C5_SMALL} "
-            f"rad for every wind. Not reproduced: > {C5_LARGE} rad for any wind. Otherwise (or a common span "
-            f"< {C5_MIN_TIME:.0f} s) inconclusive.")
+            f"rad for every wind AND the hierarchy completes the task under every wind (a policy that fails the "
+            f"same way under every wind says nothing about robustness). Not reproduced: > {C5_LARGE} rad for any "
+            f"wind. Otherwise (or a common span < {C5_MIN_TIME:.0f} s) inconclusive.")
     path = fig5_dir / "trace.csv"
     if not path.is_file():
         return _missing("C5", statement, rule, "fig5")
@@ -271,9 +272,18 @@ def claim_c5(fig5_dir: Path) -> Claim:
         rms = max(math.sqrt(np.mean([(mine[t][k] - ref[t][k]) ** 2 for t in common])) for k in keys) if common else math.nan
         worst = max(worst, rms) if math.isfinite(rms) else worst
         nums.append(f"Beaufort {level}: max-joint RMS deviation from no wind {_fmt(rms, 3)} rad over {_fmt(span, 1)} s")
+    outcomes = fig5_dir / "outcomes.csv"
+    learned = [r for r in _read_csv(outcomes) if r["agent"] == "hierarchical"] if outcomes.is_file() else []
+    all_succeed = bool(learned) and all(r["success"] in ("1", "True") for r in learned)
+    nums.append(f"learned hierarchy completes the task under {sum(r['success'] in ('1', 'True') for r in learned)} "
+                f"of {len(learned)} winds")
     if short:
         verdict = INCONCLUSIVE
         cause = "an episode ended (collision or success) too early to compare trajectories"
+    elif worst <= C5_SMALL and not all_succeed:
+        verdict = INCONCLUSIVE
+        cause = ("the trajectories barely change with the wind, but the learned hierarchy fails the task the same "
+                 "way under every wind (see C4), so this does not show a robust policy")
     elif worst <= C5_SMALL:
         verdict, cause = REPRODUCED, ""
     elif worst > C5_LARGE:
