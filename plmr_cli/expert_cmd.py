@@ -17,7 +17,7 @@ import typer
 
 from plmr_cli.errors import UserError
 from plmr_cli.main import app
-from plmr_cli.train_cmd import DamperName, DifficultyName
+from plmr_cli.common import DamperName, DifficultyName, strict_json
 
 expert_app = typer.Typer(help="Imitation expert of the global policy: planner dataset, random forest, evaluation.",
                          no_args_is_help=True)
@@ -49,16 +49,6 @@ def _fmt(x: float, pct: bool = False) -> str:
     return f"{100 * x:.1f}%" if pct else f"{x:.4g}"
 
 
-def _clean(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 DAMPER = typer.Option(DamperName.fd5, "--damper", help="Damper model.")
 DIFFICULTY = typer.Option(DifficultyName.low, "--difficulty", help="Task difficulty.")
 EPISODES = typer.Option(100, "--episodes", min=1, max=1_000_000, help="Planner-expert episodes in the dataset.")
@@ -83,7 +73,7 @@ def collect(
             "expert_collision_rate": float(sum(ds.episodes["collision"]) / max(len(ds.episodes["collision"]), 1)),
             "wall_time_s": ds.info.get("wall_time_s"), "planner": ds.info.get("planner")}
     if as_json:
-        typer.echo(json.dumps(_clean(info)))
+        typer.echo(json.dumps(strict_json(info)))
         return
     typer.echo(f"dataset {info['path']}: {info['samples']} samples from {info['episodes']} episodes "
                f"({damper.value}, {difficulty.value}); planner-expert success {_fmt(info['expert_success_rate'], True)}, "
@@ -121,7 +111,7 @@ def fit(
     m = forest.metrics
     info = {"samples": len(ds), "dataset": str(ds.path), "heldout": m.get("heldout"), "train": m.get("train")}
     if as_json:
-        typer.echo(json.dumps(_clean(info)))
+        typer.echo(json.dumps(strict_json(info)))
         return
     h = m.get("heldout") or {}
     typer.echo(f"random forest ({trees} trees) on {len(ds)} samples: held-out R^2 {_fmt(h.get('r2'))}, "
@@ -165,9 +155,9 @@ def evaluate(
     if out is not None:
         from agents.io import atomic_write_json
 
-        atomic_write_json(out, _clean(result))
+        atomic_write_json(out, strict_json(result))
     if as_json:
-        typer.echo(json.dumps(_clean(result)))
+        typer.echo(json.dumps(strict_json(result)))
         return
     typer.echo(f"{policy.value} expert on plmr/GlobalAvoid-v0 ({damper.value}, {difficulty.value}), "
                f"{episodes} episodes: success {_fmt(result['success_rate'], True)}, collision "

@@ -2,33 +2,15 @@
 from __future__ import annotations
 
 import math
-from enum import Enum
 from pathlib import Path
 
 import typer
 
+from plmr_cli.common import DamperName, DifficultyName, PolicyName
 from plmr_cli.errors import UserError, bad_value
 from plmr_cli.main import app
 
 DEFAULT_RATE_HZ = 10.0  #: snapshots per simulated second when the env does not say (its render_fps)
-
-
-class PolicyName(str, Enum):
-    GLOBAL = "global"
-    APPROACH = "approach"
-    TIGHTEN = "tighten"
-    SINGLE = "single"
-    MASTER = "master"
-
-
-class DamperName(str, Enum):
-    FD5 = "FD-5"
-    FDZ5F = "FDZ-5F"
-
-
-class Difficulty(str, Enum):
-    LOW = "low"
-    HIGH = "high"
 
 
 def _controller(spec: str, env: object, policy: PolicyName) -> object:
@@ -36,7 +18,7 @@ def _controller(spec: str, env: object, policy: PolicyName) -> object:
     if spec == "scripted":
         from sim2d.scripted import ScriptedController, ScriptedMaster
 
-        return ScriptedMaster(env) if policy is PolicyName.MASTER else ScriptedController(env)
+        return ScriptedMaster(env) if policy is PolicyName.master else ScriptedController(env)
     path = Path(spec)
     if not path.exists():
         raise bad_value("--controller", spec, "'scripted' or the path of an existing checkpoint")
@@ -52,9 +34,9 @@ def _controller(spec: str, env: object, policy: PolicyName) -> object:
 
 @app.command("render")
 def render(
-    policy: PolicyName = typer.Option(PolicyName.GLOBAL, help="Which env (sub-policy task) to run."),
-    damper: DamperName = typer.Option(DamperName.FD5, help="Damper model."),
-    difficulty: Difficulty = typer.Option(Difficulty.LOW, help="Difficulty level."),
+    policy: PolicyName = typer.Option(PolicyName.global_, help="Which env (sub-policy task) to run."),
+    damper: DamperName = typer.Option(DamperName.fd5, help="Damper model."),
+    difficulty: DifficultyName = typer.Option(DifficultyName.low, help="Difficulty level."),
     wind: float | None = typer.Option(None, help="Mean wind speed in m/s (default: the env's own draw)."),
     seed: int = typer.Option(0, min=0, help="Seed of the episode (env reset)."),
     controller: str = typer.Option(

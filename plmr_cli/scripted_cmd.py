@@ -5,9 +5,10 @@ import json
 import typer
 
 from plmr_cli.main import app
-from plmr_cli.train_cmd import DamperName as Damper
-from plmr_cli.train_cmd import DifficultyName as Difficulty
-from plmr_cli.train_cmd import PolicyName as ScriptedTask
+from plmr_cli.common import DamperName as Damper
+from plmr_cli.common import DifficultyName as Difficulty
+from plmr_cli.common import PolicyName as ScriptedTask
+from plmr_cli.common import strict_json
 
 
 @app.command("scripted")
@@ -30,7 +31,7 @@ def scripted(
     result = {"controller": "scripted", "policy": policy.value, "damper": damper.value,
               "difficulty": difficulty.value, **result}
     if as_json:
-        typer.echo(json.dumps(result, default=float))
+        typer.echo(json.dumps(strict_json(result)))
         return
     typer.echo(
         f"scripted controller, {policy.value} on {damper.value}/{difficulty.value}, seeds {seed}..{seed + episodes - 1}: "

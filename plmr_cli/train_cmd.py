@@ -10,26 +10,9 @@ from typing import Any
 
 import typer
 
+from plmr_cli.common import DamperName, DifficultyName, PolicyName, strict_json
 from plmr_cli.errors import UserError, bad_value
 from plmr_cli.main import app
-
-
-class PolicyName(str, Enum):
-    global_ = "global"
-    approach = "approach"
-    tighten = "tighten"
-    single = "single"
-    master = "master"
-
-
-class DamperName(str, Enum):
-    fd5 = "FD-5"
-    fdz5f = "FDZ-5F"
-
-
-class DifficultyName(str, Enum):
-    low = "low"
-    high = "high"
 
 
 class AlgoName(str, Enum):
@@ -71,17 +54,6 @@ def _check_writable(folder: Path) -> None:
         raise UserError(f"cannot create output folder {str(folder)!r}: {exc.strerror or exc}") from None
     if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
         raise UserError(f"output folder {str(folder)!r} is not writable")
-
-
-def _clean(obj: Any) -> Any:
-    """NaN/inf -> None so the output is strict JSON."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
 
 
 def _fmt(x: Any, pct: bool = False) -> str:
@@ -169,7 +141,7 @@ def evaluate(
     result = {"checkpoint": str(checkpoint), "policy": meta["policy"], "algo": meta["algo"],
               "env_id": meta["env_id"], **result}
     if as_json:
-        typer.echo(json.dumps(_clean(result)))
+        typer.echo(json.dumps(strict_json(result)))
         return
     rows = [
         ("episodes", _fmt(result["episodes"])), ("return", f"{_fmt(result['return_mean'])} ± {_fmt(result['return_std'])}"),
