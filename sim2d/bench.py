@@ -2,7 +2,8 @@
 
 Each env is built with ``gymnasium.make`` (so with its registered wrappers), wind on at 5.4 m/s
 (Beaufort 3), and stepped single-process with small seeded random torques; time spent in
-``reset`` is measured separately and excluded from ``steps_per_s``. The bare rate steps the same
+``reset`` is measured separately: excluded from ``steps_per_s``, included in
+``steps_per_s_with_resets`` (what a training loop sees). The bare rate steps the same
 pymunk space (same bodies, constraints, sub-steps) with no wind, actuation, sensing or rewards,
 so ``overhead_ratio = bare_steps_per_s / steps_per_s`` is what our Python layer costs.
 """
@@ -58,7 +59,9 @@ def _bench_one(policy: str, steps: int, seed: int) -> dict:
     env.close()
     return {
         "env": sim2d.POLICY_ENV_IDS[policy], "control_steps": control_steps,
-        "steps_per_s": round(ours, 1), "bare_steps_per_s": round(bare, 1),
+        "steps_per_s": round(ours, 1),
+        "steps_per_s_with_resets": round(control_steps / (step_time + reset_time), 1),
+        "bare_steps_per_s": round(bare, 1),
         "overhead_ratio": round(bare / ours, 2), "resets": resets,
         "reset_ms": round(1e3 * reset_time / resets, 2),
     }
@@ -74,10 +77,11 @@ def format_env_bench(rows: list[dict]) -> str:
     from rich.table import Table
 
     table = Table(title=f"plmr bench env — wind {WIND} m/s, single process, {platform.processor() or platform.machine()}")
-    for col in ("env", "steps/s", "bare pymunk steps/s", "overhead", "reset ms"):
+    for col in ("env", "steps/s", "with resets", "bare pymunk steps/s", "overhead", "reset ms"):
         table.add_column(col, justify="right" if col != "env" else "left")
     for r in rows:
-        table.add_row(r["env"], f"{r['steps_per_s']:.0f}", f"{r['bare_steps_per_s']:.0f}",
+        table.add_row(r["env"], f"{r['steps_per_s']:.0f}", f"{r['steps_per_s_with_resets']:.0f}",
+                      f"{r['bare_steps_per_s']:.0f}",
                       f"{r['overhead_ratio']:.1f}x", f"{r['reset_ms']:.1f}")
     console = Console(record=True, width=100)
     with console.capture() as cap:

@@ -66,3 +66,4 @@ def test_bench_env_json(capsys):
     assert {r["env"] for r in rows} >= {"plmr/GlobalAvoid-v0", "plmr/Master-v0"}
     for r in rows:
         assert r["steps_per_s"] > 0 and r["bare_steps_per_s"] > 0 and r["overhead_ratio"] > 0
+        assert 0 < r["steps_per_s_with_resets"] <= r["steps_per_s"]
