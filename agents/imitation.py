@@ -289,3 +289,23 @@ def init_actor_from_expert(agent: Any, config: Any, *, env_factory: Any = None, 
     if out_dir is not None:
         atomic_write_json(Path(out_dir) / "imitation.json", info)
     return info
+
+
+def cloned_global_actor(damper: str = "FD-5", difficulty: str = "low", *, seed: int = 0,
+                        imitation: ImitationConfig | None = None,
+                        cache_dir: str | Path | None = None) -> tuple[Any, dict[str, Any]]:
+    """The global DDPG agent exactly as ``plmr train --policy global --init imitation --seed S`` builds it,
+    after behaviour cloning and before any DDPG step: (agent with ``predict``, imitation info).
+
+    The clone is cached like every imitation result, so evaluating it after a training run is cheap.
+    """
+    import sim2d
+    from agents.trainer import TrainConfig, build_agent
+
+    env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
+    try:
+        agent = build_agent(TrainConfig(policy="global", damper=damper, difficulty=difficulty, seed=seed, steps=1), env)
+    finally:
+        env.close()
+    info = pretrain_global_actor(agent, damper, difficulty, imitation=imitation, seed=seed, cache_dir=cache_dir)
+    return agent, info

@@ -3,8 +3,8 @@
 * ``collect``  — roll the planner expert (RRT forest) out in ``plmr/GlobalAvoid-v0`` into D = {<S, u*>}
   (cached by config hash; ``--out`` names the .npz);
 * ``fit``      — fit the random-forest learnable expert on D (collects D first if needed);
-* ``evaluate`` — success / collision of the planner expert or the forest as a policy, on separately
-  seeded episodes.
+* ``evaluate`` — success / collision of the planner expert, the forest or the behaviour-cloned actor as
+  a policy, on separately seeded episodes (several at once on the same episodes).
 """
 from __future__ import annotations
 
@@ -29,6 +29,7 @@ EVAL_SEED_OFFSET = 1_000_000  #: evaluation episode i is reset with seed + EVAL_
 class ExpertKind(str, Enum):
     planner = "planner"
     forest = "forest"
+    bc = "bc"
 
 
 def _out_file(out: Path | None, suffix: str) -> Path | None:
@@ -124,34 +125,40 @@ def evaluate(
     damper: DamperName = DAMPER, difficulty: DifficultyName = DIFFICULTY,
     episodes: int = typer.Option(20, "--episodes", min=1, max=100_000, help="Evaluation episodes."),
     seed: int = typer.Option(0, "--seed", min=0, help=f"Episode i is reset with seed + {EVAL_SEED_OFFSET} + i."),
-    policy: ExpertKind = typer.Option(ExpertKind.planner, "--policy", help="planner (the RRT-forest expert) or forest (the fitted random forest)."),
+    policies: list[ExpertKind] = typer.Option([ExpertKind.planner], "--policy",
+                                              help="planner (the RRT-forest expert), forest (the fitted random forest) "
+                                                   "or bc (the behaviour-cloned global actor, before any DDPG step); "
+                                                   "repeat to compare them on the same episodes."),
     forest_file: Path | None = typer.Option(None, "--forest", help="Forest file from 'plmr expert fit --out' (--policy forest)."),
+    bc_seed: int = typer.Option(0, "--bc-seed", min=0, help="Seed of the cloned actor's initial weights (as 'plmr train --seed')."),
+    cache: Path | None = CACHE,
     out: Path | None = typer.Option(None, "--out", help="Write the result (aggregates and rows) to this .json file."),
     as_json: bool = JSON,
 ) -> None:
-    """Success, collision, path length and time of the planner expert or the random forest as a policy."""
+    """Success, collision, path length and time of the planner expert, the random forest or the cloned actor.
+
+    With several ``--policy`` values every policy runs the same seeded episodes, and the result gives each
+    one's success rate relative to the planner's (issue target: the cloned actor >= 70% of the planner).
+    """
     import sim2d
     from agents.evaluate import evaluate_policy
-    from agents.expert.forest import ForestExpert
-    from agents.expert.planner import PlannerExpert
 
     out = _out_file(out, ".json")
+    kinds = list(dict.fromkeys(policies))  # repeated values count once, order kept
+    if ExpertKind.forest in kinds:
+        _check_forest_file(forest_file)
     env = sim2d.make_env("global", damper=damper.value, difficulty=difficulty.value)
-    if policy is ExpertKind.planner:
-        pol = PlannerExpert(env, seed=seed)
-    else:
-        if forest_file is None:
-            raise UserError("--policy forest needs --forest FILE (from 'plmr expert fit --out FILE')")
-        if not forest_file.is_file():
-            raise UserError(f"--forest {str(forest_file)!r}: no such file")
-        try:
-            pol = ForestExpert.load(forest_file)
-        except Exception as exc:  # noqa: BLE001 - any unpickling problem is the same user error
-            raise UserError(f"--forest {str(forest_file)!r}: not a forest file ({type(exc).__name__})") from None
-    result = evaluate_policy(pol, lambda: env, episodes, seed + EVAL_SEED_OFFSET)
-    result = {"policy": policy.value, "damper": damper.value, "difficulty": difficulty.value, **result}
-    if isinstance(pol, PlannerExpert):
-        result["planner"] = pol.stats.as_dict()
+    results: dict[str, dict] = {}
+    for kind in kinds:
+        pol, extra = _expert_policy(kind, env, damper, difficulty, seed, forest_file, bc_seed, cache)
+        res = evaluate_policy(pol, lambda: env, episodes, seed + EVAL_SEED_OFFSET)
+        results[kind.value] = {"policy": kind.value, **extra(), **res}
+    if "planner" in results and len(results) > 1:
+        planner_rate = results["planner"]["success_rate"]
+        for name, res in results.items():
+            res["success_vs_planner"] = res["success_rate"] / planner_rate if planner_rate > 0 else float("nan")
+    result = ({"damper": damper.value, "difficulty": difficulty.value, **results[kinds[0].value]} if len(kinds) == 1
+              else {"damper": damper.value, "difficulty": difficulty.value, "episodes": episodes, "policies": results})
     if out is not None:
         from agents.io import atomic_write_json
 
@@ -159,7 +166,37 @@ def evaluate(
     if as_json:
         typer.echo(json.dumps(strict_json(result)))
         return
-    typer.echo(f"{policy.value} expert on plmr/GlobalAvoid-v0 ({damper.value}, {difficulty.value}), "
-               f"{episodes} episodes: success {_fmt(result['success_rate'], True)}, collision "
-               f"{_fmt(result['collision_rate'], True)}, path {_fmt(result['path_length_mean'])} m, "
-               f"time {_fmt(result['completion_time_mean'])} s, {result['wall_time_s']:.1f} s wall")
+    for name, res in results.items():
+        rel = f", {_fmt(res['success_vs_planner'], True)} of the planner's" if "success_vs_planner" in res and name != "planner" else ""
+        typer.echo(f"{name} on plmr/GlobalAvoid-v0 ({damper.value}, {difficulty.value}), "
+                   f"{episodes} episodes: success {_fmt(res['success_rate'], True)}{rel}, collision "
+                   f"{_fmt(res['collision_rate'], True)}, path {_fmt(res['path_length_mean'])} m, "
+                   f"time {_fmt(res['completion_time_mean'])} s, {res['wall_time_s']:.1f} s wall")
+
+
+def _check_forest_file(forest_file: Path | None) -> None:
+    if forest_file is None:
+        raise UserError("--policy forest needs --forest FILE (from 'plmr expert fit --out FILE')")
+    if not forest_file.is_file():
+        raise UserError(f"--forest {str(forest_file)!r}: no such file")
+
+
+def _expert_policy(kind: ExpertKind, env, damper: DamperName, difficulty: DifficultyName, seed: int,
+                   forest_file: Path | None, bc_seed: int, cache: Path | None):
+    """(policy with ``predict``, a callable giving extra result fields after the evaluation)."""
+    if kind is ExpertKind.planner:
+        from agents.expert.planner import PlannerExpert
+
+        pol = PlannerExpert(env, seed=seed)
+        return pol, lambda: {"planner": pol.stats.as_dict()}
+    if kind is ExpertKind.forest:
+        from agents.expert.forest import ForestExpert
+
+        try:
+            return ForestExpert.load(forest_file), dict
+        except Exception as exc:  # noqa: BLE001 - any unpickling problem is the same user error
+            raise UserError(f"--forest {str(forest_file)!r}: not a forest file ({type(exc).__name__})") from None
+    from agents.imitation import cloned_global_actor
+
+    pol, info = cloned_global_actor(damper.value, difficulty.value, seed=bc_seed, cache_dir=cache)
+    return pol, lambda: {"bc_seed": bc_seed, "imitation": info}

@@ -248,3 +248,24 @@ def test_trainer_hook_calls_init_actor_from_expert(tmp_path, monkeypatch):
     assert info == {"stub": True}
     assert seen == {"damper": "FDZ-5F", "difficulty": "high", "seed": 3}
     assert json.loads((tmp_path / "imitation.json").read_text()) == {"stub": True}
+
+
+def test_cli_evaluates_the_cloned_actor_beside_the_planner_on_the_same_episodes(tmp_path, monkeypatch, capsys):
+    """``plmr expert evaluate --policy planner --policy bc``: both on the same seeded episodes, the cloned
+    actor's success given relative to the planner's (a tiny imitation config keeps it fast)."""
+    import agents.imitation as imitation
+
+    main = pytest.importorskip("plmr_cli.main").main
+    small = imitation.ImitationConfig(episodes=4, epochs=2, critic_steps=5)
+    monkeypatch.setattr(imitation, "ImitationConfig", lambda: small)
+    argv = ["expert", "evaluate", "--policy", "planner", "--policy", "bc", "--episodes", "2", "--json",
+            "--cache", str(tmp_path), "--out", str(tmp_path / "r.json")]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["policies"]) == {"planner", "bc"} and out["episodes"] == 2
+    planner, bc = out["policies"]["planner"], out["policies"]["bc"]
+    assert [r["seed"] for r in planner["rows"]] == [r["seed"] for r in bc["rows"]]
+    assert 0.0 <= bc["success_rate"] <= 1.0 and bc["imitation"]["dataset_samples"] > 0
+    if planner["success_rate"] > 0:
+        assert bc["success_vs_planner"] == pytest.approx(bc["success_rate"] / planner["success_rate"])
+    assert json.loads((tmp_path / "r.json").read_text()) == out
