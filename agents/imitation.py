@@ -15,7 +15,7 @@ expert pi*_g) -> actor initialised by minimising eq. 5 in its "pi* known" form,
    stand-in) or the forest's predictions. The loss is computed on torques normalised by the action
    bounds (u / u_limit), so the 5 N·m wrist counts like the 40 N·m shoulder; we report it in both
    units.
-4. DAgger aggregation (Ross et al. 2011, off by default): ``dagger_rounds`` rounds, each rolling out the current actor
+4. DAgger aggregation (Ross et al. 2011; 3 rounds by default): ``dagger_rounds`` rounds, each rolling out the current actor
    (deterministic) for ``dagger_episodes`` episodes while the planner expert labels every visited
    state from the env's true state; the labelled states join D and the actor is trained again.
 5. Critic (optional, ``critic_steps > 0``): regressed onto the discounted Monte-Carlo returns of
@@ -49,9 +49,9 @@ class ImitationConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    episodes: int = Field(150, gt=0, le=100_000, description="Planner-expert episodes in D.")
+    episodes: int = Field(400, gt=0, le=100_000, description="Planner-expert episodes in D (FD-5 low: 150 -> 400 episodes raised the clone's success 62% -> 66-68%).")
     data_seed: int = Field(0, ge=0, description="Episode i of D is reset with data_seed + i.")
-    action_noise: float = Field(0.0, ge=0.0, le=2.0, description="DART noise on the executed expert action while collecting D (units of the action half-range).")
+    action_noise: float = Field(0.2, ge=0.0, le=2.0, description="DART noise on the executed expert action while collecting D (units of the action half-range; labels stay the expert's).")
     normalise_inputs: bool = Field(True, description="Train on standardised observations and fold the standardisation into the actor's first layer.")
     label_source: str = Field("planner", pattern="^(planner|forest)$", description="pi* of eq. 5: the planner's labels u* or the random forest's predictions.")
     epochs: int = Field(40, gt=0, le=10_000, description="Passes over the (aggregated) data per training phase.")
@@ -59,8 +59,8 @@ class ImitationConfig(BaseModel):
     lr: float = Field(1e-3, gt=0.0, description="Adam learning rate of behaviour cloning.")
     weight_decay: float = Field(0.0, ge=0.0, description="Adam weight decay of behaviour cloning.")
     holdout: float = Field(0.2, ge=0.0, lt=1.0, description="Fraction of D's episodes held out to report eq. 5's loss.")
-    dagger_rounds: int = Field(0, ge=0, le=100, description="DAgger rounds (0: plain behaviour cloning on D; on FD-5 low 3 rounds of 20 roll-outs measured worse than none).")
-    dagger_episodes: int = Field(20, gt=0, le=100_000, description="Actor roll-outs per DAgger round, labelled by the planner expert.")
+    dagger_rounds: int = Field(3, ge=0, le=100, description="DAgger rounds (0: plain behaviour cloning on D, eq. 5 alone; FD-5 low, 100 episodes: 66% without, 73% with 3 rounds of 40).")
+    dagger_episodes: int = Field(40, gt=0, le=100_000, description="Actor roll-outs per DAgger round, labelled by the planner expert.")
     dagger_epochs: int = Field(15, gt=0, le=10_000, description="Passes over the aggregated data after each DAgger round.")
     critic_steps: int = Field(2000, ge=0, le=1_000_000, description="Critic regression steps onto Monte-Carlo returns of D (0: leave the critic as initialised).")
     planner: PlannerConfig = Field(default_factory=lambda: PlannerConfig(goal_order="clearance", goal_shortcut=True),

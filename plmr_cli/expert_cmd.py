@@ -137,7 +137,7 @@ def evaluate(
 ) -> None:
     """Success, collision, path length and time of the planner expert, the random forest or the cloned actor.
 
-    With several ``--policy`` values every policy runs the same seeded episodes, and the result gives each
+    With several --policy values every policy runs the same seeded episodes, and the result gives each
     one's success rate relative to the planner's (issue target: the cloned actor >= 70% of the planner).
     """
     import sim2d

@@ -256,7 +256,7 @@ def test_cli_evaluates_the_cloned_actor_beside_the_planner_on_the_same_episodes(
     import agents.imitation as imitation
 
     main = pytest.importorskip("plmr_cli.main").main
-    small = imitation.ImitationConfig(episodes=4, epochs=2, critic_steps=5)
+    small = imitation.ImitationConfig(episodes=4, epochs=2, critic_steps=5, dagger_rounds=1, dagger_episodes=1, dagger_epochs=1)
     monkeypatch.setattr(imitation, "ImitationConfig", lambda: small)
     argv = ["expert", "evaluate", "--policy", "planner", "--policy", "bc", "--episodes", "2", "--json",
             "--cache", str(tmp_path), "--out", str(tmp_path / "r.json")]
