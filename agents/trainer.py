@@ -53,6 +53,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from agents.base import OffPolicyAgent
 from agents.config import DDPGConfig, DQNConfig
 from agents.evaluate import evaluate_policy
+from agents.imitation import ImitationConfig
 from agents.io import (
     FORMAT_VERSION,
     atomic_write_bytes,
@@ -120,6 +121,8 @@ class TrainConfig(BaseModel):
         default_factory=dict, description="Master only: checkpoint path of each frozen operation policy.")
     ddpg: DDPGConfig = Field(default_factory=DDPGConfig, description="DDPG hyperparameters (operation policies).")
     dqn: DQNConfig = Field(default_factory=DQNConfig, description="DQN/DDQN hyperparameters (master policy).")
+    imitation: ImitationConfig = Field(default_factory=ImitationConfig,
+                                       description="Expert data, random forest, cloning and DAgger of init = 'imitation' (Sect. 2.2.3).")
 
     @model_validator(mode="after")
     def _check(self) -> TrainConfig:
@@ -257,7 +260,7 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, Mapping):
-        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in value.items()) + "}"
+        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in value.items() if v is not None) + "}"
     raise TypeError(f"cannot write {value!r} to TOML")
 
 
@@ -269,7 +272,7 @@ def config_to_toml(config: TrainConfig) -> str:
     for key, value in data.items():
         if value is None:
             continue
-        if isinstance(value, dict) and key in ("ddpg", "dqn", "sub_policies", "env_kwargs"):
+        if isinstance(value, dict) and key in ("ddpg", "dqn", "imitation", "sub_policies", "env_kwargs"):
             tables[key] = value
         else:
             lines.append(f"{key} = {_toml_value(value)}")
@@ -364,7 +367,8 @@ def init_from_expert(agent: OffPolicyAgent, config: TrainConfig, env_factory: Ca
     except ImportError as exc:
         raise ConfigError("init 'imitation' needs agents.imitation.init_actor_from_expert, which is not "
                           f"available in this installation ({exc})") from None
-    return init_actor_from_expert(agent, config, env_factory=env_factory, seed=config.seed, out_dir=out_dir)
+    return init_actor_from_expert(agent, config, env_factory=env_factory, seed=config.seed, out_dir=out_dir,
+                                  imitation=config.imitation)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -69,6 +69,8 @@ def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed
         data["dqn"] = dict(t.dqn)
     else:
         data["ddpg"] = dict(t.ddpg)  # the single policy uses the global policy's network and settings
+    if init == "imitation":
+        data["imitation"] = dict(t.imitation)
     return TrainConfig.model_validate(data).model_dump(mode="json")
 
 

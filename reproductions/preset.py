@@ -65,6 +65,8 @@ class TrainSettings(_Strict):
     save_buffer: bool = Field(False, description="Keep the replay buffer in resume.pt (exact resume, big files).")
     ddpg: dict[str, Any] = Field(default_factory=dict, description="Overrides of agents.config.DDPGConfig.")
     dqn: dict[str, Any] = Field(default_factory=dict, description="Overrides of agents.config.DQNConfig.")
+    imitation: dict[str, Any] = Field(default_factory=dict,
+                                      description="Overrides of agents.imitation.ImitationConfig (imitation-initialised runs).")
 
     @field_validator("ddpg")
     @classmethod
@@ -82,6 +84,14 @@ class TrainSettings(_Strict):
         if "double" in value:
             raise ValueError("set the master algorithm by name (ddqn/dqn), not dqn.double")
         DQNConfig(**value)
+        return value
+
+    @field_validator("imitation")
+    @classmethod
+    def _check_imitation(cls, value: dict[str, Any]) -> dict[str, Any]:
+        from agents.imitation import ImitationConfig
+
+        ImitationConfig(**value)
         return value
 
 
