@@ -7,7 +7,7 @@ description and a range, so ``--help`` of a CLI built from these models is the h
 """
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -36,6 +36,10 @@ class DDPGConfig(BaseModel):
     hidden: tuple[PositiveInt, PositiveInt] = Field((128, 256), description="Hidden widths of the actor and of the critic's state path (Sect. 2.2.2).")
     action_hidden: int = Field(256, gt=0, description="Width of the critic's action path; must equal hidden[-1] (joined by addition) (Sect. 2.2.2).")
     updates_per_step: int = Field(1, gt=0, description="Gradient updates per environment step collected (trainer-side).")
+    obs_norm: Literal["none", "indicators"] = Field(
+        "none", description="Fixed input normalisation of actor and critic: none (paper/MATLAB) or indicators ((S - offset)/scale from the Table 1 typical magnitudes of agents.obsnorm; sim2d policies only; departure A14).")
+    actor_out_init: float = Field(
+        0.0, ge=0.0, le=1.0, description="0: Glorot actor output layer (MATLAB); > 0: its weights and biases uniform in +-this (Lillicrap et al. 2015: 3e-3), a near-zero initial policy (departure A15).")
 
 
 class DQNConfig(BaseModel):

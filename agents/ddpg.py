@@ -30,7 +30,7 @@ from torch.nn import functional as F
 from agents.base import Batch, Explorer, OffPolicyAgent
 from agents.config import DDPGConfig
 from agents.fused import GradStep, flatten_parameters_, is_flat_in, linear_layers, linear_stack
-from agents.networks import Actor, Critic, obs_to_tensor
+from agents.networks import Actor, Critic, normalise_obs, obs_to_tensor
 from agents.noise import OrnsteinUhlenbeckNoise
 
 
@@ -83,7 +83,11 @@ class DDPG(OffPolicyAgent):
 
     algo = "ddpg"
 
-    def __init__(self, obs_space: gym.spaces.Box, action_space: gym.spaces.Box, config: DDPGConfig, seed: int) -> None:
+    def __init__(self, obs_space: gym.spaces.Box, action_space: gym.spaces.Box, config: DDPGConfig, seed: int,
+                 obs_norm: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """``obs_norm = (offset, scale)``: the fixed input normalisation of ``config.obs_norm = "indicators"``
+        (:func:`agents.obsnorm.policy_obs_scale`); ``None`` with that option gives the identity as a
+        placeholder, for an agent whose state (and so its buffers) is loaded next. Ignored with "none"."""
         _check_box(obs_space, "observation")
         _check_box(action_space, "action")
         self.obs_space = obs_space
@@ -96,8 +100,14 @@ class DDPG(OffPolicyAgent):
         self.high = np.asarray(action_space.high, dtype=np.float32)
         with torch.random.fork_rng(devices=[]):  # seeded init without disturbing the global torch RNG
             torch.manual_seed(self.seed)
-            self.actor = Actor(self.obs_dim, self.act_dim, self.low, self.high, config.hidden)
-            self.critic = Critic(self.obs_dim, self.act_dim, self.low, self.high, config.hidden, config.action_hidden)
+            norm: dict[str, Any] = {}
+            if config.obs_norm != "none":
+                offset, scale = obs_norm if obs_norm is not None else (np.zeros(self.obs_dim), np.ones(self.obs_dim))
+                norm = {"obs_offset": offset, "obs_scale": scale}
+            self.actor = Actor(self.obs_dim, self.act_dim, self.low, self.high, config.hidden,
+                               out_init=config.actor_out_init, **norm)
+            self.critic = Critic(self.obs_dim, self.act_dim, self.low, self.high, config.hidden, config.action_hidden,
+                                 **norm)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
@@ -120,7 +130,7 @@ class DDPG(OffPolicyAgent):
     @staticmethod
     def _actor_forward(actor: Actor, layers: list, obs: torch.Tensor) -> torch.Tensor:
         """``actor(obs)``, functionally (bit-identical)."""
-        return torch.tanh(linear_stack(layers, obs)) * actor.action_scale + actor.action_bias
+        return torch.tanh(linear_stack(layers, normalise_obs(actor, obs))) * actor.action_scale + actor.action_bias
 
     @staticmethod
     def _critic_head(critic: Critic, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -159,7 +169,9 @@ class DDPG(OffPolicyAgent):
         """y of eq. 3 for a batch, from the target actor and target critic."""
         next_obs = batch.next_obs
         mu_next = self._actor_forward(self.actor_target, self._actor_target_layers, next_obs)
-        q_next = self._critic_head(self.critic_target, linear_stack(self._critic_target_state, next_obs), mu_next)
+        q_next = self._critic_head(self.critic_target,
+                                   linear_stack(self._critic_target_state, normalise_obs(self.critic_target, next_obs)),
+                                   mu_next)
         return ddpg_targets(batch.rewards, batch.terminated, q_next, self.config.gamma)
 
     def update(self, batch: Batch) -> dict[str, float]:
@@ -169,19 +181,20 @@ class DDPG(OffPolicyAgent):
 
         # Critic: eq. 2.
         critic = self.critic
-        q = self._critic_head(critic, linear_stack(self._critic_state, obs), actions)
+        critic_in = normalise_obs(critic, obs)  # the critic's (fixed) input normalisation, shared by both steps
+        q = self._critic_head(critic, linear_stack(self._critic_state, critic_in), actions)
         critic_loss = F.mse_loss(q, y)  # = mean((y - q)^2) of eq. 2, bit-identical, as one op each way
         self._critic_step(critic_loss)  # grads, + L2 on weights, per-parameter clip, Adam
 
         # Actor: eq. 4, gradient through the (just updated) critic w.r.t. actor parameters only. The
         # critic's state path does not depend on the actor, so it runs without autograd.
         with torch.no_grad():
-            state = linear_stack(self._critic_state, obs)
+            state = linear_stack(self._critic_state, critic_in)
         actor_loss = -self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs)).mean()
         self._actor_step(actor_loss)
 
         # Soft target updates (eq. of Sect. 4, tau): one lerp per network on its flat parameter buffer. The
-        # buffers (action bounds) are constants, equal in online and target networks.
+        # buffers (action bounds, input normalisation) are constants, equal in online and target networks.
         with torch.no_grad():
             flat = self._flat
             flat["critic_target"].lerp_(flat["critic"], c.tau)

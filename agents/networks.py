@@ -4,9 +4,18 @@ All fully connected layers are initialised like MATLAB's ``fullyConnectedLayer``
 uniform weights, zero biases), so the starting point matches the paper's toolbox rather than PyTorch's
 Kaiming-uniform default. Action bounds are registered buffers, so they travel with the weights in every
 ``state_dict``.
+
+Two options depart from the paper's toolbox defaults (docs/departures_agents.md), both off unless asked for:
+
+* ``obs_offset``/``obs_scale``: a fixed per-input normalisation ``(S - offset) / scale`` in front of the
+  first layer (A14; :mod:`agents.obsnorm`), registered as buffers ``obs_offset``/``obs_scale`` so it
+  travels with the weights. Without it the modules have no such buffers and the forward is unchanged.
+* ``out_init``: the actor's output layer drawn uniformly from ``+-out_init`` (weights and biases), as in
+  Lillicrap et al. (2015), so the initial policy is close to zero torque (A15). 0 keeps Glorot.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -22,6 +31,30 @@ def _init_matlab_(module: nn.Module) -> None:
             nn.init.zeros_(m.bias)
 
 
+def _obs_norm(offset: Sequence[float] | np.ndarray | None, scale: Sequence[float] | np.ndarray | None,
+              obs_dim: int) -> tuple[torch.Tensor, torch.Tensor] | None:
+    if offset is None and scale is None:
+        return None
+    off = torch.zeros(obs_dim) if offset is None else torch.as_tensor(np.asarray(offset, dtype=np.float32))
+    sc = torch.ones(obs_dim) if scale is None else torch.as_tensor(np.asarray(scale, dtype=np.float32))
+    if off.shape != (obs_dim,) or sc.shape != (obs_dim,):
+        raise ValueError(f"observation offset/scale must have shape ({obs_dim},), got {tuple(off.shape)} and {tuple(sc.shape)}")
+    if not (torch.isfinite(off).all() and torch.isfinite(sc).all()) or bool((sc <= 0).any()):
+        raise ValueError("observation scales must be finite and > 0, offsets finite")
+    return off.float(), sc.float()
+
+
+def normalise_obs(module: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """``(obs - module.obs_offset) / module.obs_scale`` if the module normalises its input, else ``obs``.
+
+    The one place this op is written, so the module forwards and the fused update (:mod:`agents.ddpg`)
+    stay bit-identical.
+    """
+    if module.normalises_obs:
+        return (obs - module.obs_offset) / module.obs_scale
+    return obs
+
+
 def _bounds(low: Sequence[float] | np.ndarray, high: Sequence[float] | np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
     low_t = torch.as_tensor(np.asarray(low, dtype=np.float32))
     high_t = torch.as_tensor(np.asarray(high, dtype=np.float32))
@@ -30,6 +63,13 @@ def _bounds(low: Sequence[float] | np.ndarray, high: Sequence[float] | np.ndarra
     if not (torch.isfinite(low_t).all() and torch.isfinite(high_t).all()) or bool((high_t <= low_t).any()):
         raise ValueError(f"action bounds must be finite with high > low, got low={low_t.tolist()} high={high_t.tolist()}")
     return (high_t - low_t) / 2.0, (high_t + low_t) / 2.0
+
+
+def _register_obs_norm(module: nn.Module, norm: tuple[torch.Tensor, torch.Tensor] | None) -> None:
+    module.normalises_obs = norm is not None
+    if norm is not None:
+        module.register_buffer("obs_offset", norm[0])
+        module.register_buffer("obs_scale", norm[1])
 
 
 class Actor(nn.Module):
@@ -41,8 +81,11 @@ class Actor(nn.Module):
     """
 
     def __init__(self, obs_dim: int, act_dim: int, low: Sequence[float], high: Sequence[float],
-                 hidden: Sequence[int] = (128, 256)) -> None:
+                 hidden: Sequence[int] = (128, 256), *, obs_offset: Sequence[float] | np.ndarray | None = None,
+                 obs_scale: Sequence[float] | np.ndarray | None = None, out_init: float = 0.0) -> None:
         super().__init__()
+        if not (math.isfinite(out_init) and out_init >= 0.0):
+            raise ValueError(f"out_init must be finite and >= 0, got {out_init!r}")
         scale, bias = _bounds(low, high)
         if scale.shape != (act_dim,):
             raise ValueError(f"action bounds have shape {tuple(scale.shape)}, expected ({act_dim},)")
@@ -55,10 +98,15 @@ class Actor(nn.Module):
         self.body = nn.Sequential(*layers)
         self.register_buffer("action_scale", scale)
         self.register_buffer("action_bias", bias)
+        _register_obs_norm(self, _obs_norm(obs_offset, obs_scale, obs_dim))
         _init_matlab_(self)
+        if out_init > 0.0:  # Lillicrap et al. 2015, Sect. 7: final layer U(-3e-3, 3e-3), weights and biases
+            last = self.body[-1]
+            nn.init.uniform_(last.weight, -out_init, out_init)
+            nn.init.uniform_(last.bias, -out_init, out_init)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.body(obs)) * self.action_scale + self.action_bias
+        return torch.tanh(self.body(normalise_obs(self, obs))) * self.action_scale + self.action_bias
 
 
 class Critic(nn.Module):
@@ -70,7 +118,9 @@ class Critic(nn.Module):
     """
 
     def __init__(self, obs_dim: int, act_dim: int, low: Sequence[float], high: Sequence[float],
-                 hidden: Sequence[int] = (128, 256), action_hidden: int = 256) -> None:
+                 hidden: Sequence[int] = (128, 256), action_hidden: int = 256, *,
+                 obs_offset: Sequence[float] | np.ndarray | None = None,
+                 obs_scale: Sequence[float] | np.ndarray | None = None) -> None:
         super().__init__()
         if len(hidden) < 1 or hidden[-1] != action_hidden:
             raise ValueError(f"critic state path must end at action_hidden={action_hidden} to join by addition, got hidden={tuple(hidden)}")
@@ -89,12 +139,13 @@ class Critic(nn.Module):
         self.out = nn.Linear(action_hidden, 1)
         self.register_buffer("action_scale", scale)
         self.register_buffer("action_bias", bias)
+        _register_obs_norm(self, _obs_norm(obs_offset, obs_scale, obs_dim))
         _init_matlab_(self)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q value, shape (B,)."""
         a = (action - self.action_bias) / self.action_scale
-        joined = torch.relu(self.state_path(obs) + self.action_path(a))
+        joined = torch.relu(self.state_path(normalise_obs(self, obs)) + self.action_path(a))
         return self.out(joined).squeeze(-1)
 
 

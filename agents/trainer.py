@@ -142,6 +142,8 @@ class TrainConfig(BaseModel):
                 if missing:
                     raise ValueError(f"the master needs sub-policy checkpoints for {', '.join(missing)} "
                                      "(--sub-policy NAME=PATH or [sub_policies])")
+        if self.ddpg.obs_norm == "indicators" and self.env_id is not None:
+            raise ValueError("ddpg.obs_norm 'indicators' needs a sim2d policy env (the Table 1 layout), not env_id")
         if self.init == "imitation" and self.policy != "global":
             raise ValueError(f"init 'imitation' is for the global policy only, not {self.policy!r}")
         if self.algo in ("dqn", "ddqn"):
@@ -351,7 +353,15 @@ def build_agent(config: TrainConfig, env: gym.Env) -> OffPolicyAgent:
 
         if not isinstance(env.action_space, gym.spaces.Box):
             raise ConfigError(f"algo 'ddpg' needs a continuous (Box) action space, the env has {env.action_space}")
-        return DDPG(env.observation_space, env.action_space, config.ddpg, config.seed)
+        obs_norm = None
+        if config.ddpg.obs_norm == "indicators":  # Table 1 typical magnitudes of the policy's indicators (A14)
+            from agents.obsnorm import policy_obs_scale
+
+            obs_norm = policy_obs_scale(config.policy)
+            if obs_norm[1].shape != env.observation_space.shape:
+                raise ConfigError(f"ddpg.obs_norm 'indicators': policy {config.policy!r} has {obs_norm[1].size} "
+                                  f"indicator entries, the env observes {env.observation_space.shape}")
+        return DDPG(env.observation_space, env.action_space, config.ddpg, config.seed, obs_norm=obs_norm)
     from agents.dqn import DQN
 
     if not isinstance(env.action_space, gym.spaces.Discrete):
