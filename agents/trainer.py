@@ -108,7 +108,7 @@ class TrainConfig(BaseModel):
     episodes: int | None = Field(None, ge=1, le=10**8, description="Budget in finished training episodes.")
     workers: int = Field(1, ge=1, le=64, description="Parallel workers (APCE); 1 runs in-process, deterministically.")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="Run seed: networks, noise, replay, worker and eval seeds.")
-    eval_every: int = Field(10_000, ge=0, description="Evaluate every this many env steps (0: only at the end).")
+    eval_every: int = Field(10_000, ge=0, description="Evaluate at step 0 and every this many env steps (0: only at the end).")
     eval_episodes: int = Field(10, ge=0, le=100_000, description="Episodes per evaluation (0: no evaluation).")
     checkpoint_every: int = Field(50_000, ge=0, description="Write resume.pt/agent.pt every this many env steps (0: only at the end).")
     broadcast_every: int = Field(
@@ -484,6 +484,8 @@ class Trainer:
             self._steps0 = self.env_steps
             progress = _Progress(self.show_progress, self._budget_total(), self._budget_unit())
             try:
+                if self.env_steps == 0 and self.config.eval_every > 0:
+                    self._evaluate()  # the initial policy (e.g. the cloned actor of init = "imitation") at step 0
                 self.source.start(self.agent.actor_state())
                 self._loop(progress)
                 if self._loop_t0 is not None:  # the learning loop alone, from the first data (benchmarks)

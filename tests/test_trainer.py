@@ -42,6 +42,7 @@ def test_same_seed_one_worker_identical_logs(tmp_path):
     assert _rows(a / "episodes.csv") == _rows(b / "episodes.csv")
     assert len(_rows(a / "episodes.csv")) == 2
     assert _rows(a / "eval.csv") == _rows(b / "eval.csv")
+    assert [int(r["env_steps"]) for r in _rows(a / "eval.csv")] == [0, 200, 400, 420]  # step 0 = initial policy
     for name in ("config.toml", "config.json", "manifest.json", "agent.pt", "resume.pt", "summary.json"):
         assert (a / name).is_file()
     c = tmp_path / "c"
