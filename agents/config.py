@@ -38,6 +38,8 @@ class DDPGConfig(BaseModel):
     updates_per_step: int = Field(1, gt=0, description="Gradient updates per environment step collected (trainer-side).")
     obs_norm: Literal["none", "indicators"] = Field(
         "none", description="Fixed input normalisation of actor and critic: none (paper/MATLAB) or indicators ((S - offset)/scale from the Table 1 typical magnitudes of agents.obsnorm; sim2d policies only; departure A14).")
+    actor_warmup_updates: int = Field(
+        0, ge=0, description="The first this many updates train the critic only, the actor stays as initialised (0: paper; for an imitation-initialised actor, so it does not follow an untrained critic; departure A16).")
     actor_out_init: float = Field(
         0.0, ge=0.0, le=1.0, description="0: Glorot actor output layer (MATLAB); > 0: its weights and biases uniform in +-this (Lillicrap et al. 2015: 3e-3), a near-zero initial policy (departure A15).")
 

@@ -187,11 +187,16 @@ class DDPG(OffPolicyAgent):
         self._critic_step(critic_loss)  # grads, + L2 on weights, per-parameter clip, Adam
 
         # Actor: eq. 4, gradient through the (just updated) critic w.r.t. actor parameters only. The
-        # critic's state path does not depend on the actor, so it runs without autograd.
+        # critic's state path does not depend on the actor, so it runs without autograd. During the
+        # critic warm-up (actor_warmup_updates, A16) the actor is only evaluated, not stepped.
         with torch.no_grad():
             state = linear_stack(self._critic_state, critic_in)
-        actor_loss = -self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs)).mean()
-        self._actor_step(actor_loss)
+        if self.n_updates >= c.actor_warmup_updates:
+            actor_loss = -self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs)).mean()
+            self._actor_step(actor_loss)
+        else:
+            with torch.no_grad():
+                actor_loss = -self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs)).mean()
 
         # Soft target updates (eq. of Sect. 4, tau): one lerp per network on its flat parameter buffer. The
         # buffers (action bounds, input normalisation) are constants, equal in online and target networks.

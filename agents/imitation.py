@@ -62,6 +62,7 @@ class ImitationConfig(BaseModel):
     dagger_rounds: int = Field(3, ge=0, le=100, description="DAgger rounds (0: plain behaviour cloning on D, eq. 5 alone; FD-5 low, 100 episodes: 66% without, 73% with 3 rounds of 40).")
     dagger_episodes: int = Field(40, gt=0, le=100_000, description="Actor roll-outs per DAgger round, labelled by the planner expert.")
     dagger_epochs: int = Field(15, gt=0, le=10_000, description="Passes over the aggregated data after each DAgger round.")
+    replay_demos: bool = Field(True, description="Fine-tuning starts with D's expert transitions in the replay buffer (DDPG from demonstrations, Vecerik et al. 2017; departure E14).")
     critic_steps: int = Field(2000, ge=0, le=1_000_000, description="Critic regression steps onto Monte-Carlo returns of D (0: leave the critic as initialised).")
     planner: PlannerConfig = Field(default_factory=lambda: PlannerConfig(goal_order="clearance", goal_shortcut=True),
                                    description="Planner expert settings (default: the imitable variant, docs/departures_expert.md E13).")
@@ -309,3 +310,25 @@ def cloned_global_actor(damper: str = "FD-5", difficulty: str = "low", *, seed: 
         env.close()
     info = pretrain_global_actor(agent, damper, difficulty, imitation=imitation, seed=seed, cache_dir=cache_dir)
     return agent, info
+
+
+def demonstrations(damper: str, difficulty: str, imitation: ImitationConfig | None = None, *,
+                   cache_dir: str | Path | None = None) -> list[Any]:
+    """D's expert transitions (S, executed u, r, S', terminated) for the replay buffer (E14).
+
+    S' is the next sample of the same episode; a terminal step keeps S' = S (never bootstrapped); the
+    last step of a truncated episode has no S' in D and is left out. D comes from the cache.
+    """
+    from agents.base import Transition
+
+    cfg = imitation or ImitationConfig()
+    ds = collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner,
+                         cache_dir=cache_dir or default_cache_dir(), action_noise=cfg.action_noise)
+    out = []
+    for i in range(len(ds)):
+        same_next = i + 1 < len(ds) and ds.episode[i + 1] == ds.episode[i]
+        if not same_next and not ds.terminated[i]:
+            continue
+        nxt = ds.obs[i + 1] if same_next else ds.obs[i]
+        out.append(Transition(ds.obs[i], ds.executed[i], float(ds.rewards[i]), nxt, bool(ds.terminated[i])))
+    return out

@@ -471,6 +471,8 @@ class Trainer:
         self._loop_t0: float | None = None
         self._loop_steps0 = 0
         self.extra_meta: dict[str, Any] = {}
+        #: put into the replay buffer before the first env step of a fresh run (expert demonstrations)
+        self.initial_transitions: list[Any] = []
 
     # ---- top level ------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -524,6 +526,8 @@ class Trainer:
             self._load_resume(resume_path)
         elif resume_path.exists():
             raise ResumeError(f"{str(self.out_dir)!r} already holds a run (resume.pt): use --resume or another --out")
+        else:
+            self.buffer.add_many(self.initial_transitions)
 
     def _write_config(self) -> None:
         atomic_write_text(self.out_dir / "config.toml", config_to_toml(self.config))
@@ -773,10 +777,17 @@ def build_trainer(
     finally:
         probe.close()
     extra: dict[str, Any] = {}
+    demos: list = []
     if config.init == "imitation" and not resume:
         info = init_from_expert(agent, config, factory, Path(out_dir))
         extra["imitation"] = info if isinstance(info, dict) else {}
+        if config.imitation.replay_demos:
+            from agents.imitation import demonstrations
+
+            demos = demonstrations(config.damper, config.difficulty, config.imitation)
+            extra["imitation"]["replay_demos"] = len(demos)
     source = make_source(factory, agent, config.workers, config.seed, chunk_size=config.chunk_size)
     trainer = Trainer(config, factory, agent, source, out_dir, resume=resume, quiet=quiet, progress=progress)
+    trainer.initial_transitions = demos
     trainer.extra_meta.update(extra)
     return trainer

@@ -269,3 +269,45 @@ def test_cli_evaluates_the_cloned_actor_beside_the_planner_on_the_same_episodes(
     if planner["success_rate"] > 0:
         assert bc["success_vs_planner"] == pytest.approx(bc["success_rate"] / planner["success_rate"])
     assert json.loads((tmp_path / "r.json").read_text()) == out
+
+
+def test_demonstrations_are_consistent_replay_transitions(tmp_path):
+    """D's transitions for the replay buffer (E14): S' is the next sample of the episode, terminal steps
+    keep S' = S, truncated last steps are left out."""
+    from agents.imitation import ImitationConfig, demonstrations
+
+    cfg = ImitationConfig(episodes=3, action_noise=0.0)
+    demos = demonstrations("FD-5", "low", cfg, cache_dir=tmp_path)
+    from agents.expert.dataset import collect_dataset
+
+    ds = collect_dataset("FD-5", "low", 3, 0, planner=cfg.planner, cache_dir=tmp_path, action_noise=0.0)
+    ends = int(sum(1 for i in range(len(ds)) if i + 1 == len(ds) or ds.episode[i + 1] != ds.episode[i]))
+    assert len(ds) - ends <= len(demos) <= len(ds)
+    for k, t in enumerate(demos[:-1]):
+        if not t.terminated and np.array_equal(demos[k + 1].obs, t.next_obs):
+            break
+    else:
+        pytest.fail("no transition is followed by its successor state")
+    assert all(np.array_equal(t.next_obs, t.obs) for t in demos if t.terminated)
+
+
+def test_actor_warmup_keeps_the_actor_until_the_critic_has_trained():
+    from agents.base import Batch
+    from agents.config import DDPGConfig
+    from agents.ddpg import DDPG
+
+    env = sim2d.make_env("global")
+    agent = DDPG(env.observation_space, env.action_space, DDPGConfig(actor_warmup_updates=3), seed=0)
+    env.close()
+    g = torch.Generator().manual_seed(0)
+    n = agent.obs_dim
+    batch = Batch(torch.randn(64, n, generator=g), torch.randn(64, 4, generator=g), torch.randn(64, generator=g),
+                  torch.randn(64, n, generator=g), torch.zeros(64))
+    actor0 = [p.detach().clone() for p in agent.actor.parameters()]
+    critic0 = [p.detach().clone() for p in agent.critic.parameters()]
+    for _ in range(3):
+        agent.update(batch)
+    assert all(torch.equal(a, b) for a, b in zip(actor0, agent.actor.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(critic0, agent.critic.parameters()))
+    agent.update(batch)
+    assert not all(torch.equal(a, b) for a, b in zip(actor0, agent.actor.parameters()))
