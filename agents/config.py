@@ -40,6 +40,8 @@ class DDPGConfig(BaseModel):
         "none", description="Fixed input normalisation of actor and critic: none (paper/MATLAB) or indicators ((S - offset)/scale from the Table 1 typical magnitudes of agents.obsnorm; sim2d policies only; departure A14).")
     actor_warmup_updates: int = Field(
         0, ge=0, description="The first this many updates train the critic only, the actor stays as initialised (0: paper; for an imitation-initialised actor, so it does not follow an untrained critic; departure A16).")
+    bc_alpha: float = Field(
+        0.0, ge=0.0, description="0: paper (eq. 4 alone). > 0 and expert data set (imitation runs): actor loss -alpha*Q/mean|Q| + |pi(S_D) - u*|^2 on D's states, TD3+BC (Fujimoto & Gu 2021), so fine-tuning keeps the cloned behaviour where the critic is uncertain; departure A17.")
     actor_out_init: float = Field(
         0.0, ge=0.0, le=1.0, description="0: Glorot actor output layer (MATLAB); > 0: its weights and biases uniform in +-this (Lillicrap et al. 2015: 3e-3), a near-zero initial policy (departure A15).")
 

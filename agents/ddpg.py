@@ -113,7 +113,19 @@ class DDPG(OffPolicyAgent):
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
         self.n_updates = 0
+        self.bc_data: tuple[torch.Tensor, torch.Tensor] | None = None  #: (S_D, u*_D) of set_bc_data
+        self._bc_gen = torch.Generator().manual_seed(self.seed + 11)
         self._build_fast_path()
+
+    def set_bc_data(self, obs: np.ndarray, targets: np.ndarray) -> None:
+        """Expert states and actions for the ``bc_alpha`` term of the actor loss (A17); not checkpointed
+        (an imitation run's trainer sets them again on resume from the cached dataset D)."""
+        obs_t = torch.as_tensor(np.asarray(obs, np.float32))
+        y = (torch.as_tensor(np.asarray(targets, np.float32)) - self.actor.action_bias) / self.actor.action_scale
+        if obs_t.ndim != 2 or obs_t.shape[1] != self.obs_dim or y.shape != (len(obs_t), self.act_dim) or len(obs_t) == 0:
+            raise ValueError(f"bc data must be (N, {self.obs_dim}) states and (N, {self.act_dim}) actions, "
+                             f"got {tuple(obs_t.shape)} and {tuple(y.shape)}")
+        self.bc_data = (obs_t, y.clamp(-1.0, 1.0))
 
     def _build_fast_path(self) -> None:
         """Flat parameter buffers, functional layer lists and fused optimiser steps (see the module doc)."""
@@ -192,7 +204,11 @@ class DDPG(OffPolicyAgent):
         with torch.no_grad():
             state = linear_stack(self._critic_state, critic_in)
         if self.n_updates >= c.actor_warmup_updates:
-            actor_loss = -self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs)).mean()
+            q_pi = self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs))
+            if c.bc_alpha > 0 and self.bc_data is not None:  # TD3+BC form (A17)
+                actor_loss = -(c.bc_alpha / q_pi.detach().abs().mean().clamp_min(1e-6)) * q_pi.mean() + self._bc_loss(c.batch_size)
+            else:
+                actor_loss = -q_pi.mean()
             self._actor_step(actor_loss)
         else:
             with torch.no_grad():
@@ -207,6 +223,13 @@ class DDPG(OffPolicyAgent):
         self.n_updates += 1
         critic_l, actor_l, q_mean = torch.stack([critic_loss.detach(), actor_loss.detach(), q.detach().mean()]).tolist()
         return {"critic_loss": critic_l, "actor_loss": actor_l, "q_mean": q_mean}
+
+    def _bc_loss(self, n: int) -> torch.Tensor:
+        """Eq. 5 on n expert samples, in the actor's normalised action units."""
+        obs, y = self.bc_data
+        idx = torch.randint(0, len(obs), (n,), generator=self._bc_gen)
+        pred = (self._actor_forward(self.actor, self._actor_layers, obs[idx]) - self.actor.action_bias) / self.actor.action_scale
+        return torch.mean(torch.sum((pred - y[idx]) ** 2, dim=1))
 
     # ---- persistence --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

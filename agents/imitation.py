@@ -332,3 +332,21 @@ def demonstrations(damper: str, difficulty: str, imitation: ImitationConfig | No
         nxt = ds.obs[i + 1] if same_next else ds.obs[i]
         out.append(Transition(ds.obs[i], ds.executed[i], float(ds.rewards[i]), nxt, bool(ds.terminated[i])))
     return out
+
+
+def expert_labels(damper: str, difficulty: str, imitation: ImitationConfig | None = None, *,
+                  cache_dir: str | Path | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(S, u*) of D (the planner's labels, or the forest's with ``label_source = "forest"``) for the
+    behaviour-cloning term of fine-tuning (``[ddpg] bc_alpha``, A17). D and the forest come from the cache."""
+    cfg = imitation or ImitationConfig()
+    cache = Path(cache_dir or default_cache_dir())
+    ds = collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache,
+                         action_noise=cfg.action_noise)
+    if cfg.label_source == "forest":
+        import sim2d
+
+        env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
+        low, high = env.action_space.low, env.action_space.high
+        env.close()
+        return ds.obs, fit_or_load_forest(ds, low, high, cfg.forest, cache_dir=cache).predict(ds.obs)
+    return ds.obs, ds.actions

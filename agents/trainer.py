@@ -786,6 +786,10 @@ def build_trainer(
 
             demos = demonstrations(config.damper, config.difficulty, config.imitation)
             extra["imitation"]["replay_demos"] = len(demos)
+    if config.init == "imitation" and config.algo == "ddpg" and config.ddpg.bc_alpha > 0:
+        from agents.imitation import expert_labels
+
+        agent.set_bc_data(*expert_labels(config.damper, config.difficulty, config.imitation))
     source = make_source(factory, agent, config.workers, config.seed, chunk_size=config.chunk_size)
     trainer = Trainer(config, factory, agent, source, out_dir, resume=resume, quiet=quiet, progress=progress)
     trainer.initial_transitions = demos

@@ -140,7 +140,52 @@ def _first_half_mean(seed: dict[str, list[float]], budget: float) -> float:
     return float(np.mean(r)) if r else math.nan
 
 
-def claim_c2(fig4: dict[str, Any]) -> Claim:
+C2_FRACTION = 0.2  # issue #4: reach plain DDPG's final evaluation return within a fifth of the budget
+C2_MIN_SEEDS = 3
+
+
+def claim_c2_eval(evals: dict[str, list[dict[str, list[float]]]]) -> Claim:
+    """C2 from Fig. 4b's noise-free evaluation curves (``fig4/b/<method>/eval_seed<k>.csv``)."""
+    statement = "Fig. 4b: the imitation-initialised global policy learns far faster than plain DDPG."
+    rule = (f"on the noise-free evaluations (seed-mean curve of evaluation return vs env steps): F = plain DDPG's final "
+            f"evaluation return (mean over seeds); t* = the first evaluation at which the imitation arm's mean is >= F. "
+            f"Reproduced: t* <= {C2_FRACTION:g} x the budget AND the imitation arm's final evaluation return is not "
+            f"below DDPG's (95% bootstrap CI of imitation - DDPG not entirely below 0). Not reproduced: t* > "
+            f"{C2_FRACTION:g} x the budget (or never), or imitation ends below DDPG (CI entirely below 0). Inconclusive "
+            f"with fewer than {C2_MIN_SEEDS} seeds per arm.")
+    imit, plain = evals.get("imitation", []), evals.get("ddpg", [])
+    n_imit, n_plain = len(imit), len(plain)
+    n = min([len(sd["env_steps"]) for sd in imit + plain] or [0])
+    if n_imit < C2_MIN_SEEDS or n_plain < C2_MIN_SEEDS or n == 0:
+        return Claim("C2", statement, INCONCLUSIVE, rule, [f"evaluation curves: imitation {n_imit}, DDPG {n_plain} seeds"],
+                     f"fewer than {C2_MIN_SEEDS} seeds with evaluations per arm")
+    steps = np.asarray(imit[0]["env_steps"][:n])
+    budget = float(max(sd["env_steps"][-1] for sd in imit + plain))
+    mean_imit = np.mean([sd["return_mean"][:n] for sd in imit], axis=0)
+    final_plain = [sd["return_mean"][-1] for sd in plain]
+    final_imit = [sd["return_mean"][-1] for sd in imit]
+    target = float(np.mean(final_plain))
+    hit = np.nonzero(mean_imit >= target)[0]
+    t_star = float(steps[hit[0]]) if hit.size else math.inf
+    d, lo, hi = stats.bootstrap_diff_ci(final_imit, final_plain)
+    succ0 = float(np.mean([sd["success_rate"][0] for sd in imit]))
+    nums = [f"DDPG final evaluation return F = {_fmt(target)} ({n_plain} seeds); imitation reaches it at "
+            f"t* = {'never' if not hit.size else f'{t_star:.0f}'} env steps of {budget:.0f} "
+            f"(limit {C2_FRACTION * budget:.0f})",
+            f"imitation at step 0 (cloned actor): return {_fmt(float(mean_imit[0]))}, success {succ0:.0%}",
+            f"final evaluation return imitation {_fmt(float(np.mean(final_imit)))} vs DDPG {_fmt(target)}; "
+            f"difference {_ci(d, lo, hi)}"]
+    if t_star <= C2_FRACTION * budget and not hi < 0:
+        return Claim("C2", statement, REPRODUCED, rule, nums)
+    cause = ("the imitation-initialised policy ends below plain DDPG: fine-tuning loses the cloned behaviour" if hi < 0
+             else "the imitation arm does not reach plain DDPG's final level early enough")
+    return Claim("C2", statement, NOT_REPRODUCED, rule, nums, cause)
+
+
+def claim_c2(fig4: dict[str, Any], evals: dict[str, list[dict[str, list[float]]]] | None = None) -> Claim:
+    """C2 from the evaluation curves when Fig. 4b has them (issue #4's rule), else from the training returns."""
+    if evals and evals.get("imitation") and evals.get("ddpg"):
+        return claim_c2_eval(evals)
     statement = "Fig. 4b: the imitation-initialised global policy learns far faster than plain DDPG."
     rule = ("early return = mean episode return over the first half of the env-step budget, per seed. Reproduced: "
             "imitation − DDPG early return > 0 with the 95% bootstrap CI above 0, AND imitation's early return ≥ "
@@ -392,7 +437,10 @@ def claim_c6(table2_dir: Path) -> Claim:
 # --------------------------------------------------------------------------------------------------
 def evaluate_claims(results: Path) -> list[Claim]:
     fig4 = _curves(results / "fig4")
-    return [claim_c1(fig4), claim_c2(fig4), claim_c3(fig4), claim_c4(results / "fig5"), claim_c5(results / "fig5"),
+    from reproductions.fig4 import read_evals
+
+    evals = read_evals(results / "fig4") if (results / "fig4").is_dir() else {}
+    return [claim_c1(fig4), claim_c2(fig4, evals), claim_c3(fig4), claim_c4(results / "fig5"), claim_c5(results / "fig5"),
             claim_c6(results / "table2")]
 
 

@@ -11,6 +11,9 @@ c     local policies: ``approach`` vs ``tighten``  ``plmr/LocalApproach-v0`` / `
 Raw per-seed CSVs ``fig4/<panel>/<method>/seed<k>.csv`` with columns ``episode,env_steps,return,seed,
 success``: one row per finished training episode, copied from the training run's ``episodes.csv``.
 ``env_steps`` counts 10 Hz control steps; for the master each decision counts as 10 (its 1 s period).
+Panel b also gets the trainer's deterministic evaluations when the global runs have them
+(``[train.global_policy] eval_every, eval_episodes``): ``fig4/b/<method>/eval_seed<k>.csv`` with columns
+``env_steps,return_mean,success_rate,collision_rate,seed`` (step 0 = the initial, e.g. cloned, actor).
 When the imitation arm cannot run (``agents.imitation`` missing or failing), ``fig4/b/imitation/``
 holds ``UNAVAILABLE.txt`` with the reason instead of CSVs, and the figure says so — nothing is faked.
 """
@@ -25,6 +28,7 @@ from reproductions import cache
 from reproductions.preset import MASTER_STEP_WEIGHT
 
 FIELDS = ("episode", "env_steps", "return", "seed", "success")
+EVAL_FIELDS = ("env_steps", "return_mean", "success_rate", "collision_rate", "seed")
 #: panel -> (title, [(method, plan role)])
 PANELS: dict[str, tuple[str, list[tuple[str, str]]]] = {
     "a": ("(a) master policy", [("ddqn", "master-ddqn"), ("dqn", "master-dqn")]),
@@ -42,6 +46,19 @@ def convert_episodes(src: Path, dst: Path, seed: int, step_weight: int = 1) -> i
             rows.append({"episode": int(r["episode"]), "env_steps": int(r["env_steps"]) * step_weight,
                          "return": float(r["return"]), "seed": seed, "success": int(r["success"])})
     cache.write_rows(dst, FIELDS, rows)
+    return len(rows)
+
+
+def convert_evals(src: Path, dst: Path, seed: int) -> int:
+    """Trainer ``eval.csv`` -> ``eval_seed<k>.csv`` of panel b; returns the number of evaluations (0: none)."""
+    if not src.is_file():
+        return 0
+    with open(src, newline="") as fh:
+        rows = [{"env_steps": int(r["env_steps"]), "return_mean": float(r["return_mean"]),
+                 "success_rate": float(r["success_rate"]), "collision_rate": float(r["collision_rate"]), "seed": seed}
+                for r in csv.DictReader(fh)]
+    if rows:
+        cache.write_rows(dst, EVAL_FIELDS, rows)
     return len(rows)
 
 
@@ -68,6 +85,8 @@ def write_fig4(out_dir: Path, runs: dict[str, Any], seeds: int, setting: tuple[s
                 run = runs[f"{role}/{damper}/{diff}/s{seed}"]
                 weight = MASTER_STEP_WEIGHT if run.policy == "master" else 1
                 n.append(convert_episodes(run.folder / "episodes.csv", folder / f"seed{seed}.csv", seed, weight))
+                if panel == "b":
+                    convert_evals(run.folder / "eval.csv", folder / f"eval_seed{seed}.csv", seed)
             written[f"{panel}/{method}"] = n
     return written
 
@@ -83,9 +102,24 @@ def read_curves(fig4_dir: Path) -> dict[str, dict[str, Any]]:
                 out[panel][method] = "unavailable: " + (folder / UNAVAILABLE).read_text().strip()
                 continue
             seeds = []
-            for f in sorted(folder.glob("seed*.csv"), key=lambda p: int(p.stem[4:])):
+            for f in sorted(folder.glob("seed*.csv"), key=lambda p: int(p.stem[4:])):  # not eval_seed*.csv
                 with open(f, newline="") as fh:
                     rows = list(csv.DictReader(fh))
                 seeds.append({k: [float(r[k]) for r in rows] for k in FIELDS})
             out[panel][method] = seeds
+    return out
+
+
+def read_evals(fig4_dir: Path) -> dict[str, list[dict[str, list[float]]]]:
+    """Panel b's evaluation curves ``{method: [per-seed dict of lists]}`` (methods without them are left out)."""
+    out: dict[str, list[dict[str, list[float]]]] = {}
+    for method, _ in PANELS["b"][1]:
+        files = sorted((fig4_dir / "b" / method).glob("eval_seed*.csv"), key=lambda p: int(p.stem[9:]))
+        seeds = []
+        for f in files:
+            with open(f, newline="") as fh:
+                rows = list(csv.DictReader(fh))
+            seeds.append({k: [float(r[k]) for r in rows] for k in EVAL_FIELDS})
+        if seeds:
+            out[method] = seeds
     return out

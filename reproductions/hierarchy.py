@@ -69,6 +69,10 @@ def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed
         data["dqn"] = dict(t.dqn)
     else:
         data["ddpg"] = dict(t.ddpg)  # the single policy uses the global policy's network and settings
+    if policy in ("global", "single"):
+        data["ddpg"].update(t.global_policy.get("ddpg", {}))
+        if policy == "global":
+            data.update({k: v for k, v in t.global_policy.items() if k != "ddpg"})
     if init == "imitation":
         data["imitation"] = dict(t.imitation)
     return TrainConfig.model_validate(data).model_dump(mode="json")

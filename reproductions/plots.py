@@ -97,6 +97,35 @@ def plot_fig4(fig4_dir: str | Path, smooth: int = 20, title: str = "") -> Any:
     return fig
 
 
+def plot_fig4b_eval(fig4_dir: str | Path, title: str = "") -> Any | None:
+    """Fig. 4b's deterministic evaluations (``fig4/b/<method>/eval_seed<k>.csv``) against env steps:
+    return and success rate, mean over seeds, band = min–max; None if there are none."""
+    from reproductions.fig4 import read_evals
+
+    data = read_evals(Path(fig4_dir))
+    if not data:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for i, (method, seeds) in enumerate(data.items()):
+        n = min(len(sd["env_steps"]) for sd in seeds)
+        x = np.asarray(seeds[0]["env_steps"][:n])
+        for ax, key in zip(axes, ("return_mean", "success_rate")):
+            ys = np.array([sd[key][:n] for sd in seeds])
+            ax.plot(x, ys.mean(axis=0), color=f"C{i}", ls=("-", "--")[i % 2], marker="o", ms=3,
+                    label=f"{METHOD_LABEL[method]} ({len(seeds)} seeds)")
+            if len(seeds) > 1:
+                ax.fill_between(x, ys.min(axis=0), ys.max(axis=0), color=f"C{i}", alpha=0.2, lw=0)
+    for ax, label in zip(axes, ("evaluation return (mean over episodes)", "evaluation success rate")):
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    fig.suptitle(title or "Fig. 4b (ours): noise-free evaluations of the global policy, mean over seeds, band = min–max")
+    fig.tight_layout()
+    return fig
+
+
 # --------------------------------------------------------------------------------------------------
 # Fig. 5
 # --------------------------------------------------------------------------------------------------
@@ -199,7 +228,9 @@ def redraw(artefact: str, folder: str | Path, smooth: int = 20) -> list[Path]:
     """Redraw one artefact's figure from the CSVs in ``folder`` (see the module docstring)."""
     folder = Path(folder)
     if artefact == "fig4":
-        return save(plot_fig4(folder, smooth), folder / "fig4")
+        out = save(plot_fig4(folder, smooth), folder / "fig4")
+        evals = plot_fig4b_eval(folder)
+        return out + (save(evals, folder / "fig4b_eval") if evals is not None else [])
     if artefact == "fig5":
         return save(plot_fig5(folder / "trace.csv"), folder / "fig5")
     if artefact == "table2":

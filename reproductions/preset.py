@@ -67,6 +67,11 @@ class TrainSettings(_Strict):
     dqn: dict[str, Any] = Field(default_factory=dict, description="Overrides of agents.config.DQNConfig.")
     imitation: dict[str, Any] = Field(default_factory=dict,
                                       description="Overrides of agents.imitation.ImitationConfig (imitation-initialised runs).")
+    global_policy: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Extra settings of every global-policy run (hierarchy and Fig. 4b arms): eval_every, eval_episodes "
+                    "(Fig. 4b's evaluation curves) and ddpg = {...} (also given to the single policy, which uses the "
+                    "global policy's network and settings).")
 
     @field_validator("ddpg")
     @classmethod
@@ -84,6 +89,20 @@ class TrainSettings(_Strict):
         if "double" in value:
             raise ValueError("set the master algorithm by name (ddqn/dqn), not dqn.double")
         DQNConfig(**value)
+        return value
+
+    @field_validator("global_policy")
+    @classmethod
+    def _check_global_policy(cls, value: dict[str, Any]) -> dict[str, Any]:
+        from agents.config import DDPGConfig
+
+        allowed = {"eval_every", "eval_episodes", "ddpg"}
+        if set(value) - allowed:
+            raise ValueError(f"unknown key(s) {sorted(set(value) - allowed)} in train.global_policy: allowed {sorted(allowed)}")
+        for key in ("eval_every", "eval_episodes"):
+            if key in value and (not isinstance(value[key], int) or value[key] < 0):
+                raise ValueError(f"train.global_policy.{key} must be an integer >= 0, got {value[key]!r}")
+        DDPGConfig(**value.get("ddpg", {}))
         return value
 
     @field_validator("imitation")

@@ -424,6 +424,10 @@ def write_fig4(req: Request, planned: Planned, results: dict[str, Any], plan_has
     plots.save(plots.plot_fig4(folder, p.fig4.smooth,
                                f"Fig. 4 (ours, preset {p.name}, trained on {d} {diff}): training curves, mean over "
                                f"{p.seeds} seed(s), band = min–max"), folder / "fig4")
+    evals = plots.plot_fig4b_eval(folder, f"Fig. 4b (ours, preset {p.name}, {d} {diff}): noise-free evaluations of "
+                                          f"the global policy, mean over {p.seeds} seed(s), band = min–max")
+    if evals is not None:
+        plots.save(evals, folder / "fig4b_eval")
     fig4_roles = {role for _, methods in fig4.PANELS.values() for _, role in methods} | {"global"}
     keys = {f"train:{r.key}" for r in planned.needed_runs.values()
             if r.damper == d and r.difficulty == diff and r.role in fig4_roles}

@@ -311,3 +311,27 @@ def test_actor_warmup_keeps_the_actor_until_the_critic_has_trained():
     assert not all(torch.equal(a, b) for a, b in zip(critic0, agent.critic.parameters()))
     agent.update(batch)
     assert not all(torch.equal(a, b) for a, b in zip(actor0, agent.actor.parameters()))
+
+
+def test_bc_term_pulls_the_fine_tuned_actor_towards_the_expert():
+    """``[ddpg] bc_alpha`` (A17): with expert data set, DDPG updates lower eq. 5 on that data."""
+    from agents.base import Batch
+    from agents.config import DDPGConfig
+    from agents.ddpg import DDPG
+
+    env = sim2d.make_env("global")
+    agent = DDPG(env.observation_space, env.action_space, DDPGConfig(bc_alpha=2.5, actor_lr=1e-3), seed=0)
+    g = torch.Generator().manual_seed(1)
+    n = agent.obs_dim
+    s_d = torch.randn(256, n, generator=g).numpy()
+    u_d = (0.5 * env.action_space.high * np.sign(s_d[:, :4])).astype(np.float32)
+    env.close()
+    agent.set_bc_data(s_d, u_d)
+    before = agent._bc_loss(256).item()
+    batch = Batch(torch.randn(64, n, generator=g), torch.randn(64, 4, generator=g), torch.randn(64, generator=g),
+                  torch.randn(64, n, generator=g), torch.zeros(64))
+    for _ in range(150):
+        agent.update(batch)
+    assert agent._bc_loss(256).item() < 0.5 * before
+    with pytest.raises(ValueError, match="bc data"):
+        agent.set_bc_data(s_d[:, :3], u_d)

@@ -47,8 +47,13 @@ def test_fig4_raw_csvs(smoke):
             for f in files:
                 assert _header(f) == FIG4_COLUMNS
                 assert _rows(f), f
-    for name in ("fig4.png", "fig4.svg", "manifest.json"):
+    for name in ("fig4.png", "fig4.svg", "manifest.json", "fig4b_eval.png"):
         assert (smoke / "fig4" / name).is_file()
+    from reproductions.fig4 import EVAL_FIELDS
+
+    evals = smoke / "fig4" / "b" / "ddpg" / "eval_seed0.csv"  # noise-free evaluations, step 0 first
+    assert _header(evals) == list(EVAL_FIELDS)
+    assert [int(r["env_steps"]) for r in _rows(evals)][:2] == [0, 100]
 
 
 def test_fig5_trace_three_winds(smoke):
@@ -113,7 +118,7 @@ def test_plot_redraws_from_csv_alone(smoke, tmp_path):
             target = dst / f.relative_to(smoke / "fig4")
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(f.read_bytes())
-    assert (plots.redraw("fig4", dst)[0]).is_file()
+    assert [p.name for p in plots.redraw("fig4", dst)] == ["fig4.png", "fig4.svg", "fig4b_eval.png", "fig4b_eval.svg"]
 
 
 def test_resume_reuses_cache_and_skips_written_artefacts(smoke, capsys):
