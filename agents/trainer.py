@@ -121,6 +121,9 @@ class TrainConfig(BaseModel):
         default_factory=dict, description="Master only: checkpoint path of each frozen operation policy.")
     ddpg: DDPGConfig = Field(default_factory=DDPGConfig, description="DDPG hyperparameters (operation policies).")
     dqn: DQNConfig = Field(default_factory=DQNConfig, description="DQN/DDQN hyperparameters (master policy).")
+    demos: Literal["none", "scripted"] = Field(
+        "none", description="Start with the scripted controller's demonstrations in the replay buffer (and as the bc_alpha target): none (paper) or scripted (departure A18).")
+    demo_episodes: int = Field(100, ge=1, le=100_000, description="Scripted demonstration episodes (demos = 'scripted').")
     imitation: ImitationConfig = Field(default_factory=ImitationConfig,
                                        description="Expert data, random forest, cloning and DAgger of init = 'imitation' (Sect. 2.2.3).")
 
@@ -144,6 +147,8 @@ class TrainConfig(BaseModel):
                                      "(--sub-policy NAME=PATH or [sub_policies])")
         if self.ddpg.obs_norm == "indicators" and self.env_id is not None:
             raise ValueError("ddpg.obs_norm 'indicators' needs a sim2d policy env (the Table 1 layout), not env_id")
+        if self.demos != "none" and (self.env_id is not None or self.policy == "master" or self.init == "imitation"):
+            raise ValueError("demos 'scripted' is for a sim2d operation or single policy without init 'imitation'")
         if self.init == "imitation" and self.policy != "global":
             raise ValueError(f"init 'imitation' is for the global policy only, not {self.policy!r}")
         if self.algo in ("dqn", "ddqn"):
@@ -786,6 +791,16 @@ def build_trainer(
 
             demos = demonstrations(config.damper, config.difficulty, config.imitation)
             extra["imitation"]["replay_demos"] = len(demos)
+    if config.demos == "scripted":
+        from agents.demos import scripted_demonstrations
+
+        transitions, states, actions = scripted_demonstrations(config.policy, config.damper, config.difficulty,
+                                                               config.demo_episodes, config.seed, config.env_kwargs)
+        if not resume:
+            demos = transitions
+            extra["demos"] = {"source": "scripted", "episodes": config.demo_episodes, "transitions": len(transitions)}
+        if config.ddpg.bc_alpha > 0:
+            agent.set_bc_data(states, actions)
     if config.init == "imitation" and config.algo == "ddpg" and config.ddpg.bc_alpha > 0:
         from agents.imitation import expert_labels
 

@@ -335,3 +335,25 @@ def test_bc_term_pulls_the_fine_tuned_actor_towards_the_expert():
     assert agent._bc_loss(256).item() < 0.5 * before
     with pytest.raises(ValueError, match="bc data"):
         agent.set_bc_data(s_d[:, :3], u_d)
+
+
+def test_scripted_demonstrations_fill_the_replay_of_a_local_policy(tmp_path):
+    """``demos = "scripted"`` (A18): the scripted controller's transitions, within the action bounds, are in
+    the buffer before the first env step; refused where the scripted controller does not apply."""
+    from agents.demos import scripted_demonstrations
+    from agents.trainer import ConfigError, build_trainer, make_config
+
+    transitions, states, actions = scripted_demonstrations("approach", "FD-5", "low", 2, seed=0)
+    env = sim2d.make_env("approach")
+    assert len(transitions) == len(states) == len(actions) > 0
+    assert np.all(actions <= env.action_space.high + 1e-6) and np.all(actions >= env.action_space.low - 1e-6)
+    env.close()
+    assert any(t.reward > 50 for t in transitions)  # the scripted approach succeeds (+100 on completion)
+    cfg = make_config(overrides={"policy": "approach", "steps": 5, "demos": "scripted", "demo_episodes": 2,
+                                 "eval_every": 0, "eval_episodes": 0, "ddpg": {"bc_alpha": 1.0}})
+    trainer = build_trainer(cfg, tmp_path / "run", quiet=True)
+    assert len(trainer.initial_transitions) == len(transitions) and trainer.agent.bc_data is not None
+    trainer.run()
+    assert len(trainer.buffer) == len(transitions) + 5
+    with pytest.raises(ConfigError, match="demos"):
+        make_config(overrides={"policy": "global", "init": "imitation", "demos": "scripted"})
