@@ -203,16 +203,15 @@ class DDPG(OffPolicyAgent):
         # critic warm-up (actor_warmup_updates, A16) the actor is only evaluated, not stepped.
         with torch.no_grad():
             state = linear_stack(self._critic_state, critic_in)
-        if self.n_updates >= c.actor_warmup_updates:
+        step_actor = self.n_updates >= c.actor_warmup_updates
+        with torch.set_grad_enabled(step_actor):
             q_pi = self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs))
-            if c.bc_alpha > 0 and self.bc_data is not None:  # TD3+BC form (A17)
+            if step_actor and c.bc_alpha > 0 and self.bc_data is not None:  # TD3+BC form (A17)
                 actor_loss = -(c.bc_alpha / q_pi.detach().abs().mean().clamp_min(1e-6)) * q_pi.mean() + self._bc_loss(c.batch_size)
             else:
                 actor_loss = -q_pi.mean()
+        if step_actor:
             self._actor_step(actor_loss)
-        else:
-            with torch.no_grad():
-                actor_loss = -self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs)).mean()
 
         # Soft target updates (eq. of Sect. 4, tau): one lerp per network on its flat parameter buffer. The
         # buffers (action bounds, input normalisation) are constants, equal in online and target networks.

@@ -69,6 +69,12 @@ class ImitationConfig(BaseModel):
     forest: ForestConfig = Field(default_factory=ForestConfig, description="Random-forest settings.")
 
 
+def expert_dataset(damper: str, difficulty: str, cfg: ImitationConfig, cache_dir: str | Path) -> Dataset:
+    """D of ``cfg`` for this damper and difficulty: collected once, then read from the cache."""
+    return collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache_dir,
+                           action_noise=cfg.action_noise)
+
+
 def eq5_loss(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, scale: np.ndarray) -> dict[str, float]:
     """Eq. 5 (pi* known): mean over samples of |pi*(S) - pi_theta(S)|^2, in N·m^2 and normalised units."""
     if len(obs) == 0:
@@ -221,8 +227,7 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
         return info
 
     say(f"imitation: dataset of {cfg.episodes} planner-expert episodes ({damper}, {difficulty})")
-    ds = collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache,
-                         action_noise=cfg.action_noise)
+    ds = expert_dataset(damper, difficulty, cfg, cache)
     say(f"imitation: {len(ds)} samples, expert success {ds.success_rate:.0%}; fitting the random forest")
     forest = fit_or_load_forest(ds, low, high, cfg.forest, cache_dir=cache)
     train, test = ds.split(cfg.holdout, seed) if cfg.holdout > 0 else (np.ones(len(ds), bool), np.zeros(len(ds), bool))
@@ -322,8 +327,7 @@ def demonstrations(damper: str, difficulty: str, imitation: ImitationConfig | No
     from agents.base import Transition
 
     cfg = imitation or ImitationConfig()
-    ds = collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner,
-                         cache_dir=cache_dir or default_cache_dir(), action_noise=cfg.action_noise)
+    ds = expert_dataset(damper, difficulty, cfg, cache_dir or default_cache_dir())
     out = []
     for i in range(len(ds)):
         same_next = i + 1 < len(ds) and ds.episode[i + 1] == ds.episode[i]
@@ -340,8 +344,7 @@ def expert_labels(damper: str, difficulty: str, imitation: ImitationConfig | Non
     behaviour-cloning term of fine-tuning (``[ddpg] bc_alpha``, A17). D and the forest come from the cache."""
     cfg = imitation or ImitationConfig()
     cache = Path(cache_dir or default_cache_dir())
-    ds = collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache,
-                         action_noise=cfg.action_noise)
+    ds = expert_dataset(damper, difficulty, cfg, cache)
     if cfg.label_source == "forest":
         import sim2d
 

@@ -449,6 +449,7 @@ class Trainer:
         quiet: bool = False,
         progress: bool | None = None,
         log_flush_s: float = 10.0,
+        initial_transitions: list[Any] | None = None,
     ) -> None:
         self.config = config
         self.env_factory = env_factory
@@ -477,7 +478,7 @@ class Trainer:
         self._loop_steps0 = 0
         self.extra_meta: dict[str, Any] = {}
         #: put into the replay buffer before the first env step of a fresh run (expert demonstrations)
-        self.initial_transitions: list[Any] = []
+        self.initial_transitions: list[Any] = list(initial_transitions or [])
 
     # ---- top level ------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -791,7 +792,7 @@ def build_trainer(
 
             demos = demonstrations(config.damper, config.difficulty, config.imitation)
             extra["imitation"]["replay_demos"] = len(demos)
-    if config.demos == "scripted":
+    if config.demos == "scripted" and (not resume or config.ddpg.bc_alpha > 0):  # a resumed buffer has them
         from agents.demos import scripted_demonstrations
 
         transitions, states, actions = scripted_demonstrations(config.policy, config.damper, config.difficulty,
@@ -806,7 +807,7 @@ def build_trainer(
 
         agent.set_bc_data(*expert_labels(config.damper, config.difficulty, config.imitation))
     source = make_source(factory, agent, config.workers, config.seed, chunk_size=config.chunk_size)
-    trainer = Trainer(config, factory, agent, source, out_dir, resume=resume, quiet=quiet, progress=progress)
-    trainer.initial_transitions = demos
+    trainer = Trainer(config, factory, agent, source, out_dir, resume=resume, quiet=quiet, progress=progress,
+                      initial_transitions=demos)
     trainer.extra_meta.update(extra)
     return trainer
