@@ -1,9 +1,13 @@
-"""Pieces shared by the command modules: the choice enums and strict-JSON output."""
+"""Pieces shared by the command modules: the choice enums, strict-JSON output, writable folders."""
 from __future__ import annotations
 
 import math
+import os
 from enum import Enum
+from pathlib import Path
 from typing import Any
+
+from plmr_cli.errors import UserError
 
 
 class PolicyName(str, Enum):
@@ -33,3 +37,13 @@ def strict_json(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [strict_json(v) for v in obj]
     return obj
+
+
+def check_writable(folder: Path, what: str = "output folder") -> None:
+    """Create ``folder`` if needed; a one-line :class:`UserError` naming it if it cannot be written."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create {what} {str(folder)!r}: {exc.strerror or exc}") from None
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise UserError(f"{what} {str(folder)!r} is not writable")

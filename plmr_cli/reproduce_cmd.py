@@ -1,12 +1,12 @@
 """``plmr reproduce fig4|fig5|table2|all``: a thin command over :func:`reproductions.runner.reproduce`."""
 from __future__ import annotations
 
-import os
 from enum import Enum
 from pathlib import Path
 
 import typer
 
+from plmr_cli.common import check_writable
 from plmr_cli.errors import UserError
 from plmr_cli.main import app
 
@@ -22,15 +22,6 @@ class PresetName(str, Enum):
     smoke = "smoke"
     quick = "quick"
     paper = "paper"
-
-
-def _check_writable(folder: Path, what: str) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create {what} {str(folder)!r}: {exc.strerror or exc}") from None
-    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
-        raise UserError(f"{what} {str(folder)!r} is not writable")
 
 
 @app.command("reproduce")
@@ -54,9 +45,9 @@ def reproduce(
         chosen = load_preset(preset.value).with_overrides(seeds=seeds, workers=workers)
     except (PresetError, ValueError) as exc:
         raise UserError(str(exc).splitlines()[0]) from None
-    _check_writable(out, "output folder")
+    check_writable(out, "output folder")
     if cache_dir is not None:
-        _check_writable(cache_dir, "cache folder")
+        check_writable(cache_dir, "cache folder")
     try:
         summary = run(artefact.value, chosen, out, cache_dir=cache_dir, resume=resume, quiet=quiet)
     except OutputLocked as exc:

@@ -3,14 +3,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
 import typer
 
-from plmr_cli.common import DamperName, DifficultyName, PolicyName, strict_json
+from plmr_cli.common import DamperName, DifficultyName, PolicyName, check_writable, strict_json
 from plmr_cli.errors import UserError, bad_value
 from plmr_cli.main import app
 
@@ -45,15 +44,6 @@ def _parse_sub_policies(items: list[str] | None) -> dict[str, str] | None:
             raise UserError(f"--sub-policy {name}: checkpoint {path!r} does not exist")
         out[name] = str(Path(path).resolve())  # absolute: a resumed run may start elsewhere
     return out
-
-
-def _check_writable(folder: Path) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create output folder {str(folder)!r}: {exc.strerror or exc}") from None
-    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
-        raise UserError(f"output folder {str(folder)!r} is not writable")
 
 
 def _fmt(x: Any, pct: bool = False) -> str:
@@ -100,7 +90,7 @@ def train(
         if resume:
             raise UserError("--resume needs --out FOLDER (the run to continue)")
         out = Path("runs") / f"{cfg.policy}-{cfg.damper}-{cfg.difficulty}-s{cfg.seed}"
-    _check_writable(out)
+    check_writable(out)
     try:
         trainer = build_trainer(cfg, out, resume=resume, quiet=quiet)
         summary = trainer.run()
