@@ -24,13 +24,7 @@ MASTER = gym.spaces.Discrete(3, start=-1)
 N_UPDATES, K, ATOL = 50, 64, 1e-6
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Tiny matmuls: one intra-op thread (much faster on a shared machine); restored afterwards."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 class RefAdam:

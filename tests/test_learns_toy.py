@@ -10,7 +10,6 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 from agents.base import Transition
 from agents.config import DDPGConfig, DQNConfig
@@ -19,13 +18,7 @@ from agents.dqn import DQN
 from agents.replay import ReplayBuffer
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Small nets on 2 shared cores run ~10x faster single-threaded (thread oversubscription)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 class PointMass1D(gym.Env):

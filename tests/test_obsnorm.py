@@ -21,12 +21,7 @@ from test_fast_update import BOX, N_UPDATES, OBS, RefDDPG, _assert_modules_close
 NORM = (np.linspace(-0.5, 0.5, 25).astype(np.float32), np.geomspace(0.01, 3.0, 25).astype(np.float32))
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_defaults_keep_the_paper_networks():

@@ -7,7 +7,6 @@ import time
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 from agents.config import DDPGConfig
 from agents.ddpg import DDPG
@@ -16,13 +15,7 @@ from agents.parallel import InlineSource, ProcessSource, WorkerError, episode_se
 pendulum = functools.partial(gym.make, "Pendulum-v1")
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Act single-threaded like the trainer and the workers (tiny matmuls are slower with more threads)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _agent(**cfg) -> DDPG:
