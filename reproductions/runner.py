@@ -142,6 +142,17 @@ def execute(jobs: list[Job], workers: int, progress: Progress) -> dict[str, dict
         remaining = [k for k in pending] + [j.key for j in running.values()]
         progress.finished(job, result, remaining, error)
 
+    def settle(job: Job, outcome: Callable[[], dict[str, Any]]) -> None:
+        """Finish ``job`` with what ``outcome()`` returns; an optional job's exception is its error."""
+        try:
+            result = outcome()
+        except Exception as exc:  # noqa: BLE001
+            if not job.optional:
+                raise ReproduceError(f"{job.label} failed: {type(exc).__name__}: {exc}") from exc
+            finish(job, None, f"{type(exc).__name__}: {exc}")
+        else:
+            finish(job, result)
+
     try:
         while pending or running:
             progressed = False
@@ -156,14 +167,7 @@ def execute(jobs: list[Job], workers: int, progress: Progress) -> dict[str, dict
                     continue
                 if job.ready or pool is None:
                     pending.remove(key)
-                    try:
-                        result = _call(job.fn, job.kwargs)
-                    except Exception as exc:  # noqa: BLE001
-                        if not job.optional:
-                            raise ReproduceError(f"{job.label} failed: {type(exc).__name__}: {exc}") from exc
-                        finish(job, None, f"{type(exc).__name__}: {exc}")
-                    else:
-                        finish(job, result)
+                    settle(job, lambda job=job: _call(job.fn, job.kwargs))
                     progressed = True
                 elif len(running) < workers:
                     pending.remove(key)
@@ -172,15 +176,7 @@ def execute(jobs: list[Job], workers: int, progress: Progress) -> dict[str, dict
             if running and not progressed:
                 done, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for fut in done:
-                    job = running.pop(fut)
-                    try:
-                        result = fut.result()
-                    except Exception as exc:  # noqa: BLE001
-                        if not job.optional:
-                            raise ReproduceError(f"{job.label} failed: {type(exc).__name__}: {exc}") from exc
-                        finish(job, None, f"{type(exc).__name__}: {exc}")
-                    else:
-                        finish(job, result)
+                    settle(running.pop(fut), fut.result)
             elif not running and not progressed and pending:
                 raise ReproduceError(f"jobs with unmet dependencies: {', '.join(pending[:3])}")
     finally:
