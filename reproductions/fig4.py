@@ -101,25 +101,25 @@ def read_curves(fig4_dir: Path) -> dict[str, dict[str, Any]]:
             if (folder / UNAVAILABLE).is_file():
                 out[panel][method] = "unavailable: " + (folder / UNAVAILABLE).read_text().strip()
                 continue
-            seeds = []
-            for f in sorted(folder.glob("seed*.csv"), key=lambda p: int(p.stem[4:])):  # not eval_seed*.csv
-                with open(f, newline="") as fh:
-                    rows = list(csv.DictReader(fh))
-                seeds.append({k: [float(r[k]) for r in rows] for k in FIELDS})
-            out[panel][method] = seeds
+            out[panel][method] = _read_seed_csvs(folder, "seed", FIELDS)
     return out
+
+
+def _read_seed_csvs(folder: Path, prefix: str, fields: tuple[str, ...]) -> list[dict[str, list[float]]]:
+    """``folder/<prefix><k>.csv`` in seed order, each as ``{field: [floats]}``."""
+    seeds = []
+    for f in sorted(folder.glob(f"{prefix}*.csv"), key=lambda p: int(p.stem[len(prefix):])):
+        with open(f, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        seeds.append({k: [float(r[k]) for r in rows] for k in fields})
+    return seeds
 
 
 def read_evals(fig4_dir: Path) -> dict[str, list[dict[str, list[float]]]]:
     """Panel b's evaluation curves ``{method: [per-seed dict of lists]}`` (methods without them are left out)."""
     out: dict[str, list[dict[str, list[float]]]] = {}
     for method, _ in PANELS["b"][1]:
-        files = sorted((fig4_dir / "b" / method).glob("eval_seed*.csv"), key=lambda p: int(p.stem[9:]))
-        seeds = []
-        for f in files:
-            with open(f, newline="") as fh:
-                rows = list(csv.DictReader(fh))
-            seeds.append({k: [float(r[k]) for r in rows] for k in EVAL_FIELDS})
+        seeds = _read_seed_csvs(fig4_dir / "b" / method, "eval_seed", EVAL_FIELDS)
         if seeds:
             out[method] = seeds
     return out
