@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,7 @@ class ImitationConfig(BaseModel):
     batch_size: int = Field(256, gt=0, description="Mini-batch size of behaviour cloning.")
     lr: float = Field(1e-3, gt=0.0, description="Adam learning rate of behaviour cloning.")
     weight_decay: float = Field(0.0, ge=0.0, description="Adam weight decay of behaviour cloning.")
+    lr_schedule: str = Field("constant", pattern="^(constant|cosine)$", description="Learning rate over each training phase: constant, or cosine-annealed from lr to 0 (ends every phase on a settled actor).")
     holdout: float = Field(0.2, ge=0.0, lt=1.0, description="Fraction of D's episodes held out to report eq. 5's loss.")
     dagger_rounds: int = Field(3, ge=0, le=100, description="DAgger rounds (0: plain behaviour cloning on D, eq. 5 alone; FD-5 low, 100 episodes: 66% without, 73% with 3 rounds of 40).")
     dagger_episodes: int = Field(40, gt=0, le=100_000, description="Actor roll-outs per DAgger round, labelled by the planner expert.")
@@ -92,8 +94,11 @@ def _first_linear(actor: torch.nn.Module) -> torch.nn.Linear:
 
 def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, *, epochs: int, batch_size: int,
                     lr: float, weight_decay: float = 0.0, seed: int = 0, normalise_inputs: bool = False,
-                    min_std: float = 0.01) -> list[float]:
+                    min_std: float = 0.01, lr_schedule: str = "constant") -> list[float]:
     """Minimise eq. 5 (normalised torques) by Adam; returns the mean loss of every epoch.
+
+    ``lr_schedule="cosine"`` anneals the learning rate from ``lr`` to 0 over the ``epochs`` passes
+    (per mini-batch, ``torch.optim.lr_scheduler.CosineAnnealingLR``).
 
     With ``normalise_inputs`` the actor is trained on standardised observations ((S - mean) / std,
     std floored at ``min_std``) and the standardisation is then folded exactly into its first layer
@@ -112,7 +117,7 @@ def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray,
             first.bias.add_(w @ torch.as_tensor(mean))
             first.weight.mul_(torch.as_tensor(std))
         losses = behaviour_clone(actor, (obs - mean) / std, target, epochs=epochs, batch_size=batch_size, lr=lr,
-                                 weight_decay=weight_decay, seed=seed)
+                                 weight_decay=weight_decay, seed=seed, lr_schedule=lr_schedule)
         with torch.no_grad():  # fold the standardisation back into the first layer
             first.weight.div_(torch.as_tensor(std))
             first.bias.sub_(first.weight @ torch.as_tensor(mean))
@@ -120,6 +125,8 @@ def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray,
     x = torch.as_tensor(obs)
     y = (torch.as_tensor(np.asarray(target, np.float32)) - bias) / scale
     opt = torch.optim.Adam(actor.parameters(), lr=lr, weight_decay=weight_decay)
+    batches = epochs * math.ceil(len(x) / batch_size)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(batches, 1)) if lr_schedule == "cosine" else None
     gen = torch.Generator().manual_seed(seed)
     losses = []
     actor.train()
@@ -133,6 +140,8 @@ def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray,
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            if sched is not None:
+                sched.step()
             total += float(loss.detach()) * len(idx)
         losses.append(total / max(len(x), 1))
     actor.eval()
@@ -245,7 +254,7 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
         torch.manual_seed(seed)
         losses = behaviour_clone(agent.actor, ds.obs[train], y_all[train], epochs=cfg.epochs,
                                  batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed,
-                                 normalise_inputs=cfg.normalise_inputs)
+                                 normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)
         info["eq5_heldout_after_bc"] = eq5_loss(agent.actor, ds.obs[test], y_all[test], scale)
         info["bc_train_loss"] = [losses[0], losses[-1]]
         say(f"imitation: eq. 5 held-out loss {info['eq5_heldout_before']['normalised']:.3f} -> "
@@ -262,7 +271,7 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
             y_agg.append(labels(part.obs, part.actions))
             behaviour_clone(agent.actor, np.concatenate(obs_agg), np.concatenate(y_agg), epochs=cfg.dagger_epochs,
                             batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed + r + 1,
-                            normalise_inputs=cfg.normalise_inputs)
+                            normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)
         info["dagger"] = rounds
         info["eq5_heldout_after"] = eq5_loss(agent.actor, ds.obs[test], y_all[test], scale)
         info["aggregated_samples"] = int(sum(len(o) for o in obs_agg))

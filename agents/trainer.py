@@ -115,8 +115,9 @@ class TrainConfig(BaseModel):
         10, ge=1, description="Send actor parameters to workers every this many env steps (10 = the paper's 1 s sampling period at 10 Hz).")
     chunk_size: int = Field(64, ge=1, le=65_536, description="Transitions per worker message (workers > 1).")
     save_buffer: bool = Field(True, description="Include the replay buffer in resume.pt (exact resume; can be large).")
-    init: Literal["none", "imitation"] = Field(
-        "none", description="Actor initialisation: imitation of the random-forest expert (global policy only, Sect. 2.2.3).")
+    init: Literal["none", "imitation", "scripted"] = Field(
+        "none", description="Actor initialisation: imitation of the random-forest expert (global policy only, Sect. 2.2.3), "
+                            "or behaviour cloning + DAgger of the scripted controller (any operation or single policy, departure A19).")
     sub_policies: dict[Literal["global", "approach", "tighten"], str] = Field(
         default_factory=dict, description="Master only: checkpoint path of each frozen operation policy.")
     ddpg: DDPGConfig = Field(default_factory=DDPGConfig, description="DDPG hyperparameters (operation policies).")
@@ -151,6 +152,11 @@ class TrainConfig(BaseModel):
             raise ValueError("demos 'scripted' is for a sim2d operation or single policy without init 'imitation'")
         if self.init == "imitation" and self.policy != "global":
             raise ValueError(f"init 'imitation' is for the global policy only, not {self.policy!r}")
+        if self.init == "scripted":
+            if self.env_id is not None or self.policy == "master":
+                raise ValueError("init 'scripted' is for a sim2d operation or single policy (the scripted controller drives those)")
+            if self.demos != "none":
+                raise ValueError("init 'scripted' already starts from the scripted demonstrations: leave demos = 'none'")
         if self.algo in ("dqn", "ddqn"):
             double = self.algo == "ddqn"
             if "double" in self.dqn.model_fields_set and self.dqn.double != double:
@@ -792,6 +798,19 @@ def build_trainer(
 
             demos = demonstrations(config.damper, config.difficulty, config.imitation)
             extra["imitation"]["replay_demos"] = len(demos)
+    if config.init == "scripted":
+        from agents.demos import clone_scripted
+
+        bc_file = Path(out_dir) / "scripted_bc.npz"  # the bc_alpha data, kept for an exact resume
+        if not resume:
+            info, transitions, states, actions = clone_scripted(agent, config, log=None if quiet else print)
+            extra["imitation"] = info
+            demos = transitions if config.imitation.replay_demos else []
+            Path(out_dir).mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(bc_file, states=states, actions=actions)
+        if config.ddpg.bc_alpha > 0:
+            with np.load(bc_file) as data:
+                agent.set_bc_data(data["states"], data["actions"])
     if config.demos == "scripted" and (not resume or config.ddpg.bc_alpha > 0):  # a resumed buffer has them
         from agents.demos import scripted_demonstrations
 

@@ -23,6 +23,7 @@ class AlgoName(str, Enum):
 class InitName(str, Enum):
     none = "none"
     imitation = "imitation"
+    scripted = "scripted"
 
 
 SUB_POLICIES = ("global", "approach", "tighten")
@@ -66,7 +67,7 @@ def train(
     out: Path | None = typer.Option(None, "--out", help="Output folder (default runs/<policy>-<damper>-<difficulty>-s<seed>)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last checkpoint."),
     sub_policy: list[str] | None = typer.Option(None, "--sub-policy", metavar="NAME=PATH", help="Master only: NAME=CHECKPOINT, for global, approach and tighten."),
-    init: InitName | None = typer.Option(None, "--init", help="Actor init: imitation (global only) or none."),
+    init: InitName | None = typer.Option(None, "--init", help="Actor init: imitation (the RRT-forest expert, global only), scripted (cloning + DAgger of the scripted controller, departure A19) or none."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
 ) -> None:
     """Train one policy (DDPG operation policy or DQN/DDQN master) with the APCE workers."""
