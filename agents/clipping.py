@@ -83,3 +83,22 @@ def l2_and_clip_(grads: Sequence[torch.Tensor], weight_idx: Sequence[int], weigh
     if factor != 0 and weight_idx:
         torch._foreach_add_([grads[i] for i in weight_idx], list(weights), alpha=factor)
     return clip_grads_per_parameter_(grads, threshold)
+
+
+
+@torch.no_grad()
+def clip_grads_where_needed_(grads: Sequence[torch.Tensor], threshold: float) -> torch.Tensor:
+    """:func:`clip_grads_per_parameter_` touching only the tensors that need it.
+
+    The norms are read back (one small copy, this is CPU) and only a tensor whose norm exceeds
+    ``threshold`` is scaled, by ``threshold / norm``; the others (and a NaN norm, which is not above the
+    threshold) are left as they are, which is the same as scaling them by 1. Returns the norms before
+    clipping, one per tensor (a 1-D tensor).
+    """
+    if threshold <= 0:
+        raise ValueError(f"gradient threshold must be > 0, got {threshold!r}")
+    norms = torch.stack(torch._foreach_norm(grads))
+    for g, n in zip(grads, norms.tolist()):
+        if n > threshold:
+            g.mul_(threshold / n)
+    return norms

@@ -9,34 +9,95 @@
 * Every update: L2 (weights only) added to the gradients, per-parameter "l2norm" clipping at the gradient
   threshold, Adam step; critic first, then actor on the updated critic, then target smoothing with tau.
 
-The update runs that math with as few ops as eager PyTorch allows (:mod:`agents.fused`): functional
-forwards on the modules' own parameters (bit-identical to the module forwards), the critic's state path
-of the actor step without autograd (it depends on no actor parameter), gradients from
-``torch.autograd.grad`` (never stored in ``.grad``), L2 and clipping as list-wide ``torch._foreach_*``
-ops, one ``torch._fused_adam_`` call per network on the state held by the (still ``torch.optim.Adam``)
-``actor_opt``/``critic_opt``, and one ``lerp_`` per network for the soft update (parameters live in one
-contiguous buffer per network). ``torch.compile`` is not used: on these nets it costs more than it saves.
+The update runs that math with as few ops as eager PyTorch allows (:mod:`agents.fused`,
+:mod:`agents.manual_grad`): functional forwards on the modules' own parameters (same ops as the module
+forwards) that keep their activations, then hand-written backward passes (explicit matrix products of the
+chain rule of eq. 2 and eq. 4, no autograd graph) into one preallocated gradient buffer per network (never
+``.grad``), L2 and clipping as list-wide ``torch._foreach_*`` ops, one ``torch._fused_adam_`` call per
+network on the state held by the (still ``torch.optim.Adam``) ``actor_opt``/``critic_opt``, and one
+``lerp_`` per network for the soft update (parameters live in one contiguous buffer per network). The
+critic's state path of the actor step carries no gradient (it depends on no actor parameter); the actor
+gradient flows through the just-updated critic's action path and head only. The rarely used TD3+BC actor
+loss (``bc_alpha``, A17) keeps ``torch.autograd.grad``. ``torch.compile`` is not used: on these nets it
+costs more than it saves.
 """
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 import torch
+from torch import nn
 from torch.nn import functional as F
 
 from agents.base import Batch, Explorer, OffPolicyAgent
 from agents.config import DDPGConfig
 from agents.fused import GradStep, flatten_parameters_, is_flat_in, linear_layers, linear_stack
+from agents.manual_grad import (FlatGrads, linear_backward, mse_loss_backward, relu_backward, stack_backward,
+                                stack_forward, tanh_backward)
 from agents.networks import Actor, Critic, normalise_obs, obs_to_tensor
 from agents.noise import OrnsteinUhlenbeckNoise
 
 
 def ddpg_targets(rewards: torch.Tensor, terminated: torch.Tensor, q_target_next: torch.Tensor, gamma: float) -> torch.Tensor:
     """Critic target of eq. 3 (DDPG row): y = R + gamma * (1 - terminated) * Q'(S', mu'(S')), shapes (B,)."""
-    return rewards + gamma * (1.0 - terminated) * q_target_next
+    return torch.addcmul(rewards, 1.0 - terminated, q_target_next, value=gamma)
+
+
+class _ActorParts(NamedTuple):
+    """The tensors of an :class:`Actor` the update reads (the modules' own parameters and buffers)."""
+
+    layers: list  # (weight, bias, relu_after) of the body
+    norm: tuple[torch.Tensor, torch.Tensor] | None  # (obs_offset, obs_scale) with obs_norm (A14)
+    scale: torch.Tensor  # action_scale
+    bias: torch.Tensor  # action_bias
+
+    @classmethod
+    def of(cls, actor: Actor) -> _ActorParts:
+        return cls(linear_layers(actor.body), _norm_of(actor), actor.action_scale, actor.action_bias)
+
+
+class _CriticParts(NamedTuple):
+    """The tensors of a :class:`Critic` the update reads, plus its action normalisation as one affine map."""
+
+    state: list  # (weight, bias, relu_after) of the state path
+    norm: tuple[torch.Tensor, torch.Tensor] | None
+    a_inv: torch.Tensor  # 1 / action_scale
+    a_shift: torch.Tensor  # -action_bias / action_scale: a = A * a_inv + a_shift = (A - bias) / scale
+    wa: torch.Tensor  # action path
+    ba: torch.Tensor
+    wo: torch.Tensor  # output layer
+    bo: torch.Tensor
+
+    @classmethod
+    def of(cls, critic: Critic) -> _CriticParts:
+        inv = 1.0 / critic.action_scale
+        return cls(linear_layers(critic.state_path), _norm_of(critic), inv, -critic.action_bias * inv,
+                   critic.action_path.weight, critic.action_path.bias, critic.out.weight, critic.out.bias)
+
+    def joined(self, state: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """``z = relu(state + action_path(a))`` for a normalised action ``a`` (``state`` is consumed)."""
+        return torch.relu_(state.add_(F.linear(a, self.wa, self.ba)))
+
+
+def _actor_to_critic(actor: _ActorParts, critic: _CriticParts) -> tuple[torch.Tensor, torch.Tensor]:
+    """(gain, offset) with critic-normalised action = tanh output * gain + offset.
+
+    mu = tanh(u) * scale_a + bias_a and a = (mu - bias_c) / scale_c, so gain = scale_a / scale_c and
+    offset = bias_a * gain_c + shift_c (1 and 0 when, as always here, both use the env's bounds).
+    """
+    return actor.scale * critic.a_inv, actor.bias * critic.a_inv + critic.a_shift
+
+
+def _norm_of(module: torch.nn.Module) -> tuple[torch.Tensor, torch.Tensor] | None:
+    return (module.obs_offset, module.obs_scale) if module.normalises_obs else None
+
+
+def _normalise(norm: tuple[torch.Tensor, torch.Tensor] | None, obs: torch.Tensor) -> torch.Tensor:
+    """:func:`agents.networks.normalise_obs` on cached buffers (same op)."""
+    return obs if norm is None else (obs - norm[0]) / norm[1]
 
 
 def _check_box(space: Any, what: str) -> None:
@@ -130,14 +191,40 @@ class DDPG(OffPolicyAgent):
     def _build_fast_path(self) -> None:
         """Flat parameter buffers, functional layer lists and fused optimiser steps (see the module doc)."""
         c = self.config
-        self._flat = {name: flatten_parameters_(getattr(self, name))
-                      for name in ("actor", "critic", "actor_target", "critic_target")}
+        # One buffer for actor + critic and one for their targets (the soft update is one lerp); each
+        # network's parameters are a contiguous slice of it (its flat buffer for Adam).
+        self._flat_pair = {}
+        self._flat = {}
+        for pair, (actor, critic) in {"online": ("actor", "critic"), "target": ("actor_target", "critic_target")}.items():
+            buf = self._flat_pair[pair] = flatten_parameters_(nn.ModuleList([getattr(self, actor), getattr(self, critic)]))
+            n = sum(p.numel() for p in getattr(self, actor).parameters())
+            self._flat[actor], self._flat[critic] = buf[:n], buf[n:]
         self._actor_layers = linear_layers(self.actor.body)
-        self._actor_target_layers = linear_layers(self.actor_target.body)
         self._critic_state = linear_layers(self.critic.state_path)
-        self._critic_target_state = linear_layers(self.critic_target.state_path)
-        self._critic_step = GradStep(self.critic, self.critic_opt, c.l2, c.grad_threshold)
-        self._actor_step = GradStep(self.actor, self.actor_opt, c.l2, c.grad_threshold)
+        self._refresh_constants()
+        self._critic_step = GradStep(self.critic, self.critic_opt, c.l2, c.grad_threshold, self._flat["critic"])
+        self._actor_step = GradStep(self.actor, self.actor_opt, c.l2, c.grad_threshold, self._flat["actor"])
+        # Gradient buffers of the hand-written backward passes (agents.manual_grad), per-layer slots.
+        self._critic_grads = FlatGrads(self.critic)
+        self._actor_grads = FlatGrads(self.actor)
+        self._critic_state_g = self._critic_grads.for_layers(self._critic_state)
+        self._actor_g = self._actor_grads.for_layers(self._actor_layers)
+        cg, cr = self._critic_grads, self.critic
+        self._critic_head_g = (cg.of(cr.action_path.weight), cg.of(cr.action_path.bias), cg.of(cr.out.weight),
+                               cg.of(cr.out.bias))
+
+    def _refresh_constants(self) -> None:
+        """Re-read the networks' tensors and the constants derived from their buffers (after a load)."""
+        self._parts = {name: (_ActorParts if name.startswith("actor") else _CriticParts).of(getattr(self, name))
+                       for name in ("actor", "critic", "actor_target", "critic_target")}
+        p = self._parts
+        self._a2c = {"online": _actor_to_critic(p["actor"], p["critic"]),
+                     "target": _actor_to_critic(p["actor_target"], p["critic_target"])}
+        self._actor_grad_gain: dict[int, torch.Tensor] = {}  # batch size K -> -gain / K (eq. 4's mean)
+        # With obs_norm (A14) all four networks carry the same (offset, scale): normalise each batch once.
+        norms = [part.norm for part in p.values()]
+        self._shared_norm = all(n is None for n in norms) or all(
+            n is not None and torch.equal(n[0], norms[0][0]) and torch.equal(n[1], norms[0][1]) for n in norms)
 
     @staticmethod
     def _actor_forward(actor: Actor, layers: list, obs: torch.Tensor) -> torch.Tensor:
@@ -179,49 +266,99 @@ class DDPG(OffPolicyAgent):
     @torch.no_grad()
     def critic_targets(self, batch: Batch) -> torch.Tensor:
         """y of eq. 3 for a batch, from the target actor and target critic."""
-        next_obs = batch.next_obs
-        mu_next = self._actor_forward(self.actor_target, self._actor_target_layers, next_obs)
-        q_next = self._critic_head(self.critic_target,
-                                   linear_stack(self._critic_target_state, normalise_obs(self.critic_target, next_obs)),
-                                   mu_next)
-        return ddpg_targets(batch.rewards, batch.terminated, q_next, self.config.gamma)
+        return self._targets(batch.next_obs, batch.rewards, batch.terminated)
 
+    def _targets(self, next_obs: torch.Tensor, rewards: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
+        at, ct = self._parts["actor_target"], self._parts["critic_target"]
+        gain, offset = self._a2c["target"]
+        x_actor = _normalise(at.norm, next_obs)
+        x_critic = x_actor if self._shared_norm else _normalise(ct.norm, next_obs)
+        a_next = torch.addcmul(offset, torch.tanh(linear_stack(at.layers, x_actor)), gain)
+        z = ct.joined(linear_stack(ct.state, x_critic), a_next)
+        q_next = F.linear(z, ct.wo, ct.bo).squeeze(-1)
+        return ddpg_targets(rewards, terminated, q_next, self.config.gamma)
+
+    @torch.no_grad()
     def update(self, batch: Batch) -> dict[str, float]:
         c = self.config
         obs, actions = batch.obs.float(), batch.actions.float()
-        y = self.critic_targets(batch)
-
-        # Critic: eq. 2.
-        critic = self.critic
-        critic_in = normalise_obs(critic, obs)  # the critic's (fixed) input normalisation, shared by both steps
-        q = self._critic_head(critic, linear_stack(self._critic_state, critic_in), actions)
-        critic_loss = F.mse_loss(q, y)  # = mean((y - q)^2) of eq. 2, bit-identical, as one op each way
-        self._critic_step(critic_loss)  # grads, + L2 on weights, per-parameter clip, Adam
-
-        # Actor: eq. 4, gradient through the (just updated) critic w.r.t. actor parameters only. The
-        # critic's state path does not depend on the actor, so it runs without autograd. During the
-        # critic warm-up (actor_warmup_updates, A16) the actor is only evaluated, not stepped.
-        with torch.no_grad():
-            state = linear_stack(self._critic_state, critic_in)
+        y = self._targets(batch.next_obs, batch.rewards, batch.terminated)
+        critic_in = _normalise(self._parts["critic"].norm, obs)  # the critic's input, shared by both steps
+        dq, q = self._critic_update(critic_in, actions, y)  # eq. 2
+        # Actor: eq. 4 on the just-updated critic. During the critic warm-up (actor_warmup_updates, A16)
+        # the actor is only evaluated, not stepped.
         step_actor = self.n_updates >= c.actor_warmup_updates
-        with torch.set_grad_enabled(step_actor):
-            q_pi = self._critic_head(critic, state, self._actor_forward(self.actor, self._actor_layers, obs))
-            if step_actor and c.bc_alpha > 0 and self.bc_data is not None:  # TD3+BC form (A17)
-                actor_loss = -(c.bc_alpha / q_pi.detach().abs().mean().clamp_min(1e-6)) * q_pi.mean() + self._bc_loss(c.batch_size)
-            else:
-                actor_loss = -q_pi.mean()
-        if step_actor:
-            self._actor_step(actor_loss)
+        if step_actor and c.bc_alpha > 0 and self.bc_data is not None:  # TD3+BC form (A17), via autograd
+            with torch.enable_grad():
+                actor_term, actor_sign = self._actor_update_bc(obs, critic_in), 1.0
+        else:
+            actor_term, actor_sign = self._actor_update(obs, critic_in, step_actor), -1.0  # mean Q(S, mu(S))
 
         # Soft target updates (eq. of Sect. 4, tau): one lerp per network on its flat parameter buffer. The
         # buffers (action bounds, input normalisation) are constants, equal in online and target networks.
-        with torch.no_grad():
-            flat = self._flat
-            flat["critic_target"].lerp_(flat["critic"], c.tau)
-            flat["actor_target"].lerp_(flat["actor"], c.tau)
+        self._flat_pair["target"].lerp_(self._flat_pair["online"], c.tau)  # actor' and critic' at once
+        dq_sq, actor_l, q_mean = torch.stack([torch.dot(dq, dq), actor_term, q.mean()]).tolist()
         self.n_updates += 1
-        critic_l, actor_l, q_mean = torch.stack([critic_loss.detach(), actor_loss.detach(), q.detach().mean()]).tolist()
-        return {"critic_loss": critic_l, "actor_loss": actor_l, "q_mean": q_mean}
+        # dq = 2 (q - y) / K, so the loss of eq. 2, mean((y - q)^2), is K / 4 * |dq|^2.
+        return {"critic_loss": dq_sq * len(dq) / 4.0, "actor_loss": actor_sign * actor_l, "q_mean": q_mean}
+
+    def _critic_update(self, critic_in: torch.Tensor, actions: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Eq. 2: L = mean((y - Q(S, A))^2), its gradient by hand, + L2 on weights, per-parameter clip, Adam.
+
+        Returns (dL/dq = 2 (q - y) / K, q) of the critic before the step. Backward: the head
+        ``q = z w_o^T + b_o`` with ``z = relu(state_path(S) + action_path(a))``; ``dL/dz`` feeds both the
+        action path and the state path (joined by addition).
+        """
+        cr = self._parts["critic"]
+        state, state_in = stack_forward(cr.state, critic_in)
+        a = torch.addcmul(cr.a_shift, actions, cr.a_inv)  # (A - bias) / scale, the critic's action input
+        z = cr.joined(state, a)
+        q = F.linear(z, cr.wo, cr.bo).squeeze(-1)
+        dq = mse_loss_backward(q, y)
+        g_wa, g_ba, g_wo, g_bo = self._critic_head_g
+        dq_col = dq.unsqueeze(1)  # (K, 1)
+        l2 = self.config.l2  # MATLAB's L2 on the weights, folded into the weight-gradient products
+        linear_backward(z, dq_col, g_wo, g_bo, cr.wo, l2)
+        dz = relu_backward(dq_col * cr.wo, z)  # (K, 1) x (1, H) outer product, then the ReLU
+        linear_backward(a, dz, g_wa, g_ba, cr.wa, l2)
+        stack_backward(cr.state, state_in, dz, self._critic_state_g, l2)
+        self._critic_step.apply_flat(self._critic_grads.flat, self._critic_grads.views)
+        return dq, q
+
+    def _actor_update(self, obs: torch.Tensor, critic_in: torch.Tensor, step: bool) -> torch.Tensor:
+        """Eq. 4: L = -mean Q(S, mu(S)) w.r.t. the actor's parameters only; returns mean Q before the step.
+
+        Backward: dL/dz = -(1/K) w_o on z > 0 (the critic head's ReLU); dL/da = dL/dz W_a (the action
+        path); the critic sees a = (mu - bias_c) / scale_c with mu = tanh(u) scale_a + bias_a, so
+        dL/dtanh = dL/da scale_a / scale_c; then tanh and the actor's Linear/ReLU stack.
+        """
+        ac, cr = self._parts["actor"], self._parts["critic"]
+        gain, offset = self._a2c["online"]
+        u, actor_in = stack_forward(ac.layers, critic_in if self._shared_norm else _normalise(ac.norm, obs))
+        t = torch.tanh(u)
+        state = linear_stack(cr.state, critic_in)  # no actor parameter: no gradient needed
+        z = cr.joined(state, torch.addcmul(offset, t, gain))
+        q_mean = F.linear(z, cr.wo, cr.bo).mean()
+        if step:
+            k = len(obs)
+            g = self._actor_grad_gain.get(k)
+            if g is None:
+                g = self._actor_grad_gain[k] = gain * (-1.0 / k)
+            dz = relu_backward(cr.wo, z)  # w_o broadcast over the batch; -1/K and the gain go in g
+            du = tanh_backward(dz.mm(cr.wa).mul_(g), t)
+            stack_backward(ac.layers, actor_in, du, self._actor_g, self.config.l2)
+            self._actor_step.apply_flat(self._actor_grads.flat, self._actor_grads.views)
+        return q_mean
+
+    def _actor_update_bc(self, obs: torch.Tensor, critic_in: torch.Tensor) -> torch.Tensor:
+        """The TD3+BC actor step (A17): -alpha Q / mean|Q| + eq. 5 on expert data, gradients by autograd."""
+        c = self.config
+        with torch.no_grad():
+            state = linear_stack(self._critic_state, critic_in)
+        q_pi = self._critic_head(self.critic, state, self._actor_forward(self.actor, self._actor_layers, obs))
+        actor_loss = -(c.bc_alpha / q_pi.detach().abs().mean().clamp_min(1e-6)) * q_pi.mean() + self._bc_loss(c.batch_size)
+        self._actor_step(actor_loss)
+        return actor_loss.detach()
 
     def _bc_loss(self, n: int) -> torch.Tensor:
         """Eq. 5 on n expert samples, in the actor's normalised action units."""
@@ -255,5 +392,6 @@ class DDPG(OffPolicyAgent):
         if all(is_flat_in(getattr(self, name), flat) for name, flat in self._flat.items()):
             self._actor_step.adam.bind()
             self._critic_step.adam.bind()
+            self._refresh_constants()  # loaded buffers (action bounds, normalisation) may differ
         else:
             self._build_fast_path()

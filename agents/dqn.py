@@ -9,9 +9,11 @@
 
 * Every update: L2 (weights only), per-parameter "l2norm" clipping, Adam step, target smoothing with tau.
 
-As in :mod:`agents.ddpg`, the update runs with few ops (:mod:`agents.fused`): functional forwards
-(bit-identical to the modules), ``torch.autograd.grad``, list-wide L2 and clipping, one fused Adam call on
-the state of the (still ``torch.optim.Adam``) ``opt``, one ``lerp_`` for the soft update.
+As in :mod:`agents.ddpg`, the update runs with few ops (:mod:`agents.fused`, :mod:`agents.manual_grad`):
+a functional forward that keeps its activations, a hand-written backward of eq. 2 (no autograd graph)
+into one preallocated gradient buffer with MATLAB's L2 folded into the weight-gradient products,
+per-parameter clipping, one fused Adam call on the state of the (still ``torch.optim.Adam``) ``opt``, one
+``lerp_`` for the soft update.
 
 Discrete spaces with ``start != 0`` (the master's Discrete(3, start=-1) for {-1, 0, 1}) are handled:
 network output i is env action ``start + i``; replay and explorers hold env actions.
@@ -24,11 +26,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from torch.nn import functional as F
 
 from agents.base import Batch, Explorer, OffPolicyAgent
 from agents.config import DQNConfig
 from agents.fused import GradStep, flatten_parameters_, is_flat_in, linear_layers, linear_stack
+from agents.manual_grad import FlatGrads, mse_loss_backward, stack_backward, stack_forward
 from agents.networks import QNetwork, obs_to_tensor
 
 
@@ -126,7 +128,9 @@ class DQN(OffPolicyAgent):
         self._flat = {name: flatten_parameters_(getattr(self, name)) for name in ("qnet", "qnet_target")}
         self._layers = linear_layers(self.qnet.body)
         self._target_layers = linear_layers(self.qnet_target.body)
-        self._step = GradStep(self.qnet, self.opt, self.config.l2, self.config.grad_threshold)
+        self._step = GradStep(self.qnet, self.opt, self.config.l2, self.config.grad_threshold, self._flat["qnet"])
+        self._grads = FlatGrads(self.qnet)  # gradient buffer of the hand-written backward (agents.manual_grad)
+        self._layer_grads = self._grads.for_layers(self._layers)
 
     @property
     def algo(self) -> str:  # type: ignore[override]
@@ -166,14 +170,21 @@ class DQN(OffPolicyAgent):
         if int(lo) < 0 or int(hi) >= self.n_actions:
             raise ValueError(f"batch holds actions outside {self.action_space!r}")
         y = self.targets(batch)
-        q = linear_stack(self._layers, batch.obs).gather(1, idx.unsqueeze(1)).squeeze(1)
-        loss = F.mse_loss(q, y)  # = mean((y - q)^2) of eq. 2, bit-identical, as one op each way
-        self._step(loss)  # grads, + L2 on weights, per-parameter clip, Adam
         with torch.no_grad():
+            q_all, inputs = stack_forward(self._layers, batch.obs)
+            idx_col = idx.unsqueeze(1)
+            q = q_all.gather(1, idx_col).squeeze(1)
+            # Eq. 2 by hand: dL/dq = 2 (q - y) / K on the taken action's output, 0 on the others; then the
+            # Linear/ReLU stack with MATLAB's L2 folded into the weight gradients; clip; Adam.
+            dq = mse_loss_backward(q, y)
+            g = torch.zeros_like(q_all).scatter_(1, idx_col, dq.unsqueeze(1))
+            stack_backward(self._layers, inputs, g, self._layer_grads, self.config.l2)
+            self._step.apply_flat(self._grads.flat, self._grads.views)
             self._flat["qnet_target"].lerp_(self._flat["qnet"], self.config.tau)
+            dq_sq, q_mean = torch.stack([torch.dot(dq, dq), q.mean()]).tolist()
         self.n_updates += 1
-        q_loss, q_mean = torch.stack([loss.detach(), q.detach().mean()]).tolist()
-        return {"q_loss": q_loss, "q_mean": q_mean}
+        # dq = 2 (q - y) / K, so the loss of eq. 2, mean((y - q)^2), is K / 4 * |dq|^2.
+        return {"q_loss": dq_sq * len(dq) / 4.0, "q_mean": q_mean}
 
     def state_dict(self) -> dict[str, Any]:
         return {

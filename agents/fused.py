@@ -23,7 +23,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from agents.clipping import l2_and_clip_
+from agents.clipping import clip_grads_where_needed_, l2_and_clip_
 
 
 @torch.no_grad()
@@ -69,10 +69,15 @@ class FusedAdam:
     the state tensors. Only the configuration this project uses is supported: one param group, no weight
     decay (our L2 is MATLAB's coupled term, added to the gradients *before* clipping), no amsgrad, no
     maximize, float32 CPU parameters.
+
+    With ``flat`` (the buffer of :func:`flatten_parameters_` holding exactly the optimiser's parameters,
+    in order), the moment tensors in ``opt.state`` are made views of two flat buffers laid out the same
+    way, and :meth:`step_flat` updates everything as one tensor (elementwise the same arithmetic).
     """
 
-    def __init__(self, opt: torch.optim.Adam) -> None:
+    def __init__(self, opt: torch.optim.Adam, flat: torch.Tensor | None = None) -> None:
         self.opt = opt
+        self.flat = flat
         self.bind()
 
     def bind(self) -> None:
@@ -84,9 +89,14 @@ class FusedAdam:
             raise ValueError("FusedAdam supports weight_decay=0, amsgrad=False, maximize=False only")
         self.group = group
         self.params: list[torch.Tensor] = list(group["params"])
+        flat = self.flat if self.flat is not None and _is_flat_list(self.params, self.flat) else None
+        flat_m = flat_v = None
+        if flat is not None:
+            flat_m, flat_v = torch.zeros_like(flat), torch.zeros_like(flat)
         self.exp_avgs: list[torch.Tensor] = []
         self.exp_avg_sqs: list[torch.Tensor] = []
         step_values: list[float] = []
+        offset = 0
         for p in self.params:
             state = self.opt.state[p]
             if len(state) == 0:  # what torch.optim.Adam._init_group creates on the first step
@@ -94,53 +104,96 @@ class FusedAdam:
                 state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
                 state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
             step_values.append(float(state["step"]))
-            for key in ("exp_avg", "exp_avg_sq"):
+            for key, buf in (("exp_avg", flat_m), ("exp_avg_sq", flat_v)):
                 t = state[key]
-                if t.dtype != p.dtype or t.device != p.device or t.shape != p.shape or not t.is_contiguous():
+                if buf is not None:  # re-home into the flat moment buffer (values unchanged)
+                    view = buf[offset:offset + p.numel()].view_as(p)
+                    view.copy_(t.reshape(p.shape))
+                    state[key] = view
+                elif t.dtype != p.dtype or t.device != p.device or t.shape != p.shape or not t.is_contiguous():
                     state[key] = t.to(dtype=p.dtype, device=p.device).contiguous().reshape(p.shape)
             self.exp_avgs.append(state["exp_avg"])
             self.exp_avg_sqs.append(state["exp_avg_sq"])
+            offset += p.numel()
         # Adam keeps one float32 0-d "step" tensor per parameter; here they are 0-d views of one vector,
         # so the per-step increment is a single op (a list-wide add on 0-d tensors costs ~5x more).
         self.step_buffer = torch.tensor(step_values, dtype=torch.float32)
         self.steps: list[torch.Tensor] = list(self.step_buffer.unbind())
         for p, step in zip(self.params, self.steps):
             self.opt.state[p]["step"] = step
+        # One flat step needs one step count for all parameters (always so unless a state was edited).
+        self._flat = (flat, flat_m, flat_v) if flat is not None and len(set(step_values)) <= 1 else None
+
+    def _kwargs(self) -> dict:
+        g = self.group
+        beta1, beta2 = g["betas"]
+        return dict(lr=float(g["lr"]), beta1=float(beta1), beta2=float(beta2), weight_decay=0.0,
+                    eps=float(g["eps"]), amsgrad=False, maximize=False)
 
     @torch.no_grad()
     def step(self, grads: Sequence[torch.Tensor]) -> None:
         """One Adam step with these gradients (one per parameter, in ``opt``'s order)."""
-        g = self.group
-        beta1, beta2 = g["betas"]
         self.step_buffer.add_(1.0)
         torch._fused_adam_(self.params, list(grads), self.exp_avgs, self.exp_avg_sqs, [], self.steps,
-                           lr=float(g["lr"]), beta1=float(beta1), beta2=float(beta2), weight_decay=0.0,
-                           eps=float(g["eps"]), amsgrad=False, maximize=False)
+                           **self._kwargs())
+
+    @torch.no_grad()
+    def step_flat(self, flat_grad: torch.Tensor, grads: Sequence[torch.Tensor]) -> None:
+        """:meth:`step` given the gradients also as one flat tensor (laid out like ``flat``)."""
+        if self._flat is None:
+            self.step(grads)
+            return
+        p, m, v = self._flat
+        self.step_buffer.add_(1.0)
+        torch._fused_adam_([p], [flat_grad], [m], [v], [], self.steps[:1], **self._kwargs())
+
+
+def _is_flat_list(params: Sequence[torch.Tensor], flat: torch.Tensor) -> bool:
+    ptr, offset = flat.untyped_storage().data_ptr(), flat.storage_offset()
+    for p in params:
+        if p.untyped_storage().data_ptr() != ptr or p.storage_offset() != offset or not p.is_contiguous():
+            return False
+        offset += p.numel()
+    return offset == flat.storage_offset() + flat.numel() and bool(params)
 
 
 class GradStep:
     """The learning step of one network: grads -> +L2 on weights -> per-parameter clip -> Adam.
 
     ``module``'s parameters in ``parameters()`` order; biases are the parameters whose name ends in
-    "bias" (MATLAB ``BiasL2Factor = 0``), everything else gets ``l2 * w``.
+    "bias" (MATLAB ``BiasL2Factor = 0``), everything else gets ``l2 * w``. With ``flat`` (the module's
+    :func:`flatten_parameters_` buffer), :meth:`apply_flat` runs Adam on whole flat tensors.
     """
 
-    def __init__(self, module: nn.Module, opt: torch.optim.Adam, l2: float, threshold: float) -> None:
+    def __init__(self, module: nn.Module, opt: torch.optim.Adam, l2: float, threshold: float,
+                 flat: torch.Tensor | None = None) -> None:
         named = list(module.named_parameters())
         self.params = [p for _, p in named]
         self.weight_idx = [i for i, (n, _) in enumerate(named) if not n.endswith("bias")]
         self.weights = [self.params[i] for i in self.weight_idx]
         self.l2 = float(l2)
         self.threshold = float(threshold)
-        self.adam = FusedAdam(opt)
+        self.adam = FusedAdam(opt, flat)
         if [id(p) for p in self.adam.params] != [id(p) for p in self.params]:
             raise ValueError("the optimiser must hold exactly the module's parameters, in order")
 
     def __call__(self, loss: torch.Tensor) -> None:
-        grads = torch.autograd.grad(loss, self.params)
-        with torch.no_grad():
-            l2_and_clip_(grads, self.weight_idx, self.weights, self.l2, self.threshold)
-            self.adam.step(grads)
+        """The step with the gradients of ``loss`` from autograd."""
+        self.apply(torch.autograd.grad(loss, self.params))
+
+    @torch.no_grad()
+    def apply(self, grads: Sequence[torch.Tensor]) -> None:
+        """The step with given gradients (one per parameter, in order; modified in place by L2 and clipping)."""
+        l2_and_clip_(grads, self.weight_idx, self.weights, self.l2, self.threshold)
+        self.adam.step(grads)
+
+    @torch.no_grad()
+    def apply_flat(self, flat_grad: torch.Tensor, grads: Sequence[torch.Tensor]) -> None:
+        """The step for gradients that already include the L2 term (``g = dL/dw + l2 * w`` for the weights,
+        as :mod:`agents.manual_grad` computes them), held in one flat buffer laid out like the parameters
+        (``grads`` its per-parameter views): clip, then one Adam call on the whole buffer."""
+        clip_grads_where_needed_(grads, self.threshold)
+        self.adam.step_flat(flat_grad, grads)  # per-tensor Adam if the layout was not flat at bind()
 
 
 def linear_layers(seq: nn.Sequential) -> list[tuple[torch.Tensor, torch.Tensor, bool]]:

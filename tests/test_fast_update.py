@@ -1,8 +1,13 @@
-"""The fast DDPG/DQN updates (agents.fused) against a plain reference written from the equations.
+"""The fast DDPG/DQN updates (agents.fused, agents.manual_grad) against plain references.
 
-The reference below uses the modules' own forwards, ``backward()``, explicit L2 on weights, explicit
-per-parameter clipping and a hand-written Adam (PyTorch/MATLAB defaults), on deep copies of the agent's
-initial networks; after 50 updates on the same batches every parameter (online and target) must agree.
+Two references, both on deep copies of the agent's initial networks and fed the same batches:
+
+* written from the equations: the modules' own forwards, ``backward()``, explicit L2 on weights,
+  explicit per-parameter clipping and a hand-written Adam (PyTorch/MATLAB defaults); after 50 updates
+  every parameter (online and target) must agree;
+* plain autograd with ``torch.optim.Adam`` itself: after every one of a few updates the hand-written
+  gradients (after L2 and clipping) must equal autograd's, and the parameters, the optimiser moments and
+  the targets must agree, with and without the input normalisation (A14) and the critic warm-up (A16).
 """
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ import pytest
 import torch
 
 from agents.base import Batch
+from agents.clipping import clip_grad_per_parameter_, clip_grads_where_needed_
 from agents.config import DDPGConfig, DQNConfig
 from agents.ddpg import DDPG
 from agents.dqn import DQN
@@ -207,3 +213,161 @@ def test_dqn_rejects_actions_outside_the_space():
     b = next(_batches(1, discrete=True))
     with pytest.raises(ValueError, match="outside"):
         agent.update(b._replace(actions=b.actions + 3))
+
+
+# ---- the hand-written gradients against plain autograd + torch.optim.Adam ------------------------------
+RTOL, ATOL_AG, N_AG = 1e-5, 1e-6, 5
+
+
+def _close(a, b, what):
+    torch.testing.assert_close(a, b, rtol=RTOL, atol=ATOL_AG, msg=lambda m: f"{what}: {m}")
+
+
+class AutogradDDPG:
+    """The DDPG update as plain PyTorch: module forwards, ``backward()``, L2 on weights, per-parameter clip,
+    ``torch.optim.Adam``, per-parameter soft update."""
+
+    def __init__(self, agent: DDPG):
+        self.c = agent.config
+        self.actor, self.critic = copy.deepcopy(agent.actor), copy.deepcopy(agent.critic)
+        self.actor_t, self.critic_t = copy.deepcopy(agent.actor_target), copy.deepcopy(agent.critic_target)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.c.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=self.c.critic_lr)
+        self.n = 0
+
+    def update(self, b: Batch):
+        c = self.c
+        with torch.no_grad():
+            y = b.rewards + c.gamma * (1 - b.terminated) * self.critic_t(b.next_obs, self.actor_t(b.next_obs))
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss = torch.nn.functional.mse_loss(self.critic(b.obs, b.actions), y)
+        critic_loss.backward()
+        ref_regularise_and_clip(self.critic, c.l2, c.grad_threshold)
+        self.critic_opt.step()
+        self.actor_opt.zero_grad(set_to_none=True)
+        stepped = self.n >= c.actor_warmup_updates
+        actor_loss = -self.critic(b.obs, self.actor(b.obs)).mean()
+        if stepped:
+            actor_loss.backward(inputs=list(self.actor.parameters()))
+            ref_regularise_and_clip(self.actor, c.l2, c.grad_threshold)
+            self.actor_opt.step()
+        ref_soft_update(self.critic_t, self.critic, c.tau)
+        ref_soft_update(self.actor_t, self.actor, c.tau)
+        self.n += 1
+        return critic_loss.item(), actor_loss.item(), stepped
+
+
+def _assert_adam_close(fast: torch.optim.Adam, plain: torch.optim.Adam, what: str):
+    fs, ps = fast.state_dict()["state"], plain.state_dict()["state"]
+    assert sorted(fs) == sorted(ps)
+    for i in ps:
+        assert float(fs[i]["step"]) == float(ps[i]["step"])
+        _close(fs[i]["exp_avg"], ps[i]["exp_avg"], f"{what}[{i}].exp_avg")
+        _close(fs[i]["exp_avg_sq"], ps[i]["exp_avg_sq"], f"{what}[{i}].exp_avg_sq")
+
+
+def _assert_close_modules(a, b, what):
+    for (name, p), q in zip(a.named_parameters(), b.parameters(), strict=True):
+        _close(p, q, f"{what}.{name}")
+
+
+@pytest.mark.parametrize("obs_norm", ["none", "indicators"])
+@pytest.mark.parametrize("warmup", [0, 2])
+def test_ddpg_manual_gradients_match_autograd(obs_norm, warmup):
+    g = torch.Generator().manual_seed(9)
+    norm = (torch.randn(25, generator=g).numpy() * 0.3, (torch.rand(25, generator=g) * 2 + 0.2).numpy())
+    agent = DDPG(OBS, BOX, DDPGConfig(obs_norm=obs_norm, actor_warmup_updates=warmup), seed=8,
+                 obs_norm=norm if obs_norm != "none" else None)
+    assert agent.actor.normalises_obs == (obs_norm != "none")
+    ref = AutogradDDPG(agent)
+    for b in _batches(N_AG, discrete=False, seed=4):
+        out = agent.update(b)
+        critic_loss, actor_loss, stepped = ref.update(b)
+        assert out["critic_loss"] == pytest.approx(critic_loss, rel=RTOL)
+        assert out["actor_loss"] == pytest.approx(actor_loss, rel=RTOL, abs=ATOL_AG)
+        # The gradients actually applied (L2 added, clipped): the fast path's buffers against .grad.
+        for view, p in zip(agent._critic_grads.views, ref.critic.parameters(), strict=True):
+            _close(view, p.grad, "critic grad")
+        if stepped:
+            for view, p in zip(agent._actor_grads.views, ref.actor.parameters(), strict=True):
+                _close(view, p.grad, "actor grad")
+        for mine, theirs, what in ((agent.actor, ref.actor, "actor"), (agent.critic, ref.critic, "critic"),
+                                   (agent.actor_target, ref.actor_t, "actor_target"),
+                                   (agent.critic_target, ref.critic_t, "critic_target")):
+            _assert_close_modules(mine, theirs, what)
+        _assert_adam_close(agent.critic_opt, ref.critic_opt, "critic_opt")
+        if stepped:
+            _assert_adam_close(agent.actor_opt, ref.actor_opt, "actor_opt")
+    assert ref.n == N_AG and agent.n_updates == N_AG
+    assert all(p.grad is None for net in (agent.actor, agent.critic) for p in net.parameters())
+
+
+def test_ddpg_manual_gradients_match_autograd_with_unequal_bounds():
+    """The actor-to-critic action map (gain, offset) and its gradient are general: bounds that differ
+    between actor and critic (never so in the project) still give autograd's gradients."""
+    agent = DDPG(OBS, BOX, DDPGConfig(), seed=10)
+    with torch.no_grad():
+        for net in (agent.critic, agent.critic_target):
+            net.action_scale.mul_(torch.tensor([0.5, 2.0, 1.5, 0.8]))
+            net.action_bias.add_(torch.tensor([1.0, -2.0, 0.5, 0.0]))
+    agent.load_state_dict(copy.deepcopy(agent.state_dict()))  # re-reads the buffers
+    ref = AutogradDDPG(agent)
+    for b in _batches(3, discrete=False, seed=6):
+        agent.update(b)
+        ref.update(b)
+        for view, p in zip(agent._actor_grads.views, ref.actor.parameters(), strict=True):
+            _close(view, p.grad, "actor grad")
+    _assert_close_modules(agent.actor, ref.actor, "actor")
+
+
+class AutogradDQN:
+    def __init__(self, agent: DQN):
+        self.c, self.start = agent.config, agent.start
+        self.q, self.q_t = copy.deepcopy(agent.qnet), copy.deepcopy(agent.qnet_target)
+        self.opt = torch.optim.Adam(self.q.parameters(), lr=self.c.lr)
+
+    def update(self, b: Batch):
+        c = self.c
+        idx = b.actions.long() - self.start
+        with torch.no_grad():
+            q_t_next = self.q_t(b.next_obs)
+            q_next = (q_t_next.gather(1, self.q(b.next_obs).argmax(1, keepdim=True)).squeeze(1) if c.double
+                      else q_t_next.max(1).values)
+            y = b.rewards + c.gamma * (1 - b.terminated) * q_next
+        self.opt.zero_grad(set_to_none=True)
+        loss = torch.nn.functional.mse_loss(self.q(b.obs).gather(1, idx.unsqueeze(1)).squeeze(1), y)
+        loss.backward()
+        ref_regularise_and_clip(self.q, c.l2, c.grad_threshold)
+        self.opt.step()
+        ref_soft_update(self.q_t, self.q, c.tau)
+        return loss.item()
+
+
+@pytest.mark.parametrize("double", [True, False])
+def test_dqn_manual_gradients_match_autograd(double):
+    agent = DQN(OBS, MASTER, DQNConfig(double=double), seed=12)
+    ref = AutogradDQN(agent)
+    for b in _batches(N_AG, discrete=True, seed=7):
+        assert agent.update(b)["q_loss"] == pytest.approx(ref.update(b), rel=RTOL)
+        for view, p in zip(agent._grads.views, ref.q.parameters(), strict=True):
+            _close(view, p.grad, "q grad")
+        _assert_close_modules(agent.qnet, ref.q, "qnet")
+        _assert_close_modules(agent.qnet_target, ref.q_t, "qnet_target")
+        _assert_adam_close(agent.opt, ref.opt, "opt")
+
+
+def test_clip_where_needed_is_per_parameter_l2norm():
+    g = torch.Generator().manual_seed(0)
+    grads = [torch.randn(30, 7, generator=g) * 3, torch.randn(5, generator=g) * 0.01, torch.full((4,), float("nan")),
+             torch.tensor([0.6, 0.8])]  # norms ~ 40, ~0.02, NaN, exactly 1
+    params = [torch.nn.Parameter(torch.zeros_like(t)) for t in grads]
+    for p, t in zip(params, grads):
+        p.grad = t.clone()
+    mine = [t.clone() for t in grads]
+    n_mine = clip_grads_where_needed_(mine, 1.0)
+    n_ref = clip_grad_per_parameter_(params, 1.0)
+    torch.testing.assert_close(n_mine, n_ref, equal_nan=True)
+    for a, p in zip(mine, params):
+        torch.testing.assert_close(a, p.grad, rtol=1e-6, atol=0, equal_nan=True)
+    assert torch.linalg.vector_norm(mine[0]) == pytest.approx(1.0, rel=1e-6)
+    assert torch.equal(mine[1], grads[1]) and torch.equal(mine[3], grads[3])
