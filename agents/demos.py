@@ -10,6 +10,7 @@ and evaluation seeds.
 """
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -88,6 +89,7 @@ def clone_scripted(agent: Any, config: Any, log: Any = None) -> tuple[dict[str, 
 
     say = log or (lambda msg: None)
     cfg, seed = config.imitation, config.seed
+    t0 = time.perf_counter()
     transitions, states, actions = scripted_demonstrations(config.policy, config.damper, config.difficulty,
                                                            config.demo_episodes, seed, config.env_kwargs)
     say(f"scripted imitation: {config.demo_episodes} demonstrations, {len(states)} samples")
@@ -113,7 +115,8 @@ def clone_scripted(agent: Any, config: Any, log: Any = None) -> tuple[dict[str, 
             env.close()
     agent.actor_target.load_state_dict(agent.actor.state_dict())
     info = {"source": "scripted", "demo_episodes": config.demo_episodes, "demo_samples": len(states),
-            "dagger": rounds, "aggregated_samples": int(sum(len(s) for s in all_s))}
+            "dagger": rounds, "aggregated_samples": int(sum(len(s) for s in all_s)),
+            "wall_time_s": time.perf_counter() - t0}
     return info, transitions, np.concatenate(all_s), np.concatenate(all_a)
 
 
