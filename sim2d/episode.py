@@ -20,6 +20,14 @@ START_KINDS = ("free", "standoff", "engaged")
 MAX_WIND = 5.4  # m/s, Beaufort 3: the observation disturbance is scaled to it
 
 
+def _choice(rng: np.random.Generator, options):
+    """``rng.choice(options)`` of a short sequence, as the element itself: the same draw
+    (Generator.choice picks ``rng.integers(0, len(options))``) without the array conversion."""
+    if not options:
+        raise ValueError("no options to choose from")
+    return options[int(rng.integers(0, len(options)))]
+
+
 @dataclass
 class StepReport:
     """What one control step did (besides moving the world)."""
@@ -74,17 +82,19 @@ class Episode:
             raise ValueError(f"start {start!r}: allowed {START_KINDS}")
         allowed = self.difficulty.target_heads
         if heads is None:
-            heads = [str(rng.choice(geometry.HEADS)) for _ in range(4)]
+            heads = [_choice(rng, geometry.HEADS) for _ in range(4)]
         if target is None:
-            target = int(rng.choice(geometry.default_bundle_targets(self.params.bundle)))
+            target = int(_choice(rng, geometry.default_bundle_targets(self.params.bundle)))
         heads = list(heads)
         if heads[target] not in allowed:
-            heads[target] = str(rng.choice(allowed))
+            heads[target] = _choice(rng, allowed)
         spec = self._draw_wind(rng)
         q_home = np.array([-math.pi / 2, 0.0, 0.0, 0.0])
         from sim2d.world import World  # local: keeps `import sim2d.geometry` free of pymunk
 
-        self.world = World(self.params, self.damper_model, heads, target, q_home, WindField(spec, rng))
+        # a new World (planners key their per-episode state on it) on the previous one's pymunk objects
+        self.world = World(self.params, self.damper_model, heads, target, q_home, WindField(spec, rng),
+                           reuse=self.world)
         self.wind_spec = spec
         self.progress = 0.0
         self.path_length = 0.0
@@ -107,38 +117,46 @@ class Episode:
         self._last_tip = tuple(self.state.pose.tool_tip.tolist())
 
     def _sample_start(self, rng: np.random.Generator, start: str, state) -> np.ndarray:
+        """Rejection sampling of a collision-free start of kind ``start`` on the platform of ``state``."""
         scene = self.world.scene_geometry(state, 0.0)
         robot = self.params.robot
-        lo, hi = np.array(robot.joint_lower), np.array(robot.joint_upper)
-        t = tasks.targets(scene.target_damper(), 0.0, robot, self.params.thresholds)
+        th = self.params.thresholds
+        lo0, hi0 = float(robot.joint_lower[0]), float(robot.joint_upper[0])
         half = 0.5 * self.params.bundle.spacing - 0.035
+        wrist_box = half + 0.01
+        if start == "free":  # rng.uniform(lo, hi) is lo + (hi - lo) * rng.random(): four draws in one call
+            lows = (-half, -half, -math.pi, lo0)
+            spans = (half - -half, half - -half, math.pi - -math.pi, hi0 - lo0)
+        else:
+            t = tasks.targets(scene.target_damper(), 0.0, robot, th)
         for attempt in range(5000):
             if start == "free":  # tool anywhere between the four cables (Sect. 4.2), any posture
-                tip = rng.uniform(-half, half, 2)
-                ang = float(rng.uniform(-math.pi, math.pi))
-            elif start == "standoff":
-                tip = t.standoff_tip + rng.normal(0.0, 0.015, 2)
-                ang = t.tool_angle + rng.normal(0.0, 0.08)
+                tip_x, tip_y, ang, base = [lo + span * u for lo, span, u in zip(lows, spans, rng.random(4).tolist())]
+                tip = (tip_x, tip_y)
             else:
-                tip = t.head + t.axis_out * rng.uniform(0.0, 0.004) + rng.normal(0.0, 0.0008, 2)
-                ang = t.tool_angle + rng.normal(0.0, 0.02)
-            sols = geometry.inverse_kinematics(tip, ang, state.platform, robot, float(rng.uniform(lo[0], hi[0])))
+                if start == "standoff":
+                    tip = t.standoff_tip + rng.normal(0.0, 0.015, 2)
+                    ang = t.tool_angle + rng.normal(0.0, 0.08)
+                else:
+                    tip = t.head + t.axis_out * rng.uniform(0.0, 0.004) + rng.normal(0.0, 0.0008, 2)
+                    ang = t.tool_angle + rng.normal(0.0, 0.02)
+                base = float(rng.uniform(lo0, hi0))
+            sols = geometry.inverse_kinematics(tip, ang, state.platform, robot, base)
             if not sols:
                 continue
             q = sols[int(rng.integers(len(sols)))]
-            pose = geometry.forward_kinematics(q, state.platform, robot)
-            if start == "free" and np.any(np.abs(pose.wrist) > half + 0.01):
+            points, tool_left, tool_angle = geometry._chain(q, state.platform, robot)
+            if start == "free" and (abs(points[3][0]) > wrist_box or abs(points[3][1]) > wrist_box):
                 continue
-            if not geometry.collisions(pose, scene, robot, margin=0.01,
-                                       coax_tol=self.params.thresholds.engage_coax_tol,
-                                       ang_tol=self.params.thresholds.engage_ang_tol):
+            if not geometry.chain_collides(points, tool_left, tool_angle, scene, robot, margin=0.01,
+                                           coax_tol=th.engage_coax_tol, ang_tol=th.engage_ang_tol):
                 return q
         raise RuntimeError(f"no collision-free start of kind {start!r} found (target {scene.target})")
 
     def _start_collides(self, state) -> bool:
         th = self.params.thresholds
-        return bool(geometry.collisions(state.pose, self.world.scene_geometry(state, 0.0), self.params.robot,
-                                        margin=0.002, coax_tol=th.engage_coax_tol, ang_tol=th.engage_ang_tol))
+        return geometry.collides(state.pose, self.world.scene_geometry(state, 0.0), self.params.robot,
+                                 margin=0.002, coax_tol=th.engage_coax_tol, ang_tol=th.engage_ang_tol)
 
     # ------------------------------------------------------------------ step
     def step(self, u: np.ndarray) -> StepReport:

@@ -48,8 +48,9 @@ def base_point(platform: np.ndarray, robot: RobotParams) -> np.ndarray:
     return np.array([px - math.sin(pa) * robot.base_mount, py + math.cos(pa) * robot.base_mount])
 
 
-def forward_kinematics(q: np.ndarray, platform: np.ndarray, robot: RobotParams) -> ArmPose:
-    """Arm points for joints ``q`` and platform pose ``(x, y, angle)``."""
+def _chain(q, platform, robot: RobotParams) -> tuple[list[tuple[float, float]], tuple[float, float], float]:
+    """:func:`forward_kinematics` on floats: the points base..tool tip, the tool-left point and
+    the tool angle."""
     px, py, angle = float(platform[0]), float(platform[1]), float(platform[2])
     bm = robot.base_mount
     x, y = px - math.sin(angle) * bm, py + math.cos(angle) * bm  # base_point
@@ -62,9 +63,15 @@ def forward_kinematics(q: np.ndarray, platform: np.ndarray, robot: RobotParams) 
     l3, tl = robot.link_lengths[3], robot.tool_length
     (wx, wy), (tx, ty) = points[3], points[4]
     dx, dy = (tx - wx) / l3, (ty - wy) / l3
+    return points, (tx - tl * dx, ty - tl * dy), angle
+
+
+def forward_kinematics(q: np.ndarray, platform: np.ndarray, robot: RobotParams) -> ArmPose:
+    """Arm points for joints ``q`` and platform pose ``(x, y, angle)``."""
+    points, tool_left, angle = _chain(q, platform, robot)
     base, shoulder, elbow, wrist, tip = (np.array(p) for p in points)
     return _frozen(ArmPose, base=base, shoulder=shoulder, elbow=elbow, wrist=wrist,
-                   tool_left=np.array((tx - tl * dx, ty - tl * dy)), tool_tip=tip, tool_angle=angle)
+                   tool_left=np.array(tool_left), tool_tip=tip, tool_angle=angle)
 
 
 def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
@@ -313,12 +320,43 @@ def collisions(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margi
     against the target bolt only when it is not engaged, i.e. not coaxial); the upper arm, forearm,
     wrist link and tool against the platform; every pair of non-adjacent links.
     """
-    hits: list[str] = []
     caps = {name: (float(a[0]), float(a[1]), float(b[0]), float(b[1]), r)
             for name, (a, b, r) in robot_capsules(pose, robot).items()}
+    return _collisions(caps, float(pose.tool_angle), scene, robot, margin, coax_tol, ang_tol, False)
+
+
+def collides(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margin: float = 0.0,
+             coax_tol: float = 0.006, ang_tol: float = 0.15) -> bool:
+    """``bool(collisions(...))``, stopping at the first contact."""
+    caps = {name: (float(a[0]), float(a[1]), float(b[0]), float(b[1]), r)
+            for name, (a, b, r) in robot_capsules(pose, robot).items()}
+    return bool(_collisions(caps, float(pose.tool_angle), scene, robot, margin, coax_tol, ang_tol, True))
+
+
+def chain_collides(points: list[tuple[float, float]], tool_left: tuple[float, float], tool_angle: float,
+                   scene: SceneGeometry, robot: RobotParams, *, margin: float = 0.0, coax_tol: float = 0.006,
+                   ang_tol: float = 0.15) -> bool:
+    """:func:`collides` for the float chain of :func:`_chain` (no ArmPose built)."""
+    (bx, by), (sx, sy), (ex, ey), (wx, wy), (tx, ty) = points
+    lx, ly = tool_left
+    r = robot.link_radius
+    caps = {"base_link": (bx, by, sx, sy, r), "upper_arm": (sx, sy, ex, ey, r), "forearm": (ex, ey, wx, wy, r),
+            "wrist_link": (wx, wy, lx, ly, r), "tool": (lx, ly, tx, ty, robot.tool_radius)}
+    return bool(_collisions(caps, tool_angle, scene, robot, margin, coax_tol, ang_tol, True))
+
+
+def _collisions(caps: dict[str, tuple[float, float, float, float, float]], tool_angle: float,
+                scene: SceneGeometry, robot: RobotParams, margin: float, coax_tol: float, ang_tol: float,
+                first: bool) -> list[str]:
+    """:func:`collisions` on the float capsules of :func:`robot_capsules`; ``first``: stop at the first hit."""
+    hits: list[str] = []
     obstacles = _scene_obstacles_cached(scene, robot)
-    engaged = tool_engaged(pose, scene.target_damper(), scene.bolt_progress, robot, coax_tol, ang_tol)
-    target_bolt = f"bolt{scene.target_damper().conductor}"
+    dmp = scene.target_damper()
+    tlx, tly, tipx, tipy, _ = caps["tool"]
+    bh, axis = dmp.bolt_head, dmp.axis_out  # tool_engaged, on the capsule floats
+    engaged = _engaged(tlx, tly, tipx, tipy, tool_angle, float(bh[0]), float(bh[1]), float(axis[0]),
+                       float(axis[1]), scene.bolt_progress * dmp.travel, robot.tool_length, coax_tol, ang_tol)
+    target_bolt = f"bolt{dmp.conductor}"
     for name, (ax, ay, bx, by, r) in caps.items():
         lo_x, hi_x = min(ax, bx) - r - margin, max(ax, bx) + r + margin
         lo_y, hi_y = min(ay, by) - r - margin, max(ay, by) + r + margin
@@ -339,10 +377,14 @@ def collisions(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margi
                 hit = _seg_dist(ax, ay, bx, by, x0, y0, x1, y1) < r + rb + margin
             if hit:
                 hits.append(f"{name}-{oname}")
+                if first:
+                    return hits
     for one, other in NON_ADJACENT:
         a0, a1 = caps[one], caps[other]
         if _seg_dist(*a0[:4], *a1[:4]) < a0[4] + a1[4] + margin:
             hits.append(f"{one}-{other}")
+            if first:
+                return hits
     return hits
 
 

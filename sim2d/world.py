@@ -88,96 +88,58 @@ def _np_sum(values: list[float]) -> float:
     return _np_sum(values[:n2]) + _np_sum(values[n2:])
 
 
-class World:
-    """One episode's pymunk space. Build a new one at every reset (cheap: ~1 ms)."""
+class _Rig:
+    """The pymunk objects of a scene that do not depend on the episode, built once per
+    :class:`~sim2d.episode.Episode` and handed from one episode's :class:`World` to the next.
 
-    def __init__(self, params: SceneParams, damper: DamperModel, heads: list[str], target: int,
-                 q0: np.ndarray, wind: WindField) -> None:
-        self.params = params
-        self.damper_model = damper
-        self.heads = list(heads)
-        self.target = target
-        self.wind = wind
-        self.space = pymunk.Space()
-        self.space.gravity = (0.0, -GRAVITY)
-        self.space.collision_slop = 0.0005  # m: the model is in metres
-        self._dt = CONTROL_DT / PHYSICS_SUBSTEPS
-        self._contacts: set[tuple[str, str]] = set()
-        self._ever_contacts: set[tuple[str, str]] = set()
-        self._names: dict[pymunk.Shape, str] = {}
-        self.time = 0.0
-        self.last_wind = wind.velocity()
-        self._build_bundle()
-        self._build_robot(np.asarray(q0, dtype=float))
-        self.space.on_collision(None, None, begin=self._on_begin, separate=self._on_separate)
-        self._finish_build()
-        self._rest = np.array(params.bundle.rest_positions())
-        self.applied_conductor_wind = np.zeros((4, 2))
+    Space, bodies, shapes and the springs with constant rest lengths are created here with
+    placeholder states; :class:`World` places them for its episode. Only what a fresh space
+    would not carry over is renewed per episode: the two wheel joints (their anchors depend on
+    the wind-deflected start, and Chipmunk warm-starts joints from their accumulated impulse)
+    and the contact arbiters (see :meth:`forget_contacts`). The bolt segment, whose end points
+    depend on the head orientation, exists in both orientations, one of them in the space.
+    """
 
-    # ------------------------------------------------------------------ construction
-    def _shape(self, shape: pymunk.Shape, category: int, name: str) -> pymunk.Shape:
-        shape.sensor = True
-        shape.filter = pymunk.ShapeFilter(categories=category, mask=_MASKS[category])
-        self._names[shape] = name
-        return shape
-
-    def _build_bundle(self) -> None:
-        b = self.params.bundle
-        robot = self.params.robot
-        kx, ky = b.stiffness(b.lateral_frequency), b.stiffness(b.vertical_frequency)
+    def __init__(self, params: SceneParams, damper: DamperModel) -> None:
+        self.params, self.damper_model = params, damper
+        self.space = space = pymunk.Space()
+        space.gravity = (0.0, -GRAVITY)
+        space.collision_slop = 0.0005  # m: the model is in metres
+        self.names: dict[pymunk.Shape, str] = {}
+        self._dampers: dict[tuple[int, str], geometry.DamperGeometry] = {}
+        b, r = params.bundle, params.robot
+        self.kx, self.ky = kx, ky = b.stiffness(b.lateral_frequency), b.stiffness(b.vertical_frequency)
         cx = 2 * b.damping_ratio * math.sqrt(kx * b.node_mass)
         cy = 2 * b.damping_ratio * math.sqrt(ky * b.node_mass)
-        robot_weight = GRAVITY * (robot.platform_mass + sum(robot.link_masses))
-        static = self.space.static_body
+        robot_weight = GRAVITY * (r.platform_mass + sum(r.link_masses))
+        static = space.static_body
         self.conductors: list[pymunk.Body] = []
-        self.dampers: list[geometry.DamperGeometry] = []
-        # the initial static deflection under the mean wind, so the episode starts near equilibrium
-        w0 = self.wind.velocity()
-        area = np.full(4, b.conductor_diameter * b.effective_length)
-        cd, cl = conductor_coefficients(np.zeros(4), b.drag_coefficient, 0.0)
-        f0 = aero_forces(np.tile(w0, (4, 1)), area, cd, cl)
         for i, (x0, y0) in enumerate(b.rest_positions()):
             body = pymunk.Body(b.node_mass, float("inf"))
-            body.position = (x0 + f0[i, 0] / kx, y0 + f0[i, 1] / ky)
             load = b.node_mass * GRAVITY + (0.5 * robot_weight if y0 > 0 else 0.0)
             sx = pymunk.DampedSpring(static, body, (x0 - 1.0, y0), (0, 0), 1.0, kx, cx)
             sy = pymunk.DampedSpring(static, body, (x0, y0 + 1.0), (0, 0), 1.0 - load / ky, ky, cy)
+            dmp = self.damper(i, geometry.HEADS[0])  # clamp and weight do not depend on the head
             circle = self._shape(pymunk.Circle(body, b.radius), CONDUCTOR, f"conductor{i}")
-            dmp = geometry.damper_geometry(i, np.array([0.0, 0.0]) + (x0, y0), self.heads[i], self.damper_model)
-            local = lambda pts, x0=x0, y0=y0: [(float(px - x0), float(py - y0)) for px, py in pts]  # noqa: E731
-            clamp = self._shape(pymunk.Poly(body, local(dmp.clamp)), DAMPER, f"clamp{i}")
-            weight = self._shape(pymunk.Poly(body, local(dmp.weight)), DAMPER, f"weight{i}")
-            root, head = local([dmp.bolt_root, dmp.bolt_head])
-            bolt = self._shape(pymunk.Segment(body, root, head, dmp.bolt_radius), BOLT, f"bolt{i}")
-            self.space.add(body, sx, sy, circle, clamp, weight, bolt)
+            clamp = self._shape(pymunk.Poly(body, self._local(i, dmp.clamp)), DAMPER, f"clamp{i}")
+            weight = self._shape(pymunk.Poly(body, self._local(i, dmp.weight)), DAMPER, f"weight{i}")
+            space.add(body, sx, sy, circle, clamp, weight)
             self.conductors.append(body)
-            self.dampers.append(dmp)
+        self.bolt_in_space: list[pymunk.Shape | None] = [None] * 4
+        self._bolts: dict[tuple[int, str], pymunk.Shape] = {}
         ks = b.spacer_stiffness
         cs = 2 * b.damping_ratio * math.sqrt(ks * b.node_mass)
-        for i, j in ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)):
-            pi, pj = self.conductors[i].position, self.conductors[j].position
-            self.space.add(pymunk.DampedSpring(self.conductors[i], self.conductors[j], (0, 0), (0, 0),
-                                               float((pi - pj).length), ks, cs))
-
-    def _build_robot(self, q0: np.ndarray) -> None:
-        r = self.params.robot
-        c0, c1 = self.conductors[0], self.conductors[1]
-        wheel0, wheel1 = c0.position, c1.position
-        mid = (wheel0 + wheel1) / 2
+        self.spacers = [pymunk.DampedSpring(self.conductors[i], self.conductors[j], (0, 0), (0, 0), 1.0, ks, cs)
+                        for i, j in SPACER_PAIRS]  # rest lengths: set per episode
+        space.add(*self.spacers)
+        self.springs = [c for c in space.constraints if isinstance(c, pymunk.DampedSpring)]
         w, h = r.platform_size
-        self._platform_moment = pymunk.moment_for_box(r.platform_mass, (w, h))
-        plat = pymunk.Body(r.platform_mass + sum(r.link_masses), self._platform_moment)
-        plat.position = (mid.x, mid.y - r.platform_drop)
-        self.platform = plat
-        self.space.add(plat, self._shape(pymunk.Poly.create_box(plat, (w, h)), PLATFORM, "platform"))
-        half = 0.5 * float((wheel1 - wheel0).length)
-        self.space.add(
-            pymunk.PivotJoint(plat, c0, (-half, r.platform_drop), (0, 0)),
-            pymunk.GrooveJoint(plat, c1, (half - 0.1, r.platform_drop), (half + 0.1, r.platform_drop), (0, 0)),
-        )
-        self.q = np.array(q0, dtype=float)
-        self.qd = np.zeros(4)
+        self.platform_moment = pymunk.moment_for_box(r.platform_mass, (w, h))
+        self.platform = pymunk.Body(r.platform_mass + sum(r.link_masses), self.platform_moment)
+        space.add(self.platform, self._shape(pymunk.Poly.create_box(self.platform, (w, h)), PLATFORM, "platform"))
+        self.joints: tuple[pymunk.Constraint, ...] = ()
         self.links: list[pymunk.Body] = []
+        self.link_shapes: list[pymunk.Shape] = []
         for k in range(4):
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             half_l = 0.5 * r.link_lengths[k]
@@ -190,20 +152,149 @@ class World:
                     self._shape(pymunk.Segment(body, (-half_l, 0), (split, 0), r.link_radius), WRISTL, "wrist_link"),
                     self._shape(pymunk.Segment(body, (split, 0), (half_l, 0), r.tool_radius), TOOL, "tool"),
                 ]
-            self.space.add(body, *shapes)
+            space.add(body, *shapes)
             self.links.append(body)
-        self._damping = np.array(r.joint_damping)
-        self._link_omega = np.zeros(4)
-        n = r.wind_nodes_per_link
-        frac = (np.arange(n) + 0.5) / n - 0.5  # node positions along each link, relative to its centre
-        self._n_per_link, self._n_link_nodes = n, 4 * n
-        self._node_offsets = np.array(r.link_lengths)[:, None] * frac[None, :]
+            self.link_shapes += shapes
+        self.used = False  #: set once a World has placed the rig
+        self.constants = World._constants(params, self)
+
+    def _shape(self, shape: pymunk.Shape, category: int, name: str) -> pymunk.Shape:
+        shape.sensor = True
+        shape.filter = pymunk.ShapeFilter(categories=category, mask=_MASKS[category])
+        self.names[shape] = name
+        return shape
+
+    def _local(self, i: int, pts) -> list[tuple[float, float]]:
+        x0, y0 = self.params.bundle.rest_positions()[i]
+        return [(float(px - x0), float(py - y0)) for px, py in pts]
+
+    def damper(self, i: int, head: str) -> geometry.DamperGeometry:
+        """Damper ``i`` with its bolt head ``head`` at the rest position (built once; read-only arrays)."""
+        dmp = self._dampers.get((i, head))
+        if dmp is not None:
+            return dmp
+        x0, y0 = self.params.bundle.rest_positions()[i]
+        dmp = geometry.damper_geometry(i, np.array([0.0, 0.0]) + (x0, y0), head, self.damper_model)
+        for v in vars(dmp).values():
+            if isinstance(v, np.ndarray):
+                v.flags.writeable = False
+        self._dampers[(i, head)] = dmp
+        return dmp
+
+    def use_bolt(self, i: int, head: str) -> None:
+        """Put the bolt segment of damper ``i`` with its head ``head`` into the space."""
+        shape = self._bolts.get((i, head))
+        if shape is None:
+            dmp = self.damper(i, head)
+            root, tip = self._local(i, [dmp.bolt_root, dmp.bolt_head])
+            shape = self._shape(pymunk.Segment(self.conductors[i], root, tip, dmp.bolt_radius), BOLT, f"bolt{i}")
+            self._bolts[(i, head)] = shape
+        old = self.bolt_in_space[i]
+        if old is not shape:
+            if old is not None:
+                self.space.remove(old)
+            self.space.add(shape)
+            self.bolt_in_space[i] = shape
+
+    def set_joints(self, *joints: pymunk.Constraint) -> None:
+        """Replace the wheel joints (last in the space's constraint order, as in a fresh space)."""
+        if self.joints:
+            self.space.remove(*reversed(self.joints))
+        self.space.add(*joints)
+        self.joints = joints
+
+    def forget_contacts(self) -> None:
+        """Drop every contact arbiter, as a fresh space has none: every collision pair involves a
+        link (see ``_MASKS``), and removing a shape removes its arbiters (Chipmunk calls the
+        previous World's ``separate`` for those still touching)."""
+        self.space.remove(*self.link_shapes)
+        self.space.add(*self.link_shapes)
+
+
+SPACER_PAIRS = ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3))
+
+
+class World:
+    """One episode's scene. Build a new one at every reset; pass the previous episode's World as
+    ``reuse`` to place its pymunk objects again instead of building new ones (same numbers as a
+    fresh build; the previous World must not be stepped afterwards: it shares the space)."""
+
+    def __init__(self, params: SceneParams, damper: DamperModel, heads: list[str], target: int,
+                 q0: np.ndarray, wind: WindField, reuse: World | None = None) -> None:
+        self.params = params
+        self.damper_model = damper
+        self.heads = list(heads)
+        self.target = target
+        self.wind = wind
+        rig = reuse._rig if reuse is not None else None
+        if rig is None or rig.params is not params or rig.damper_model is not damper:
+            rig = _Rig(params, damper)
+        self.dampers = [rig.damper(i, head) for i, head in enumerate(self.heads)]  # checks the heads
+        if rig.used:
+            rig.forget_contacts()
+        rig.used = True
+        self._rig = rig
+        self.__dict__.update(rig.constants)
+        self.space = rig.space
+        self._dt = CONTROL_DT / PHYSICS_SUBSTEPS
+        self._contacts: set[tuple[str, str]] = set()
+        self._ever_contacts: set[tuple[str, str]] = set()
+        self._names = rig.names
+        self.time = 0.0
+        self.last_wind = wind.velocity()
+        self._place_bundle()
+        self._place_robot(np.asarray(q0, dtype=float))
+        self.space.on_collision(None, None, begin=self._on_begin, separate=self._on_separate)
+        self._finish_build()
+        self.applied_conductor_wind = np.zeros((4, 2))
+
+    # ------------------------------------------------------------------ placement
+    @staticmethod
+    def _place_body(body: pymunk.Body, position: tuple[float, float]) -> None:
+        """At rest at ``position``, angle 0, no force: the state of a new body placed there."""
+        p = body._body
+        _lib.cpBodySetAngle(p, 0.0)
+        _lib.cpBodySetPosition(p, position)
+        _lib.cpBodySetVelocity(p, (0.0, 0.0))
+        _lib.cpBodySetAngularVelocity(p, 0.0)
+        _lib.cpBodySetForce(p, (0.0, 0.0))
+        _lib.cpBodySetTorque(p, 0.0)
+
+    def _place_bundle(self) -> None:
         b = self.params.bundle
-        self._node_areas = np.concatenate([
-            np.repeat(np.array(r.link_lengths) * r.link_depth / n, n),
-            [r.platform_size[0] * 0.3],  # platform frontal area (0.3 m deep)
-            np.full(4, b.conductor_diameter * b.effective_length),
-        ])
+        rig = self._rig
+        kx, ky = rig.kx, rig.ky
+        self.conductors: list[pymunk.Body] = rig.conductors
+        # the initial static deflection under the mean wind, so the episode starts near equilibrium
+        w0 = self.wind.velocity()
+        area = np.full(4, b.conductor_diameter * b.effective_length)
+        cd, cl = conductor_coefficients(np.zeros(4), b.drag_coefficient, 0.0)
+        f0 = aero_forces(np.tile(w0, (4, 1)), area, cd, cl)
+        for i, (x0, y0) in enumerate(b.rest_positions()):
+            self._place_body(self.conductors[i], (x0 + f0[i, 0] / kx, y0 + f0[i, 1] / ky))
+            rig.use_bolt(i, self.heads[i])
+        for spring, (i, j) in zip(rig.spacers, SPACER_PAIRS):
+            pi, pj = self.conductors[i].position, self.conductors[j].position
+            spring.rest_length = float((pi - pj).length)
+
+    def _place_robot(self, q0: np.ndarray) -> None:
+        r = self.params.robot
+        rig = self._rig
+        c0, c1 = self.conductors[0], self.conductors[1]
+        wheel0, wheel1 = c0.position, c1.position
+        mid = (wheel0 + wheel1) / 2
+        self.platform = plat = rig.platform
+        self._place_body(plat, (mid.x, mid.y - r.platform_drop))
+        _lib.cpBodySetMoment(plat._body, self._platform_moment)
+        half = 0.5 * float((wheel1 - wheel0).length)
+        rig.set_joints(
+            pymunk.PivotJoint(plat, c0, (-half, r.platform_drop), (0, 0)),
+            pymunk.GrooveJoint(plat, c1, (half - 0.1, r.platform_drop), (half + 0.1, r.platform_drop), (0, 0)),
+        )
+        self.q = np.array(q0, dtype=float)
+        self.qd = np.zeros(4)
+        self.links: list[pymunk.Body] = rig.links
+        self._link_omega = np.zeros(4)
 
     # ------------------------------------------------------------------ contacts
     def _on_begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
@@ -233,29 +324,43 @@ class World:
     # operation for operation, in the same order, so the numbers are bit-identical: numpy's
     # arctan2 / hypot (which differ from libm's in the last bit) are still called, once per step
     # on all nodes, and sums follow numpy's summation order (see :func:`_np_sum`).
-    def _finish_build(self) -> None:
-        r = self.params.robot
+    @staticmethod
+    def _constants(params: SceneParams, rig: _Rig) -> dict:
+        """The World attributes that depend on the parameters only (computed once per rig; the
+        arrays are shared by its Worlds and never written)."""
+        r, b = params.robot, params.bundle
         if len(r.link_lengths) != 4:
             raise ValueError("the planar arm has four joints (base, shoulder, elbow, wrist)")
-        self._ptrs = [b._body for b in (self.platform, *self.conductors)]
-        self._link_ptrs = [b._body for b in self.links]
-        self._space_step = self.space.step
-        self._lengths = np.array(r.link_lengths)
-        self._masses = np.array(r.link_masses)
-        self._rates_max = np.array(r.max_rates)
-        self._lower, self._upper = np.array(r.joint_lower), np.array(r.joint_upper)
+        n = r.wind_nodes_per_link
+        frac = (np.arange(n) + 0.5) / n - 0.5  # node positions along each link, relative to its centre
+        c = dict(_platform_moment=rig.platform_moment, _damping=np.array(r.joint_damping),
+                 _n_per_link=n, _n_link_nodes=4 * n,
+                 _node_offsets=np.array(r.link_lengths)[:, None] * frac[None, :],
+                 _node_areas=np.concatenate([
+                     np.repeat(np.array(r.link_lengths) * r.link_depth / n, n),
+                     [r.platform_size[0] * 0.3],  # platform frontal area (0.3 m deep)
+                     np.full(4, b.conductor_diameter * b.effective_length),
+                 ]),
+                 _ptrs=[body._body for body in (rig.platform, *rig.conductors)],
+                 _link_ptrs=[body._body for body in rig.links], _space_step=rig.space.step,
+                 _lengths=np.array(r.link_lengths), _masses=np.array(r.link_masses),
+                 _rates_max=np.array(r.max_rates), _lower=np.array(r.joint_lower), _upper=np.array(r.joint_upper),
+                 _rest=np.array(b.rest_positions()))
         # plain-float copies of the constants for the hot path
-        self._lengths_f = self._lengths.tolist()
-        self._masses_f = self._masses.tolist()
-        self._lower_f, self._upper_f = self._lower.tolist(), self._upper.tolist()
-        self._damping_f = self._damping.tolist()
-        self._offsets_f = self._node_offsets.tolist()
-        self._area_rho_f = (0.5 * AIR_DENSITY * self._node_areas).tolist()  # (0.5*rho)*A, as eq. 6 groups it
-        self._inertia_f = (self._lengths ** 2 / 12.0).tolist()
-        self._base_mount = float(r.base_mount)
-        self._tool_length = float(r.tool_length)
-        self._link_radius, self._tool_radius = float(r.link_radius), float(r.tool_radius)
-        self._rest_f = [tuple(map(float, p)) for p in self.params.bundle.rest_positions()]
+        c.update(_lengths_f=c["_lengths"].tolist(), _masses_f=c["_masses"].tolist(),
+                 _lower_f=c["_lower"].tolist(), _upper_f=c["_upper"].tolist(), _damping_f=c["_damping"].tolist(),
+                 _offsets_f=c["_node_offsets"].tolist(),
+                 _area_rho_f=(0.5 * AIR_DENSITY * c["_node_areas"]).tolist(),  # (0.5*rho)*A, as eq. 6 groups it
+                 _inertia_f=(c["_lengths"] ** 2 / 12.0).tolist(),
+                 _base_mount=float(r.base_mount), _tool_length=float(r.tool_length),
+                 _link_radius=float(r.link_radius), _tool_radius=float(r.tool_radius),
+                 _rest_f=[tuple(map(float, p)) for p in b.rest_positions()])
+        for v in c.values():
+            if isinstance(v, np.ndarray):
+                v.flags.writeable = False
+        return c
+
+    def _finish_build(self) -> None:
         self._bolt_heads_f = [tuple(d.bolt_head.tolist()) for d in self.dampers]
         self._q_f = self.q.tolist()
         self._damper_cache: dict[int, geometry.DamperGeometry] = {}
@@ -548,10 +653,10 @@ class World:
     def settle(self, steps: int = 10, damping_factor: float = 30.0) -> None:
         """Bring the line and platform to rest under the arm's current load (heavily damped steps
         with the arm held still), so that an episode starts from a stationary robot (Sect. 4.2)."""
-        springs = [c for c in self.space.constraints if isinstance(c, pymunk.DampedSpring)]
+        springs = self._rig.springs  # the DampedSprings, in the space's order
         saved = [c.damping for c in springs]
-        for c in springs:
-            c.damping = max(c.damping * damping_factor, 1e-9)
+        for c, d in zip(springs, saved):
+            c.damping = max(d * damping_factor, 1e-9)
         t, wind = self.time, self.last_wind
         zeros = [0.0] * 4
         for _ in range(steps):

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import sim2d  # noqa: F401  (registers the envs)
+import sim2d
 
 ENV_IDS = ("plmr/GlobalAvoid-v0", "plmr/LocalApproach-v0", "plmr/LocalTighten-v0", "plmr/FullTask-v0")
 STEPS = 200
@@ -53,3 +53,42 @@ def test_same_seed_same_rollout(env_id: str) -> None:
         assert a[key].shape == b[key].shape, key
         np.testing.assert_array_equal(a[key], b[key], err_msg=f"{env_id}: {key} differs")
     assert np.isfinite(a["obs"]).all()
+
+
+def _episode(env, seed: int, steps: int = 15) -> list[np.ndarray]:
+    """Reset with ``seed`` and take up to ``steps`` full-scale seeded random actions (most
+    episodes end in a collision, so the next reset follows a contact)."""
+    act_rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    out = [np.asarray(obs, dtype=np.float64)]
+    for _ in range(steps):
+        if isinstance(env.action_space, gym.spaces.Discrete):
+            a = int(act_rng.integers(-1, 2))
+        else:
+            high = env.action_space.high.astype(float)
+            a = (high * act_rng.uniform(-1.0, 1.0, high.shape)).astype(np.float32)
+        obs, reward, terminated, truncated, info = env.step(a)
+        out += [np.asarray(obs, dtype=np.float64),
+                np.array([reward, terminated, truncated, info["collision"], info["success"]], dtype=np.float64)]
+        if terminated or truncated:
+            break
+    return out
+
+
+@pytest.mark.parametrize("policy", sim2d.POLICIES)
+def test_consecutive_resets_match_fresh_envs(policy: str) -> None:
+    """An env reset again and again (its pymunk objects are reused between episodes) gives, for
+    each seed, the episode of a fresh env reset with that seed."""
+
+    class Zero:
+        def predict(self, obs, deterministic=True):
+            return np.zeros(4, dtype=np.float32)
+
+    kwargs = {"sub_policies": {p: Zero() for p in sim2d.SUB_POLICIES}} if policy == "master" else {}
+    reused = sim2d.make_env(policy, difficulty="high", **kwargs)
+    for seed in range(20, 32):  # tighten: 26 and 30 start touching a bolt the previous episode touched
+        got = _episode(reused, seed)
+        want = _episode(sim2d.make_env(policy, difficulty="high", **kwargs), seed)
+        assert len(got) == len(want), seed
+        for g, w in zip(got, want):
+            np.testing.assert_array_equal(g, w, err_msg=f"{policy}, seed {seed}")
