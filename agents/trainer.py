@@ -808,6 +808,7 @@ def build_trainer(
             demos = transitions if config.imitation.replay_demos else []
             Path(out_dir).mkdir(parents=True, exist_ok=True)
             np.savez_compressed(bc_file, states=states, actions=actions)
+            atomic_write_json(Path(out_dir) / "imitation.json", info)
         if config.ddpg.bc_alpha > 0:
             with np.load(bc_file) as data:
                 agent.set_bc_data(data["states"], data["actions"])

@@ -48,6 +48,7 @@ def test_init_scripted_clones_the_controller_keeps_its_data_and_resumes(tmp_path
     assert _eq5(trainer.agent.actor, *_unscaled(trainer.agent, states, labels)) < \
         0.5 * _eq5(fresh.agent.actor, *_unscaled(fresh.agent, states, labels))
     assert len(trainer.initial_transitions) == info["demo_samples"]  # replay_demos
+    assert (tmp_path / "run" / "imitation.json").is_file() and (tmp_path / "run" / "scripted_bc.npz").is_file()
     for p, q in zip(trainer.agent.actor.parameters(), trainer.agent.actor_target.parameters()):
         assert torch.equal(p, q)
     trainer.run()
