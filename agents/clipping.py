@@ -97,6 +97,12 @@ def clip_grads_where_needed_(grads: Sequence[torch.Tensor], threshold: float) ->
     """
     if threshold <= 0:
         raise ValueError(f"gradient threshold must be > 0, got {threshold!r}")
+    return clip_where_needed_no_grad_(grads, threshold)
+
+
+def clip_where_needed_no_grad_(grads: Sequence[torch.Tensor], threshold: float) -> torch.Tensor:
+    """:func:`clip_grads_where_needed_` for a caller already under ``torch.no_grad()`` with a checked
+    threshold (the updates' hot path: entering ``no_grad`` costs microseconds)."""
     norms = torch.stack(torch._foreach_norm(grads))
     for g, n in zip(grads, norms.tolist()):
         if n > threshold:

@@ -64,6 +64,8 @@ class _CriticParts(NamedTuple):
 
     state: list  # (weight, bias, relu_after) of the state path
     norm: tuple[torch.Tensor, torch.Tensor] | None
+    a_scale: torch.Tensor  # action_scale
+    a_bias: torch.Tensor  # action_bias
     a_inv: torch.Tensor  # 1 / action_scale
     a_shift: torch.Tensor  # -action_bias / action_scale: a = A * a_inv + a_shift = (A - bias) / scale
     wa: torch.Tensor  # action path
@@ -74,7 +76,8 @@ class _CriticParts(NamedTuple):
     @classmethod
     def of(cls, critic: Critic) -> _CriticParts:
         inv = 1.0 / critic.action_scale
-        return cls(linear_layers(critic.state_path), _norm_of(critic), inv, -critic.action_bias * inv,
+        return cls(linear_layers(critic.state_path), _norm_of(critic), critic.action_scale, critic.action_bias,
+                   inv, -critic.action_bias * inv,
                    critic.action_path.weight, critic.action_path.bias, critic.out.weight, critic.out.bias)
 
     def joined(self, state: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
@@ -82,13 +85,25 @@ class _CriticParts(NamedTuple):
         return torch.relu_(state.add_(F.linear(a, self.wa, self.ba)))
 
 
-def _actor_to_critic(actor: _ActorParts, critic: _CriticParts) -> tuple[torch.Tensor, torch.Tensor]:
-    """(gain, offset) with critic-normalised action = tanh output * gain + offset.
+def _actor_to_critic(actor: _ActorParts, critic: _CriticParts) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """(gain, offset) with critic-normalised action = tanh output * gain + offset, or None for the identity.
 
     mu = tanh(u) * scale_a + bias_a and a = (mu - bias_c) / scale_c, so gain = scale_a / scale_c and
-    offset = bias_a * gain_c + shift_c (1 and 0 when, as always here, both use the env's bounds).
+    offset = (bias_a - bias_c) / scale_c: exactly 1 and 0 (None) when, as always here, actor and critic
+    use the same bounds (the env's); then the critic sees the tanh output itself, which the module forward
+    reaches up to float rounding by scaling to the bounds and back.
     """
-    return actor.scale * critic.a_inv, actor.bias * critic.a_inv + critic.a_shift
+    gain, offset = actor.scale * critic.a_inv, actor.bias * critic.a_inv + critic.a_shift
+    if torch.equal(actor.scale, critic.a_scale) and torch.equal(actor.bias, critic.a_bias):
+        return None
+    return gain, offset
+
+
+_ZERO = torch.zeros(1)  # the ignored input of an addmm with beta = 0
+
+
+def _f32(t: torch.Tensor) -> torch.Tensor:
+    return t if t.dtype == torch.float32 else t.float()
 
 
 def _norm_of(module: torch.nn.Module) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -220,7 +235,7 @@ class DDPG(OffPolicyAgent):
         p = self._parts
         self._a2c = {"online": _actor_to_critic(p["actor"], p["critic"]),
                      "target": _actor_to_critic(p["actor_target"], p["critic_target"])}
-        self._actor_grad_gain: dict[int, torch.Tensor] = {}  # batch size K -> -gain / K (eq. 4's mean)
+        self._actor_grad_gain: dict[int, torch.Tensor] = {}  # batch size K -> -gain / K (if a2c not None)
         # With obs_norm (A14) all four networks carry the same (offset, scale): normalise each batch once.
         norms = [part.norm for part in p.values()]
         self._shared_norm = all(n is None for n in norms) or all(
@@ -270,10 +285,12 @@ class DDPG(OffPolicyAgent):
 
     def _targets(self, next_obs: torch.Tensor, rewards: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
         at, ct = self._parts["actor_target"], self._parts["critic_target"]
-        gain, offset = self._a2c["target"]
+        a2c = self._a2c["target"]
         x_actor = _normalise(at.norm, next_obs)
         x_critic = x_actor if self._shared_norm else _normalise(ct.norm, next_obs)
-        a_next = torch.addcmul(offset, torch.tanh(linear_stack(at.layers, x_actor)), gain)
+        a_next = torch.tanh(linear_stack(at.layers, x_actor))
+        if a2c is not None:
+            a_next = torch.addcmul(a2c[1], a_next, a2c[0])
         z = ct.joined(linear_stack(ct.state, x_critic), a_next)
         q_next = F.linear(z, ct.wo, ct.bo).squeeze(-1)
         return ddpg_targets(rewards, terminated, q_next, self.config.gamma)
@@ -281,7 +298,7 @@ class DDPG(OffPolicyAgent):
     @torch.no_grad()
     def update(self, batch: Batch) -> dict[str, float]:
         c = self.config
-        obs, actions = batch.obs.float(), batch.actions.float()
+        obs, actions = _f32(batch.obs), _f32(batch.actions)
         y = self._targets(batch.next_obs, batch.rewards, batch.terminated)
         critic_in = _normalise(self._parts["critic"].norm, obs)  # the critic's input, shared by both steps
         dq, q = self._critic_update(critic_in, actions, y)  # eq. 2
@@ -333,19 +350,23 @@ class DDPG(OffPolicyAgent):
         dL/dtanh = dL/da scale_a / scale_c; then tanh and the actor's Linear/ReLU stack.
         """
         ac, cr = self._parts["actor"], self._parts["critic"]
-        gain, offset = self._a2c["online"]
+        a2c = self._a2c["online"]
         u, actor_in = stack_forward(ac.layers, critic_in if self._shared_norm else _normalise(ac.norm, obs))
         t = torch.tanh(u)
         state = linear_stack(cr.state, critic_in)  # no actor parameter: no gradient needed
-        z = cr.joined(state, torch.addcmul(offset, t, gain))
+        z = cr.joined(state, t if a2c is None else torch.addcmul(a2c[1], t, a2c[0]))
         q_mean = F.linear(z, cr.wo, cr.bo).mean()
         if step:
             k = len(obs)
-            g = self._actor_grad_gain.get(k)
-            if g is None:
-                g = self._actor_grad_gain[k] = gain * (-1.0 / k)
-            dz = relu_backward(cr.wo, z)  # w_o broadcast over the batch; -1/K and the gain go in g
-            du = tanh_backward(dz.mm(cr.wa).mul_(g), t)
+            dz = relu_backward(cr.wo, z)  # dL/dz up to the factor -1/K: w_o broadcast over the batch, ReLU
+            if a2c is None:  # dL/dtanh = -(1/K) dz W_a, the factor as the product's alpha
+                dt = torch.addmm(_ZERO, dz, cr.wa, beta=0.0, alpha=-1.0 / k)
+            else:  # ... times the gain
+                g = self._actor_grad_gain.get(k)
+                if g is None:
+                    g = self._actor_grad_gain[k] = a2c[0] * (-1.0 / k)
+                dt = dz.mm(cr.wa).mul_(g)
+            du = tanh_backward(dt, t)
             stack_backward(ac.layers, actor_in, du, self._actor_g, self.config.l2)
             self._actor_step.apply_flat(self._actor_grads.flat, self._actor_grads.views)
         return q_mean

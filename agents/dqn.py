@@ -158,30 +158,33 @@ class DQN(OffPolicyAgent):
     @torch.no_grad()
     def targets(self, batch: Batch) -> torch.Tensor:
         """y of eq. 3 for a batch (DDQN or DQN according to ``config.double``)."""
+        return self._targets(batch)
+
+    def _targets(self, batch: Batch) -> torch.Tensor:
         next_obs = batch.next_obs
         q_target_next = linear_stack(self._target_layers, next_obs)
         q_online_next = linear_stack(self._layers, next_obs) if self.config.double else q_target_next
         return td_targets(q_online_next, q_target_next, batch.rewards, batch.terminated, self.config.gamma,
                           self.config.double)
 
+    @torch.no_grad()
     def update(self, batch: Batch) -> dict[str, float]:
         idx = batch.actions.long().reshape(-1) - self.start
         lo, hi = torch.aminmax(idx)
         if int(lo) < 0 or int(hi) >= self.n_actions:
             raise ValueError(f"batch holds actions outside {self.action_space!r}")
-        y = self.targets(batch)
-        with torch.no_grad():
-            q_all, inputs = stack_forward(self._layers, batch.obs)
-            idx_col = idx.unsqueeze(1)
-            q = q_all.gather(1, idx_col).squeeze(1)
-            # Eq. 2 by hand: dL/dq = 2 (q - y) / K on the taken action's output, 0 on the others; then the
-            # Linear/ReLU stack with MATLAB's L2 folded into the weight gradients; clip; Adam.
-            dq = mse_loss_backward(q, y)
-            g = torch.zeros_like(q_all).scatter_(1, idx_col, dq.unsqueeze(1))
-            stack_backward(self._layers, inputs, g, self._layer_grads, self.config.l2)
-            self._step.apply_flat(self._grads.flat, self._grads.views)
-            self._flat["qnet_target"].lerp_(self._flat["qnet"], self.config.tau)
-            dq_sq, q_mean = torch.stack([torch.dot(dq, dq), q.mean()]).tolist()
+        y = self._targets(batch)
+        q_all, inputs = stack_forward(self._layers, batch.obs)
+        idx_col = idx.unsqueeze(1)
+        q = q_all.gather(1, idx_col).squeeze(1)
+        # Eq. 2 by hand: dL/dq = 2 (q - y) / K on the taken action's output, 0 on the others; then the
+        # Linear/ReLU stack with MATLAB's L2 folded into the weight gradients; clip; Adam.
+        dq = mse_loss_backward(q, y)
+        g = torch.zeros_like(q_all).scatter_(1, idx_col, dq.unsqueeze(1))
+        stack_backward(self._layers, inputs, g, self._layer_grads, self.config.l2)
+        self._step.apply_flat(self._grads.flat, self._grads.views)
+        self._flat["qnet_target"].lerp_(self._flat["qnet"], self.config.tau)
+        dq_sq, q_mean = torch.stack([torch.dot(dq, dq), q.mean()]).tolist()
         self.n_updates += 1
         # dq = 2 (q - y) / K, so the loss of eq. 2, mean((y - q)^2), is K / 4 * |dq|^2.
         return {"q_loss": dq_sq * len(dq) / 4.0, "q_mean": q_mean}

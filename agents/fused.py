@@ -23,7 +23,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from agents.clipping import clip_grads_where_needed_, l2_and_clip_
+from agents.clipping import clip_where_needed_no_grad_, l2_and_clip_
 
 
 @torch.no_grad()
@@ -137,9 +137,9 @@ class FusedAdam:
         torch._fused_adam_(self.params, list(grads), self.exp_avgs, self.exp_avg_sqs, [], self.steps,
                            **self._kwargs())
 
-    @torch.no_grad()
     def step_flat(self, flat_grad: torch.Tensor, grads: Sequence[torch.Tensor]) -> None:
-        """:meth:`step` given the gradients also as one flat tensor (laid out like ``flat``)."""
+        """:meth:`step` given the gradients also as one flat tensor (laid out like ``flat``); call it under
+        ``torch.no_grad()``."""
         if self._flat is None:
             self.step(grads)
             return
@@ -173,6 +173,8 @@ class GradStep:
         self.weights = [self.params[i] for i in self.weight_idx]
         self.l2 = float(l2)
         self.threshold = float(threshold)
+        if not self.threshold > 0:
+            raise ValueError(f"gradient threshold must be > 0, got {threshold!r}")
         self.adam = FusedAdam(opt, flat)
         if [id(p) for p in self.adam.params] != [id(p) for p in self.params]:
             raise ValueError("the optimiser must hold exactly the module's parameters, in order")
@@ -187,12 +189,12 @@ class GradStep:
         l2_and_clip_(grads, self.weight_idx, self.weights, self.l2, self.threshold)
         self.adam.step(grads)
 
-    @torch.no_grad()
     def apply_flat(self, flat_grad: torch.Tensor, grads: Sequence[torch.Tensor]) -> None:
         """The step for gradients that already include the L2 term (``g = dL/dw + l2 * w`` for the weights,
         as :mod:`agents.manual_grad` computes them), held in one flat buffer laid out like the parameters
-        (``grads`` its per-parameter views): clip, then one Adam call on the whole buffer."""
-        clip_grads_where_needed_(grads, self.threshold)
+        (``grads`` its per-parameter views): clip, then one Adam call on the whole buffer. Call it under
+        ``torch.no_grad()`` (the updates do; entering it here would cost more than the clipping)."""
+        clip_where_needed_no_grad_(grads, self.threshold)
         self.adam.step_flat(flat_grad, grads)  # per-tensor Adam if the layout was not flat at bind()
 
 

@@ -234,6 +234,8 @@ class AutogradDDPG:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.c.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=self.c.critic_lr)
         self.n = 0
+        self.bc_data = agent.bc_data  # TD3+BC (A17): the same expert samples, drawn from a copy of the agent's rng
+        self.bc_gen = torch.Generator().set_state(agent._bc_gen.get_state())
 
     def update(self, b: Batch):
         c = self.c
@@ -246,7 +248,14 @@ class AutogradDDPG:
         self.critic_opt.step()
         self.actor_opt.zero_grad(set_to_none=True)
         stepped = self.n >= c.actor_warmup_updates
-        actor_loss = -self.critic(b.obs, self.actor(b.obs)).mean()
+        q_pi = self.critic(b.obs, self.actor(b.obs))
+        actor_loss = -q_pi.mean()
+        if stepped and c.bc_alpha > 0 and self.bc_data is not None:
+            obs_d, y_d = self.bc_data
+            idx = torch.randint(0, len(obs_d), (c.batch_size,), generator=self.bc_gen)
+            pred = (self.actor(obs_d[idx]) - self.actor.action_bias) / self.actor.action_scale
+            actor_loss = (-(c.bc_alpha / q_pi.detach().abs().mean().clamp_min(1e-6)) * q_pi.mean()
+                          + torch.mean(torch.sum((pred - y_d[idx]) ** 2, dim=1)))
         if stepped:
             actor_loss.backward(inputs=list(self.actor.parameters()))
             ref_regularise_and_clip(self.actor, c.l2, c.grad_threshold)
@@ -300,6 +309,22 @@ def test_ddpg_manual_gradients_match_autograd(obs_norm, warmup):
             _assert_adam_close(agent.actor_opt, ref.actor_opt, "actor_opt")
     assert ref.n == N_AG and agent.n_updates == N_AG
     assert all(p.grad is None for net in (agent.actor, agent.critic) for p in net.parameters())
+
+
+def test_ddpg_bc_alpha_path_matches_autograd():
+    """The TD3+BC actor loss (A17) keeps autograd for the actor; the critic step is the hand-written one."""
+    agent = DDPG(OBS, BOX, DDPGConfig(bc_alpha=2.5), seed=11)
+    g = torch.Generator().manual_seed(3)
+    agent.set_bc_data((torch.rand(200, 25, generator=g) * 2 - 1).numpy(),
+                      ((torch.rand(200, 4, generator=g) * 2 - 1) * torch.from_numpy(BOX.high)).numpy())
+    ref = AutogradDDPG(agent)
+    for b in _batches(N_AG, discrete=False, seed=5):
+        out = agent.update(b)
+        _, actor_loss, _ = ref.update(b)
+        assert out["actor_loss"] == pytest.approx(actor_loss, rel=RTOL, abs=ATOL_AG)
+    for mine, theirs, what in ((agent.actor, ref.actor, "actor"), (agent.critic, ref.critic, "critic")):
+        _assert_close_modules(mine, theirs, what)
+    _assert_adam_close(agent.actor_opt, ref.actor_opt, "actor_opt")
 
 
 def test_ddpg_manual_gradients_match_autograd_with_unequal_bounds():
