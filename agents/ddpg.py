@@ -10,16 +10,20 @@
   threshold, Adam step; critic first, then actor on the updated critic, then target smoothing with tau.
 
 The update runs that math with as few ops as eager PyTorch allows (:mod:`agents.fused`,
-:mod:`agents.manual_grad`): functional forwards on the modules' own parameters (same ops as the module
-forwards) that keep their activations, then hand-written backward passes (explicit matrix products of the
-chain rule of eq. 2 and eq. 4, no autograd graph) into one preallocated gradient buffer per network (never
-``.grad``), L2 and clipping as list-wide ``torch._foreach_*`` ops, one ``torch._fused_adam_`` call per
-network on the state held by the (still ``torch.optim.Adam``) ``actor_opt``/``critic_opt``, and one
-``lerp_`` per network for the soft update (parameters live in one contiguous buffer per network). The
+:mod:`agents.manual_grad`): functional forwards on the modules' own parameters that keep their
+activations, then hand-written backward passes (the chain rule of eq. 2 and eq. 4 as explicit matrix
+products, no autograd graph) into one preallocated gradient buffer per network (never ``.grad``), with
+MATLAB's L2 folded into the weight-gradient products; per-parameter clipping that only touches the
+tensors above the threshold; one ``torch._fused_adam_`` call per network on flat moment buffers that are
+the state of the (still ``torch.optim.Adam``) ``actor_opt``/``critic_opt``; one ``lerp_`` per network for
+the soft update (each network's parameters live in one contiguous buffer). The
 critic's state path of the actor step carries no gradient (it depends on no actor parameter); the actor
-gradient flows through the just-updated critic's action path and head only. The rarely used TD3+BC actor
-loss (``bc_alpha``, A17) keeps ``torch.autograd.grad``. ``torch.compile`` is not used: on these nets it
-costs more than it saves.
+gradient flows through the just-updated critic's action path and head only. Results equal the autograd
+formulation to float32 rounding (``tests/test_fast_update.py``), not bit for bit: the actions enter the
+critic through a cached affine map, the identity for the actor's tanh output when actor and critic share
+the bounds (always so), instead of scaling to the bounds and back. The rarely used TD3+BC actor loss
+(``bc_alpha``, A17) keeps ``torch.autograd.grad`` for the actor. ``torch.compile`` is not used: on these
+nets it costs more than it saves.
 """
 from __future__ import annotations
 
@@ -29,7 +33,6 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 import torch
-from torch import nn
 from torch.nn import functional as F
 
 from agents.base import Batch, Explorer, OffPolicyAgent
@@ -206,14 +209,10 @@ class DDPG(OffPolicyAgent):
     def _build_fast_path(self) -> None:
         """Flat parameter buffers, functional layer lists and fused optimiser steps (see the module doc)."""
         c = self.config
-        # One buffer for actor + critic and one for their targets (the soft update is one lerp); each
-        # network's parameters are a contiguous slice of it (its flat buffer for Adam).
-        self._flat_pair = {}
-        self._flat = {}
-        for pair, (actor, critic) in {"online": ("actor", "critic"), "target": ("actor_target", "critic_target")}.items():
-            buf = self._flat_pair[pair] = flatten_parameters_(nn.ModuleList([getattr(self, actor), getattr(self, critic)]))
-            n = sum(p.numel() for p in getattr(self, actor).parameters())
-            self._flat[actor], self._flat[critic] = buf[:n], buf[n:]
+        # One buffer per network (not one for actor + critic: a network's state_dict would then carry the
+        # other's storage when saved on its own).
+        self._flat = {name: flatten_parameters_(getattr(self, name))
+                      for name in ("actor", "critic", "actor_target", "critic_target")}
         self._actor_layers = linear_layers(self.actor.body)
         self._critic_state = linear_layers(self.critic.state_path)
         self._refresh_constants()
@@ -313,7 +312,9 @@ class DDPG(OffPolicyAgent):
 
         # Soft target updates (eq. of Sect. 4, tau): one lerp per network on its flat parameter buffer. The
         # buffers (action bounds, input normalisation) are constants, equal in online and target networks.
-        self._flat_pair["target"].lerp_(self._flat_pair["online"], c.tau)  # actor' and critic' at once
+        flat = self._flat
+        flat["critic_target"].lerp_(flat["critic"], c.tau)
+        flat["actor_target"].lerp_(flat["actor"], c.tau)
         dq_sq, actor_l, q_mean = torch.stack([torch.dot(dq, dq), actor_term, q.mean()]).tolist()
         self.n_updates += 1
         # dq = 2 (q - y) / K, so the loss of eq. 2, mean((y - q)^2), is K / 4 * |dq|^2.

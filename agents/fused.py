@@ -10,7 +10,10 @@ PyTorch/MATLAB defaults, soft target updates) and only changes how many ops carr
 * :class:`FusedAdam` drives one ``torch._fused_adam_`` call per step over the moment buffers *held in*
   a regular ``torch.optim.Adam`` object, so ``opt.state_dict()``/``opt.load_state_dict()`` (and therefore
   the checkpoint layout) are exactly those of ``torch.optim.Adam``; the state is created once, never per
-  update;
+  update; given the flat parameter buffer, the moments are views of two flat buffers too and the step is
+  one call on flat tensors;
+* :class:`GradStep` is one network's L2 + clipping + Adam, for autograd's gradients (:meth:`GradStep.__call__`)
+  or for the flat gradient buffer of :mod:`agents.manual_grad` (:meth:`GradStep.apply_flat`);
 * :func:`linear_stack` is the functional ``nn.Sequential(Linear, ReLU, ..., Linear)`` forward on the
   same parameter objects (``F.linear`` as ``nn.Linear`` calls it; in-place ReLU on fresh outputs), which
   skips ``nn.Module.__call__``; results are bit-identical to the module forward.
