@@ -22,6 +22,7 @@ class PresetName(str, Enum):
     smoke = "smoke"
     quick = "quick"
     paper = "paper"
+    assisted = "assisted"
 
 
 @app.command("reproduce")

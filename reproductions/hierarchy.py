@@ -51,6 +51,10 @@ def imitation_status() -> tuple[bool, str]:
 # --------------------------------------------------------------------------------------------------
 # Training configs
 # --------------------------------------------------------------------------------------------------
+#: the runs that ``train.operation_init = "scripted"`` initialises from the scripted controller
+SCRIPTED_INIT_POLICIES = ("approach", "tighten", "single")
+
+
 def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed: int, steps: int, *,
                  algo: str | None = None, init: str = "none",
                  sub_policies: dict[str, str] | None = None) -> dict[str, Any]:
@@ -75,6 +79,13 @@ def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed
             data.update({k: v for k, v in t.global_policy.items() if k != "ddpg"})
     if init == "imitation":
         data["imitation"] = dict(t.imitation)
+    if t.operation_init == "scripted" and policy in SCRIPTED_INIT_POLICIES:  # A19, same help for both architectures
+        op = t.operation_policy
+        data["init"] = "scripted"
+        data["ddpg"].update(op.get("ddpg", {}))
+        data["imitation"] = dict(op.get("imitation", {}))
+        if "demo_episodes" in op:
+            data["demo_episodes"] = op["demo_episodes"]
     return TrainConfig.model_validate(data).model_dump(mode="json")
 
 

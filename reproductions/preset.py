@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-PRESET_NAMES = ("smoke", "quick", "paper")
+PRESET_NAMES = ("smoke", "quick", "paper", "assisted")
 MASTER_STEP_WEIGHT = 10  #: env steps one master decision stands for (1 s at 10 Hz, Sect. 4)
 
 
@@ -72,6 +72,31 @@ class TrainSettings(_Strict):
         description="Extra settings of every global-policy run (hierarchy and Fig. 4b arms): eval_every, eval_episodes "
                     "(Fig. 4b's evaluation curves) and ddpg = {...} (also given to the single policy, which uses the "
                     "global policy's network and settings).")
+
+    operation_init: Literal["none", "scripted"] = Field(
+        "none", description="Local approach, local tightening AND the single-policy baseline: plain DDPG (paper) or "
+                            "DDPG fine-tuning of a clone of the scripted controller (init = 'scripted', departure A19); "
+                            "both architectures get the same expert help, so Table 2 stays a like-for-like comparison.")
+    operation_policy: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Settings of the operation_init = 'scripted' runs: demo_episodes, imitation = {...} "
+                    "(cloning and DAgger) and ddpg = {...} (applied after global_policy's for the single policy).")
+
+    @field_validator("operation_policy")
+    @classmethod
+    def _check_operation_policy(cls, value: dict[str, Any]) -> dict[str, Any]:
+        from agents.config import DDPGConfig
+        from agents.imitation import ImitationConfig
+
+        allowed = {"demo_episodes", "imitation", "ddpg"}
+        if set(value) - allowed:
+            raise ValueError(f"unknown key(s) {sorted(set(value) - allowed)} in train.operation_policy: allowed {sorted(allowed)}")
+        episodes = value.get("demo_episodes", 1)
+        if not isinstance(episodes, int) or episodes < 1:
+            raise ValueError(f"train.operation_policy.demo_episodes must be an integer >= 1, got {episodes!r}")
+        DDPGConfig(**value.get("ddpg", {}))
+        ImitationConfig(**value.get("imitation", {}))
+        return value
 
     @field_validator("ddpg")
     @classmethod
