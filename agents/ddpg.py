@@ -132,13 +132,14 @@ class DDPGExplorer(Explorer):
         self.low = low
         self.high = high
         self._scale = ((high - low) / 2.0).astype(np.float32)
+        self._layers = linear_layers(actor.body)  # load_state_dict copies into these same tensors
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         x, single = obs_to_tensor(obs, self.actor.body[0].in_features)
         if not single:
             raise ValueError("an explorer acts on one observation at a time (it owns one noise process)")
-        mu = self.actor(x)[0].numpy()
+        mu = DDPG._actor_forward(self.actor, self._layers, x)[0].numpy()  # = self.actor(x), without module calls
         # The OU std is in normalised units (tanh output in [-1, 1]), hence the half-range scaling.
         return np.clip(mu + self._scale * self.noise.sample(), self.low, self.high).astype(np.float32)
 
