@@ -223,6 +223,9 @@ def bench_sb3(env_id: str, steps: int, seed: int, learning_starts: int) -> dict[
         action_noise=OrnsteinUhlenbeckActionNoise(np.zeros(n), 0.2 * half, theta=0.15, dt=0.1),
         policy_kwargs={"net_arch": {"pi": [128, 256], "qf": [128, 256]}}, seed=seed, device="cpu", verbose=0,
     )
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger makes a /tmp/SB3-* folder per learn()
     t = time.perf_counter()
     model.learn(total_timesteps=steps)
     dt = time.perf_counter() - t

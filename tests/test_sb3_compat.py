@@ -27,6 +27,7 @@ def test_sb3_ddpg_trains_200_steps_on_global_env():
         action_noise=stable_baselines3.common.noise.NormalActionNoise(np.zeros(n_act), 0.1 * np.ones(n_act)),
         policy_kwargs={"net_arch": [128, 256]}, seed=0, device="cpu", verbose=0,
     )
+    model.set_logger(stable_baselines3.common.logger.Logger(folder=None, output_formats=[]))  # no /tmp/SB3-* folder
     model.learn(total_timesteps=200)
     assert model.num_timesteps == 200
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
