@@ -49,6 +49,12 @@ class Budgets(_Strict):
         return self.global_ + self.approach + self.tighten + MASTER_STEP_WEIGHT * self.master
 
 
+def _known_keys(value: dict[str, Any], allowed: set[str], where: str) -> None:
+    """Refuse keys of a free-form settings table that nothing reads."""
+    if set(value) - allowed:
+        raise ValueError(f"unknown key(s) {sorted(set(value) - allowed)} in {where}: allowed {sorted(allowed)}")
+
+
 class TrainSettings(_Strict):
     """How every training run is configured (passed to :class:`agents.trainer.TrainConfig`)."""
 
@@ -88,9 +94,7 @@ class TrainSettings(_Strict):
         from agents.config import DDPGConfig
         from agents.imitation import ImitationConfig
 
-        allowed = {"demo_episodes", "imitation", "ddpg"}
-        if set(value) - allowed:
-            raise ValueError(f"unknown key(s) {sorted(set(value) - allowed)} in train.operation_policy: allowed {sorted(allowed)}")
+        _known_keys(value, {"demo_episodes", "imitation", "ddpg"}, "train.operation_policy")
         episodes = value.get("demo_episodes", 1)
         if not isinstance(episodes, int) or episodes < 1:
             raise ValueError(f"train.operation_policy.demo_episodes must be an integer >= 1, got {episodes!r}")
@@ -121,9 +125,7 @@ class TrainSettings(_Strict):
     def _check_global_policy(cls, value: dict[str, Any]) -> dict[str, Any]:
         from agents.config import DDPGConfig
 
-        allowed = {"eval_every", "eval_episodes", "ddpg"}
-        if set(value) - allowed:
-            raise ValueError(f"unknown key(s) {sorted(set(value) - allowed)} in train.global_policy: allowed {sorted(allowed)}")
+        _known_keys(value, {"eval_every", "eval_episodes", "ddpg"}, "train.global_policy")
         for key in ("eval_every", "eval_episodes"):
             if key in value and (not isinstance(value[key], int) or value[key] < 0):
                 raise ValueError(f"train.global_policy.{key} must be an integer >= 0, got {value[key]!r}")
