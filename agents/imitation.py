@@ -63,6 +63,7 @@ class ImitationConfig(BaseModel):
     holdout: float = Field(0.2, ge=0.0, lt=1.0, description="Fraction of D's episodes held out to report eq. 5's loss.")
     dagger_rounds: int = Field(3, ge=0, le=100, description="DAgger rounds (0: plain behaviour cloning on D, eq. 5 alone; FD-5 low, 100 episodes: 66% without, 73% with 3 rounds of 40).")
     dagger_episodes: int = Field(40, gt=0, le=100_000, description="Actor roll-outs per DAgger round, labelled by the planner expert.")
+    dagger_keep: str = Field("last", pattern="^(last|best)$", description="Which DAgger iterate initialises DDPG: the last, or the best by its own roll-out success (each round's roll-outs measure the previous iterate; the last one gets dagger_episodes unlabelled validation roll-outs; Ross et al. 2011 return the best iterate).")
     dagger_epochs: int = Field(15, gt=0, le=10_000, description="Passes over the aggregated data after each DAgger round.")
     replay_demos: bool = Field(True, description="Fine-tuning starts with D's expert transitions in the replay buffer (DDPG from demonstrations, Vecerik et al. 2017; departure E14).")
     critic_steps: int = Field(2000, ge=0, le=1_000_000, description="Critic regression steps onto Monte-Carlo returns of D (0: leave the critic as initialised).")
@@ -192,6 +193,29 @@ def _dagger_round(actor_policy: Any, damper: str, difficulty: str, cfg: Imitatio
     return rollout(dcfg, driver=actor_policy, beta=0.0)
 
 
+def _keep_best_iterate(actor: torch.nn.Module, iterates: list[tuple[dict, float]], damper: str, difficulty: str,
+                       cfg: ImitationConfig, seed: int) -> dict[str, Any]:
+    """``dagger_keep = "best"``: load the DAgger iterate with the highest roll-out success into ``actor``.
+
+    ``iterates[k]`` is iterate k (0: after cloning D) with the success of round k's roll-outs, which it
+    drove; the last iterate is measured here on ``dagger_episodes`` unlabelled roll-outs seeded as the
+    next round's would be (never the evaluation seeds). Ties keep the later iterate.
+    """
+    import sim2d
+    from agents.evaluate import evaluate_policy
+
+    env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
+    try:
+        last = evaluate_policy(_ActorPolicy(actor), lambda: env, cfg.dagger_episodes,
+                               cfg.data_seed + 100_000 * (len(iterates) + 1) + 10_000 * seed)
+    finally:
+        env.close()
+    candidates = iterates + [(copy.deepcopy(actor.state_dict()), float(last["success_rate"]))]
+    best = max(range(len(candidates)), key=lambda k: (candidates[k][1], k))
+    actor.load_state_dict(candidates[best][0])
+    return {"iterate": best, "success": candidates[best][1], "successes": [c[1] for c in candidates]}
+
+
 class _ActorPolicy:
     def __init__(self, actor: torch.nn.Module) -> None:
         self.actor = actor
@@ -261,17 +285,24 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
             f"{info['eq5_heldout_after_bc']['normalised']:.3f} (normalised)")
         obs_agg, y_agg = [ds.obs[train]], [y_all[train]]
         rounds = []
+        iterates = []  # (actor state, its roll-out success) of every DAgger iterate, for dagger_keep = "best"
         for r in range(cfg.dagger_rounds):
             part = _dagger_round(_ActorPolicy(agent.actor), damper, difficulty, cfg, seed, r, cache)
             rounds.append({"round": r, "samples": len(part), "actor_success": part.success_rate,
                            "actor_collision": float(np.mean(part.episodes["collision"]))})
             say(f"imitation: DAgger round {r + 1}/{cfg.dagger_rounds}: actor success {part.success_rate:.0%} "
                 f"on {cfg.dagger_episodes} episodes, {len(part)} states labelled")
+            if cfg.dagger_keep == "best":
+                iterates.append((copy.deepcopy(agent.actor.state_dict()), part.success_rate))
             obs_agg.append(part.obs)
             y_agg.append(labels(part.obs, part.actions))
             behaviour_clone(agent.actor, np.concatenate(obs_agg), np.concatenate(y_agg), epochs=cfg.dagger_epochs,
                             batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed + r + 1,
                             normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)
+        if iterates:
+            info["dagger_kept"] = _keep_best_iterate(agent.actor, iterates, damper, difficulty, cfg, seed)
+            say(f"imitation: kept DAgger iterate {info['dagger_kept']['iterate']} "
+                f"(roll-out success {info['dagger_kept']['success']:.0%})")
         info["dagger"] = rounds
         info["eq5_heldout_after"] = eq5_loss(agent.actor, ds.obs[test], y_all[test], scale)
         info["aggregated_samples"] = int(sum(len(o) for o in obs_agg))

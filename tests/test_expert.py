@@ -2,6 +2,7 @@
 forest, behaviour cloning (eq. 5), CLI. Fast tests only, unless marked slow."""
 from __future__ import annotations
 
+import copy
 import json
 
 import numpy as np
@@ -357,3 +358,28 @@ def test_scripted_demonstrations_fill_the_replay_of_a_local_policy(tmp_path):
     assert len(trainer.buffer) == len(transitions) + 5
     with pytest.raises(ConfigError, match="demos"):
         make_config(overrides={"policy": "global", "init": "imitation", "demos": "scripted"})
+
+
+def test_dagger_keep_best_loads_the_iterate_with_the_highest_rollout_success():
+    """``dagger_keep = "best"``: the kept actor is the iterate whose own roll-outs succeeded most; ties keep the later."""
+    from agents.imitation import ImitationConfig, _keep_best_iterate
+    from agents.trainer import TrainConfig, build_agent
+
+    env = sim2d.make_env("global")
+    agent = build_agent(TrainConfig(policy="global", steps=1), env)
+    env.close()
+    actor = agent.actor
+    states = []
+    for k in range(3):
+        with torch.no_grad():
+            for p in actor.parameters():
+                p.fill_(0.01 * k)
+        states.append(copy.deepcopy(actor.state_dict()))
+    cfg = ImitationConfig(dagger_episodes=1)
+    actor.load_state_dict(states[2])  # the last iterate, measured inside (a constant actor: no success)
+    kept = _keep_best_iterate(actor, [(states[0], 0.2), (states[1], 0.5)], "FD-5", "low", cfg, seed=0)
+    assert kept["iterate"] == 1 and kept["successes"][:2] == [0.2, 0.5]
+    assert all(torch.equal(a, b) for a, b in zip(actor.state_dict().values(), states[1].values()))
+    actor.load_state_dict(states[2])
+    kept = _keep_best_iterate(actor, [(states[0], 0.0), (states[1], 0.0)], "FD-5", "low", cfg, seed=0)
+    assert kept["iterate"] == 2  # the last iterate ties at 0 % or beats 0 %: the later one is kept
