@@ -18,6 +18,11 @@ import numpy as np
 DEMO_SEED_OFFSET = 2_000_000
 
 
+def _scripted_action(ctrl: Any, obs: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """The scripted controller's action for the env's current state, clipped to the bounds, float32."""
+    return np.clip(np.asarray(ctrl.predict(obs), np.float32), low, high).astype(np.float32)
+
+
 def scripted_demonstrations(policy: str, damper: str, difficulty: str, episodes: int, seed: int = 0,
                             env_kwargs: dict[str, Any] | None = None) -> tuple[list[Any], np.ndarray, np.ndarray]:
     """(transitions, states, actions) of ``episodes`` scripted episodes in ``policy``'s env.
@@ -38,7 +43,7 @@ def scripted_demonstrations(policy: str, damper: str, difficulty: str, episodes:
             obs, _ = env.reset(seed=seed + DEMO_SEED_OFFSET + i)
             done = False
             while not done:
-                act = np.clip(np.asarray(ctrl.predict(obs), np.float32), low, high).astype(np.float32)
+                act = _scripted_action(ctrl, obs, low, high)
                 nxt, r, term, trunc, _ = env.step(act)
                 out.append(Transition(np.asarray(obs, np.float32), act, float(r), np.asarray(nxt, np.float32), bool(term)))
                 obs, done = nxt, term or trunc
@@ -65,7 +70,7 @@ def scripted_labels(env: Any, ctrl: Any, driver: Any, episodes: int, seed: int) 
         done, info = False, {}
         while not done:
             states.append(np.asarray(obs, np.float32))
-            labels.append(np.clip(np.asarray(ctrl.predict(obs), np.float32), low, high))
+            labels.append(_scripted_action(ctrl, obs, low, high))
             obs, _, term, trunc, info = env.step(driver.predict(obs, deterministic=True))
             done = term or trunc
         successes += bool(info.get("success"))
@@ -84,7 +89,7 @@ def clone_scripted(agent: Any, config: Any, log: Any = None) -> tuple[dict[str, 
     the last two for the ``bc_alpha`` term of fine-tuning.
     """
     import sim2d
-    from agents.imitation import _ActorPolicy, behaviour_clone
+    from agents.imitation import _ActorPolicy, behaviour_clone, seeded_torch
     from sim2d.scripted import ScriptedController
 
     say = log or (lambda msg: None)
@@ -95,7 +100,7 @@ def clone_scripted(agent: Any, config: Any, log: Any = None) -> tuple[dict[str, 
     say(f"scripted imitation: {config.demo_episodes} demonstrations, {len(states)} samples")
     fit = dict(batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay,
                normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)
-    with torch_fork(seed):
+    with seeded_torch(seed):
         behaviour_clone(agent.actor, states, actions, epochs=cfg.epochs, seed=seed, **fit)
         env = sim2d.make_env(config.policy, damper=config.damper, difficulty=config.difficulty,
                              **(config.env_kwargs or {}))
@@ -119,17 +124,3 @@ def clone_scripted(agent: Any, config: Any, log: Any = None) -> tuple[dict[str, 
             "wall_time_s": time.perf_counter() - t0}
     return info, transitions, np.concatenate(all_s), np.concatenate(all_a)
 
-
-def torch_fork(seed: int) -> Any:
-    """A ``torch.random.fork_rng`` context seeded with ``seed`` (the caller's global RNG is left as it was)."""
-    import contextlib
-
-    import torch
-
-    @contextlib.contextmanager
-    def _ctx():
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            yield
-
-    return _ctx()

@@ -28,10 +28,12 @@ expert pi*_g) -> actor initialised by minimising eq. 5 in its "pi* known" form,
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import math
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -183,13 +185,25 @@ def pretrain_critic(agent: Any, ds: Dataset, steps: int, *, batch_size: int = 25
     return {"critic_mc_loss_first": first, "critic_mc_loss_last": last, "return_mean": float(g.mean())}
 
 
+@contextlib.contextmanager
+def seeded_torch(seed: int) -> Iterator[None]:
+    """Run the block on torch's global RNG seeded with ``seed``, restoring the caller's RNG state after."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        yield
+
+
+def _dagger_seed(cfg: ImitationConfig, seed: int, round_: int) -> int:
+    """Reset seed of the first roll-out of DAgger round ``round_`` (episode i adds i; never an evaluation seed)."""
+    return cfg.data_seed + 100_000 * (round_ + 1) + 10_000 * seed
+
+
 def _dagger_round(actor_policy: Any, damper: str, difficulty: str, cfg: ImitationConfig, seed: int, round_: int,
                   cache_dir: Path) -> Dataset:
     from agents.expert.dataset import DatasetConfig, rollout
 
     dcfg = DatasetConfig(damper=damper, difficulty=difficulty, episodes=cfg.dagger_episodes,
-                         seed=cfg.data_seed + 100_000 * (round_ + 1) + 10_000 * seed, planner=cfg.planner,
-                         tag=f"dagger-{round_}")
+                         seed=_dagger_seed(cfg, seed, round_), planner=cfg.planner, tag=f"dagger-{round_}")
     return rollout(dcfg, driver=actor_policy, beta=0.0)
 
 
@@ -204,12 +218,8 @@ def _keep_best_iterate(actor: torch.nn.Module, iterates: list[tuple[dict, float]
     import sim2d
     from agents.evaluate import evaluate_policy
 
-    env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
-    try:
-        last = evaluate_policy(_ActorPolicy(actor), lambda: env, cfg.dagger_episodes,
-                               cfg.data_seed + 100_000 * (len(iterates) + 1) + 10_000 * seed)
-    finally:
-        env.close()
+    last = evaluate_policy(_ActorPolicy(actor), lambda: sim2d.make_env("global", damper=damper, difficulty=difficulty),
+                           cfg.dagger_episodes, _dagger_seed(cfg, seed, len(iterates)))
     candidates = iterates + [(copy.deepcopy(actor.state_dict()), float(last["success_rate"]))]
     best = max(range(len(candidates)), key=lambda k: (candidates[k][1], k))
     actor.load_state_dict(candidates[best][0])
@@ -274,8 +284,7 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
         "forest_metrics": forest.metrics, "label_source": cfg.label_source,
         "eq5_heldout_before": eq5_loss(agent.actor, ds.obs[test], y_all[test], scale),
     }
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
+    with seeded_torch(seed):
         losses = behaviour_clone(agent.actor, ds.obs[train], y_all[train], epochs=cfg.epochs,
                                  batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed,
                                  normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import filelock
+import numpy as np
 
 FORMAT_VERSION = 1  #: bumped when a checkpoint or log layout changes incompatibly
 
@@ -58,6 +59,13 @@ def atomic_save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:
     path = Path(path)
     buf = io.BytesIO()
     fig.savefig(buf, format=path.suffix.lstrip("."), **kwargs)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def atomic_save_npz(path: str | Path, **arrays: Any) -> Path:
+    """``numpy.savez_compressed`` of ``arrays`` to ``path``, atomically."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
     return atomic_write_bytes(path, buf.getvalue())
 
 

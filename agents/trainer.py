@@ -56,6 +56,7 @@ from agents.evaluate import evaluate_policy
 from agents.imitation import ImitationConfig
 from agents.io import (
     FORMAT_VERSION,
+    atomic_save_npz,
     atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
@@ -806,12 +807,13 @@ def build_trainer(
             info, transitions, states, actions = clone_scripted(agent, config, log=None if quiet else print)
             extra["imitation"] = info
             demos = transitions if config.imitation.replay_demos else []
-            Path(out_dir).mkdir(parents=True, exist_ok=True)
-            np.savez_compressed(bc_file, states=states, actions=actions)
+            atomic_save_npz(bc_file, states=states, actions=actions)
             atomic_write_json(Path(out_dir) / "imitation.json", info)
-        if config.ddpg.bc_alpha > 0:
+        elif config.ddpg.bc_alpha > 0:
             with np.load(bc_file) as data:
-                agent.set_bc_data(data["states"], data["actions"])
+                states, actions = data["states"], data["actions"]
+        if config.ddpg.bc_alpha > 0:
+            agent.set_bc_data(states, actions)
     if config.demos == "scripted" and (not resume or config.ddpg.bc_alpha > 0):  # a resumed buffer has them
         from agents.demos import scripted_demonstrations
 

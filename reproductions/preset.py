@@ -55,6 +55,12 @@ def _known_keys(value: dict[str, Any], allowed: set[str], where: str) -> None:
         raise ValueError(f"unknown key(s) {sorted(set(value) - allowed)} in {where}: allowed {sorted(allowed)}")
 
 
+def _int_at_least(value: dict[str, Any], key: str, minimum: int, where: str) -> None:
+    """Refuse ``value[key]`` (when given) unless it is an integer >= ``minimum``."""
+    if key in value and (not isinstance(value[key], int) or value[key] < minimum):
+        raise ValueError(f"{where}.{key} must be an integer >= {minimum}, got {value[key]!r}")
+
+
 class TrainSettings(_Strict):
     """How every training run is configured (passed to :class:`agents.trainer.TrainConfig`)."""
 
@@ -95,9 +101,7 @@ class TrainSettings(_Strict):
         from agents.imitation import ImitationConfig
 
         _known_keys(value, {"demo_episodes", "imitation", "ddpg"}, "train.operation_policy")
-        episodes = value.get("demo_episodes", 1)
-        if not isinstance(episodes, int) or episodes < 1:
-            raise ValueError(f"train.operation_policy.demo_episodes must be an integer >= 1, got {episodes!r}")
+        _int_at_least(value, "demo_episodes", 1, "train.operation_policy")
         DDPGConfig(**value.get("ddpg", {}))
         ImitationConfig(**value.get("imitation", {}))
         return value
@@ -127,8 +131,7 @@ class TrainSettings(_Strict):
 
         _known_keys(value, {"eval_every", "eval_episodes", "ddpg"}, "train.global_policy")
         for key in ("eval_every", "eval_episodes"):
-            if key in value and (not isinstance(value[key], int) or value[key] < 0):
-                raise ValueError(f"train.global_policy.{key} must be an integer >= 0, got {value[key]!r}")
+            _int_at_least(value, key, 0, "train.global_policy")
         DDPGConfig(**value.get("ddpg", {}))
         return value
 

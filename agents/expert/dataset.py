@@ -18,7 +18,6 @@ recomputed.
 """
 from __future__ import annotations
 
-import io
 import json
 import os
 import time
@@ -30,7 +29,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from agents.expert.planner import PlannerConfig, PlannerExpert
-from agents.io import atomic_write_bytes, atomic_write_json, config_hash, manifest
+from agents.io import atomic_save_npz, atomic_write_json, config_hash, manifest
 
 DATASET_FORMAT = 1
 
@@ -91,13 +90,11 @@ class Dataset:
 
     def save(self, path: str | Path, meta: dict[str, Any]) -> Path:
         path = Path(path)
-        buf = io.BytesIO()
-        np.savez_compressed(
-            buf, obs=self.obs, actions=self.actions, episode=self.episode, step=self.step, rewards=self.rewards,
+        atomic_save_npz(
+            path, obs=self.obs, actions=self.actions, episode=self.episode, step=self.step, rewards=self.rewards,
             terminated=self.terminated, executed=self.executed,
             **{f"ep_{k}": v for k, v in self.episodes.items()},
         )
-        atomic_write_bytes(path, buf.getvalue())
         atomic_write_json(path.with_suffix(".json"), meta)
         self.path = path
         return path
