@@ -30,3 +30,10 @@ def test_operation_policy_rejects_unknown_keys():
     data["train"]["operation_policy"] = {"demos": 3}
     with pytest.raises(PresetError, match="operation_policy"):
         parse_preset(data)
+
+
+def test_cli_preset_choices_are_the_shipped_presets():
+    """The CLI keeps its own enum (reproductions.preset is imported lazily, ~0.2 s): it must list the same names."""
+    from plmr_cli.reproduce_cmd import PresetName
+
+    assert [p.value for p in PresetName] == list(PRESET_NAMES)
