@@ -105,6 +105,8 @@ class TrainConfig(BaseModel):
     env_id: str | None = Field(
         None, description="Train on this registered Gymnasium id instead of the sim2d env (tests, benchmarks).")
     env_kwargs: dict[str, Any] = Field(default_factory=dict, description="Extra keyword arguments of the env.")
+    train_env_kwargs: dict[str, Any] = Field(
+        default_factory=dict, description="Extra env keyword arguments of the training envs only (evaluation uses env_kwargs alone), e.g. the approach env's start_distance (departure A20).")
     steps: int | None = Field(None, ge=1, le=10**10, description="Budget in env steps (default 100000 if no episodes).")
     episodes: int | None = Field(None, ge=1, le=10**8, description="Budget in finished training episodes.")
     workers: int = Field(1, ge=1, le=64, description="Parallel workers (APCE); 1 runs in-process, deterministically.")
@@ -352,6 +354,13 @@ class EnvFactory:
                 self.__dict__["_loaded"] = loaded
             kwargs["sub_policies"] = loaded
         return sim2d.make_env(self.policy, damper=self.damper, difficulty=self.difficulty, **kwargs)
+
+    def with_kwargs(self, extra: Mapping[str, Any]) -> EnvFactory:
+        """This factory with ``extra`` env keyword arguments on top (the training envs of a run)."""
+        if not extra:
+            return self
+        return EnvFactory(self.policy, self.damper, self.difficulty, self.env_id, {**self.env_kwargs, **extra},
+                          dict(self.sub_policies))
 
     def as_dict(self) -> dict[str, Any]:
         return {"policy": self.policy, "damper": self.damper, "difficulty": self.difficulty, "env_id": self.env_id,
@@ -774,6 +783,14 @@ class Trainer:
         return f"ep {self.n_episodes}  return {ret:,.1f}  success {succ:.0%}  {rate:,.0f} steps/s"
 
 
+def _probe_env(factory: EnvFactory, field_name: str) -> gym.Env:
+    """``factory()``, with an env that refuses its keyword arguments reported as a :class:`ConfigError`."""
+    try:
+        return factory()
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{field_name} {factory.env_kwargs!r}: {exc}") from None
+
+
 def build_trainer(
     config: TrainConfig,
     out_dir: str | Path,
@@ -784,11 +801,14 @@ def build_trainer(
 ) -> Trainer:
     """Wire a :class:`Trainer` from a config: env factory, agent, experience source (and imitation init)."""
     factory = EnvFactory.from_config(config)
-    probe = factory()
+    train_factory = factory.with_kwargs(config.train_env_kwargs)
+    probe = _probe_env(factory, "env_kwargs")
     try:
         agent = build_agent(config, probe)
     finally:
         probe.close()
+    if train_factory is not factory:
+        _probe_env(train_factory, "train_env_kwargs").close()
     extra: dict[str, Any] = {}
     demos: list = []
     if config.init == "imitation" and not resume:
@@ -828,7 +848,7 @@ def build_trainer(
         from agents.imitation import expert_labels
 
         agent.set_bc_data(*expert_labels(config.damper, config.difficulty, config.imitation))
-    source = make_source(factory, agent, config.workers, config.seed, chunk_size=config.chunk_size)
+    source = make_source(train_factory, agent, config.workers, config.seed, chunk_size=config.chunk_size)
     trainer = Trainer(config, factory, agent, source, out_dir, resume=resume, quiet=quiet, progress=progress,
                       initial_transitions=demos)
     trainer.extra_meta.update(extra)

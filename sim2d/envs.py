@@ -73,8 +73,9 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = options or {}
+        standoff = options["standoff"] if "standoff" in options else self._draw_standoff()
         self.episode.reset(self.np_random, options.get("start", self.start), options.get("target"),
-                           options.get("heads"))
+                           options.get("heads"), standoff)
         self._phase = 0
         self._obs = self._observe()
         return self._obs, self._info(False, False, [])
@@ -92,6 +93,10 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         reward, success = self._reward(e, m, report.effort)
         self._obs = self._observe()
         return self._obs, float(reward), success, False, self._info(success, False, [])
+
+    def _draw_standoff(self) -> float | None:
+        """Distance of a ``standoff`` start in front of the bolt head (None: the default)."""
+        return None
 
     def _reward(self, e: tasks.Errors, m: tasks.Metrics, effort: float) -> tuple[float, bool]:
         th, w = self.episode.params.thresholds, self.episode.params.rewards
@@ -148,12 +153,40 @@ class LocalApproachEnv(PlanarLineEnv):
     **Reward** (eq. 14): +100 when the tip is within 8 mm of the head and the posture error is
     below 0.08 rad, -200 on collision (the socket touching the head off-axis is a collision),
     otherwise ``a_a*M_tp + b_a*M_ta``. **Termination**: sub-goal or collision. **Truncation**:
-    100 steps (10 s) or a physics fault. **Arguments** as :class:`GlobalAvoidEnv`. **Version** v0.
+    100 steps (10 s) or a physics fault. **Arguments** as :class:`GlobalAvoidEnv`, and
+    ``start_distance=(lo, hi)`` (m): draw each episode's start distance in front of the head
+    uniformly from it instead of the stand-off's 0.10 m (a training start distribution, departure
+    A20; reset ``options={"standoff": d}`` sets one episode's). **Version** v0.
     """
 
     task = policy = "approach"
     start = "standoff"
     action_scale = LOCAL_ACTION_SCALE
+
+    def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
+                 wind_angle: float | None = None, render_mode: str | None = None,
+                 params: SceneParams | None = None, start_distance: tuple[float, float] | None = None) -> None:
+        super().__init__(damper, difficulty, wind, wind_angle, render_mode, params)
+        self.start_distance = _checked_start_distance(start_distance)
+
+    def _draw_standoff(self) -> float | None:
+        if self.start_distance is None:
+            return None
+        lo, hi = self.start_distance
+        return float(self.np_random.uniform(lo, hi))
+
+
+def _checked_start_distance(value: Any) -> tuple[float, float] | None:
+    """``start_distance`` as a (lo, hi) pair of distances in 0.005..0.3 m with lo <= hi, or None."""
+    if value is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"start_distance {value!r}: allowed a pair (lo, hi) of distances in m") from None
+    if not (0.005 <= lo <= hi <= 0.3):
+        raise ValueError(f"start_distance {value!r}: allowed 0.005 <= lo <= hi <= 0.3 (m)")
+    return lo, hi
 
 
 class LocalTightenEnv(PlanarLineEnv):

@@ -71,12 +71,14 @@ class Episode:
                         gust_start=gust)
 
     def reset(self, rng: np.random.Generator, start: str = "free", target: int | None = None,
-              heads: list[str] | None = None) -> None:
+              heads: list[str] | None = None, standoff: float | None = None) -> None:
         """New scene: damper orientations, target, wind, and a collision-free start configuration.
 
         ``start``: ``free`` (any collision-free configuration at rest between the four
         sub-conductors: global, full task, master), ``standoff`` (near the global sub-goal:
-        approach), ``engaged`` (socket on the bolt head: tighten).
+        approach), ``engaged`` (socket on the bolt head: tighten). ``standoff`` (m) moves a
+        ``standoff`` start along the bolt axis, to that distance in front of the head, with its
+        position spread scaled alike (default: the global sub-goal's ``thresholds.standoff``).
         """
         if start not in START_KINDS:
             raise ValueError(f"start {start!r}: allowed {START_KINDS}")
@@ -100,11 +102,11 @@ class Episode:
         self.path_length = 0.0
         self.time = 0.0
         for attempt in range(50):
-            q = self._sample_start(rng, start, self.world.read())
+            q = self._sample_start(rng, start, self.world.read(), standoff)
             self.world.set_q(q)
             self.world.settle()
             if start != "free":  # re-solve on the settled platform, then settle the small change
-                q = self._sample_start(rng, start, self.world.read())
+                q = self._sample_start(rng, start, self.world.read(), standoff)
                 self.world.set_q(q)
                 self.world.settle()
             state = self.world.read()
@@ -116,7 +118,7 @@ class Episode:
         self._snap = self.world._snapshot()  # the same instant, as floats
         self._last_tip = tuple(self.state.pose.tool_tip.tolist())
 
-    def _sample_start(self, rng: np.random.Generator, start: str, state) -> np.ndarray:
+    def _sample_start(self, rng: np.random.Generator, start: str, state, standoff: float | None = None) -> np.ndarray:
         """Rejection sampling of a collision-free start of kind ``start`` on the platform of ``state``."""
         scene = self.world.scene_geometry(state, 0.0)
         robot = self.params.robot
@@ -129,13 +131,17 @@ class Episode:
             spans = (half - -half, half - -half, math.pi - -math.pi, hi0 - lo0)
         else:
             t = tasks.targets(scene.target_damper(), 0.0, robot, th)
+            centre, spread = t.standoff_tip, 0.015
+            if standoff is not None:  # another distance in front of the head, spread scaled alike
+                centre = t.standoff_tip + (standoff - th.standoff) * t.axis_out
+                spread = 0.015 * standoff / th.standoff
         for attempt in range(5000):
             if start == "free":  # tool anywhere between the four cables (Sect. 4.2), any posture
                 tip_x, tip_y, ang, base = [lo + span * u for lo, span, u in zip(lows, spans, rng.random(4).tolist())]
                 tip = (tip_x, tip_y)
             else:
                 if start == "standoff":
-                    tip = t.standoff_tip + rng.normal(0.0, 0.015, 2)
+                    tip = centre + rng.normal(0.0, spread, 2)
                     ang = t.tool_angle + rng.normal(0.0, 0.08)
                 else:
                     tip = t.head + t.axis_out * rng.uniform(0.0, 0.004) + rng.normal(0.0, 0.0008, 2)

@@ -94,3 +94,13 @@ def test_init_imitation_without_the_module_is_one_line(tmp_path, capsys):
     argv = ["train", "--policy", "global", "--init", "imitation", "--steps", "5", "--out", str(tmp_path / "x")]
     assert main(argv) == 2
     assert "agents.imitation" in _one_line_error(capsys)
+
+
+def test_bad_train_env_kwargs_exit_2_with_one_line(tmp_path, capsys):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('policy = "approach"\nsteps = 5\ntrain_env_kwargs = {"start_distance" = [0.2, 0.1]}\n')
+    out = tmp_path / "o"
+    assert main(["train", "--config", str(cfg), "--out", str(out)]) == 2
+    err = _one_line_error(capsys)
+    assert "train_env_kwargs" in err and "0.2" in err
+    assert not (out / "resume.pt").exists()

@@ -93,3 +93,29 @@ def test_scripted_sub_tasks_and_master():
     master = ScriptedMaster(env)
     info = _run(env, master, 2001)
     assert info["success"] and [t["policy"] for t in info["trace"]][-1] == "tighten"
+
+
+def test_approach_start_distance_moves_the_start_along_the_axis():
+    """``start_distance`` (departure A20) draws each start that far in front of the head; the default is 0.10 m."""
+    def head_distances(**kwargs):
+        env = sim2d.make_env("approach", **kwargs)
+        out = []
+        for seed in range(6):
+            env.reset(seed=seed)
+            out.append(env.unwrapped.episode.errors()[1].eps_tp_head)
+        env.close()
+        return np.array(out)
+
+    near = head_distances(start_distance=(0.015, 0.03))
+    default = head_distances()
+    assert np.all(near < 0.04) and np.all(default > 0.06), (near, default)
+    env = sim2d.make_env("approach")
+    env.reset(seed=0, options={"standoff": 0.02})  # one episode's distance by reset option
+    assert env.unwrapped.episode.errors()[1].eps_tp_head < 0.03
+    env.close()
+
+
+@pytest.mark.parametrize("bad", [(0.1, 0.05), (0.0, 0.1), (0.01, 1.0), "near", (0.01,)])
+def test_bad_start_distance_fails_naming_the_value(bad):
+    with pytest.raises(ValueError, match="start_distance"):
+        sim2d.make_env("approach", start_distance=bad)

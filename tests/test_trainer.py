@@ -192,3 +192,18 @@ def test_two_worker_run_resumes_and_continues_counters(tmp_path):
     rows = _rows(out / "episodes.csv")
     assert [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))
     assert {r["worker"] for r in rows} <= {"0", "1"}
+
+
+def test_train_env_kwargs_reach_the_training_envs_only(tmp_path):
+    """A training start distribution (departure A20) must not move the evaluation episodes."""
+    cfg = make_config(overrides={"policy": "approach", "steps": 5, "eval_every": 0, "eval_episodes": 1,
+                                 "train_env_kwargs": {"start_distance": [0.01, 0.02]}})
+    trainer = build_trainer(cfg, tmp_path / "run", quiet=True)
+    assert trainer.source.env_factory.env_kwargs == {"start_distance": [0.01, 0.02]}
+    assert trainer.env_factory.env_kwargs == {}
+    assert load_train_config(_written_config(trainer)) == cfg
+
+
+def _written_config(trainer) -> Path:
+    trainer._write_config()
+    return trainer.out_dir / "config.toml"
