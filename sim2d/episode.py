@@ -151,7 +151,7 @@ class Episode:
             if not sols:
                 continue
             q = sols[int(rng.integers(len(sols)))]
-            points, tool_left, tool_angle = geometry._chain(q, state.platform, robot)
+            points, tool_left, tool_angle = geometry.arm_chain(q, state.platform, robot)
             if start == "free" and (abs(points[3][0]) > wrist_box or abs(points[3][1]) > wrist_box):
                 continue
             if not geometry.chain_collides(points, tool_left, tool_angle, scene, robot, margin=0.01,

@@ -48,7 +48,7 @@ def base_point(platform: np.ndarray, robot: RobotParams) -> np.ndarray:
     return np.array([px - math.sin(pa) * robot.base_mount, py + math.cos(pa) * robot.base_mount])
 
 
-def _chain(q, platform, robot: RobotParams) -> tuple[list[tuple[float, float]], tuple[float, float], float]:
+def arm_chain(q, platform, robot: RobotParams) -> tuple[list[tuple[float, float]], tuple[float, float], float]:
     """:func:`forward_kinematics` on floats: the points base..tool tip, the tool-left point and
     the tool angle."""
     px, py, angle = float(platform[0]), float(platform[1]), float(platform[2])
@@ -68,7 +68,7 @@ def _chain(q, platform, robot: RobotParams) -> tuple[list[tuple[float, float]], 
 
 def forward_kinematics(q: np.ndarray, platform: np.ndarray, robot: RobotParams) -> ArmPose:
     """Arm points for joints ``q`` and platform pose ``(x, y, angle)``."""
-    points, tool_left, angle = _chain(q, platform, robot)
+    points, tool_left, angle = arm_chain(q, platform, robot)
     base, shoulder, elbow, wrist, tip = (np.array(p) for p in points)
     return _frozen(ArmPose, base=base, shoulder=shoulder, elbow=elbow, wrist=wrist,
                    tool_left=np.array(tool_left), tool_tip=tip, tool_angle=angle)
@@ -336,7 +336,7 @@ def collides(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margin:
 def chain_collides(points: list[tuple[float, float]], tool_left: tuple[float, float], tool_angle: float,
                    scene: SceneGeometry, robot: RobotParams, *, margin: float = 0.0, coax_tol: float = 0.006,
                    ang_tol: float = 0.15) -> bool:
-    """:func:`collides` for the float chain of :func:`_chain` (no ArmPose built)."""
+    """:func:`collides` for the float chain of :func:`arm_chain` (no ArmPose built)."""
     (bx, by), (sx, sy), (ex, ey), (wx, wy), (tx, ty) = points
     lx, ly = tool_left
     r = robot.link_radius
