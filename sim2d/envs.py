@@ -281,7 +281,9 @@ class MasterEnv(_SceneRendering, gym.Env):
         self.sub_policies = sub_policies
         self._index = {p: tasks.policy_index(p) for p in SUB_POLICIES}
         scale = np.array(self.episode.params.robot.torque_limits)
-        self._scales = {"global": scale, "approach": scale * LOCAL_ACTION_SCALE, "tighten": scale * LOCAL_ACTION_SCALE}
+        #: torque bounds of each sub-policy (the local ones at half scale, Sect. 2.2.2)
+        self.sub_policy_limits = {"global": scale, "approach": scale * LOCAL_ACTION_SCALE,
+                                  "tighten": scale * LOCAL_ACTION_SCALE}
         self.active_policy = None
 
     def _policy(self, name: str):
@@ -312,7 +314,7 @@ class MasterEnv(_SceneRendering, gym.Env):
         policy = self._policy(name)
         ep = self.episode
         w, th = ep.params.rewards, ep.params.thresholds
-        limits = self._scales[name]
+        limits = self.sub_policy_limits[name]
         efforts, trace = [], []
         fault = collision = False
         contacts: list[str] = []

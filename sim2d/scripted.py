@@ -104,12 +104,12 @@ class ScriptedController:
                 self._plan, self._goal_branch = None, None
                 self._reconfiguring = True
         if phase == "global" or self._reconfiguring:
-            u = self._rate_to_torque(self._global_target(q) - q)
+            u = self._rate_to_torque(self._global_target(q) - q, phase=phase)
             if phase != "global" and self._plan is not None and len(self._plan) == 1 \
                     and float(np.max(np.abs(self._plan[0] - q))) < WAYPOINT_TOL:
                 self._reconfiguring = False
         else:  # dead-beat tracking of the moving bolt: reach the predicted pose in one step
-            u = self._rate_to_torque(self._axis_servo(q, phase) - q, gain=LOCAL_GAIN)
+            u = self._rate_to_torque(self._axis_servo(q, phase) - q, gain=LOCAL_GAIN, phase=phase)
         # online guard against the moving line: if the next configuration would touch, hold still
         # (and re-plan the global path), rather than drive into the obstacle
         q_next = q + u / np.array(ep.params.robot.joint_damping) * 0.1
@@ -119,21 +119,26 @@ class ScriptedController:
                 self._plan = None
                 self._retry_in = 0
                 return np.zeros(4, dtype=np.float32)
-            return self._back_off(q)
+            return self._back_off(q, phase)
         return u
 
-    def _rate_to_torque(self, dq: np.ndarray, gain: float = GAIN) -> np.ndarray:
+    def _rate_to_torque(self, dq: np.ndarray, gain: float = GAIN, phase: str | None = None) -> np.ndarray:
         robot = self.episode.params.robot
         rates = gain * dq
-        rmax = np.array(robot.max_rates) * self._action_fraction()
+        rmax = np.array(robot.max_rates) * self._action_fraction(phase)
         scale = float(np.max(np.abs(rates) / rmax))
         if scale > 1.0:
             rates = rates / scale
         return (rates * np.array(robot.joint_damping)).astype(np.float32)
 
-    def _action_fraction(self) -> float:
-        space = getattr(self.env, "action_space", None)
+    def _action_fraction(self, phase: str | None = None) -> float:
+        """Fraction of the torque limits this phase may use: a master env's bound of the phase's
+        sub-policy (the local ones are at half scale), else the env's own action space."""
         robot = self.episode.params.robot
+        limits = getattr(self.env.unwrapped, "sub_policy_limits", None)
+        if limits is not None and phase in limits:
+            return float(np.min(np.asarray(limits[phase]) / np.array(robot.torque_limits)))
+        space = getattr(self.env, "action_space", None)
         if space is not None and hasattr(space, "high") and np.shape(space.high) == (4,):
             return float(np.min(np.asarray(space.high) / np.array(robot.torque_limits)))
         return 1.0
@@ -338,7 +343,7 @@ class ScriptedController:
                 return False
         return True
 
-    def _back_off(self, q: np.ndarray) -> np.ndarray:
+    def _back_off(self, q: np.ndarray, phase: str) -> np.ndarray:
         """Blocked near the bolt (the line moved the head off the tool's axis): retreat 2 cm along
         the axis to re-align, if that move is free; otherwise hold still."""
         ep = self.episode
@@ -346,7 +351,7 @@ class ScriptedController:
         s_now = float((ep.state.pose.tool_tip - d.bolt_head) @ d.axis_out)
         sol = self._solve(d.bolt_head + (s_now + 0.02) * d.axis_out, (self._approach_base(q), 0.0), q)
         if sol is not None:
-            u = self._rate_to_torque(sol - q)
+            u = self._rate_to_torque(sol - q, phase=phase)
             q_next = q + u / np.array(ep.params.robot.joint_damping) * 0.1
             if self._free(q_next, self._scene(), 0.0):
                 return u

@@ -95,6 +95,21 @@ def test_scripted_sub_tasks_and_master():
     assert info["success"] and [t["policy"] for t in info["trace"]][-1] == "tighten"
 
 
+def test_scripted_master_keeps_local_phases_within_their_half_scale_bounds():
+    """In the master env the local sub-policies are clipped to half the torque range; the scripted
+    servo must plan within it, or the clipping bends its path off the bolt axis (Table 2's scripted
+    reference on FD-5 low collided with the bolt in 3 of 10 episodes: seeds 2000003, 2000004, 2000008)."""
+    env = sim2d.make_env("master", damper="FD-5", difficulty="low")
+    master = ScriptedMaster(env)
+    results = [_run(env, master, seed) for seed in (2_000_003, 2_000_004, 2_000_008)]
+    assert all(r["success"] for r in results), [(r["success"], r["contacts"]) for r in results]
+    inner = env.unwrapped
+    approach = inner._policy("approach")
+    obs, _ = env.reset(seed=2_000_004)
+    u = np.asarray(approach.predict(obs[inner._index["approach"]]))
+    assert np.all(np.abs(u) <= inner.sub_policy_limits["approach"] + 1e-5)
+
+
 def test_approach_start_distance_moves_the_start_along_the_axis():
     """``start_distance`` (departure A20) draws each start that far in front of the head; the default is 0.10 m."""
     def head_distances(**kwargs):
