@@ -52,7 +52,7 @@ class ImitationConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    episodes: int = Field(400, gt=0, le=100_000, description="Planner-expert episodes in D (FD-5 low: 150 -> 400 episodes raised the clone's success 62% -> 66-68%).")
+    episodes: int = Field(800, gt=0, le=100_000, description="Planner-expert episodes in D (FD-5 low, with DAgger: 400 -> 800 episodes raised the clone's mean success over 3 seeds 69% -> 73%).")
     data_seed: int = Field(0, ge=0, description="Episode i of D is reset with data_seed + i.")
     action_noise: float = Field(0.2, ge=0.0, le=2.0, description="DART noise on the executed expert action while collecting D (units of the action half-range; labels stay the expert's).")
     normalise_inputs: bool = Field(True, description="Train on standardised observations and fold the standardisation into the actor's first layer.")
