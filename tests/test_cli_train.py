@@ -96,11 +96,15 @@ def test_init_imitation_without_the_module_is_one_line(tmp_path, capsys):
     assert "agents.imitation" in _one_line_error(capsys)
 
 
-def test_bad_train_env_kwargs_exit_2_with_one_line(tmp_path, capsys):
+@pytest.mark.parametrize("line, needles", [
+    ('train_env_kwargs = {"start_distance" = [0.2, 0.1]}', ("train_env_kwargs", "0.2")),
+    ('[env_kwargs]\nbogus = 1', ("env_kwargs", "bogus")),
+])
+def test_env_kwargs_an_env_refuses_exit_2_with_one_line(tmp_path, capsys, line, needles):
     cfg = tmp_path / "run.toml"
-    cfg.write_text('policy = "approach"\nsteps = 5\ntrain_env_kwargs = {"start_distance" = [0.2, 0.1]}\n')
+    cfg.write_text(f'policy = "approach"\nsteps = 5\n{line}\n')
     out = tmp_path / "o"
     assert main(["train", "--config", str(cfg), "--out", str(out)]) == 2
     err = _one_line_error(capsys)
-    assert "train_env_kwargs" in err and "0.2" in err
+    assert all(n in err for n in needles), err
     assert not (out / "resume.pt").exists()
