@@ -52,8 +52,14 @@ def _fmt(x: float, pct: bool = False) -> str:
 
 DAMPER = typer.Option(DamperName.fd5, "--damper", help="Damper model.")
 DIFFICULTY = typer.Option(DifficultyName.low, "--difficulty", help="Task difficulty.")
-EPISODES = typer.Option(100, "--episodes", min=1, max=1_000_000, help="Planner-expert episodes in the dataset.")
-SEED = typer.Option(0, "--seed", min=0, help="Dataset episode i is reset with seed + i.")
+#: the defaults of D in agents.imitation.ImitationConfig (episodes, data_seed, action_noise), written out so
+#: that the CLI starts without importing torch; tests/test_expert.py keeps them equal
+DATASET_EPISODES, DATASET_SEED, DATASET_NOISE = 800, 0, 0.2
+EPISODES = typer.Option(DATASET_EPISODES, "--episodes", min=1, max=1_000_000,
+                        help="Planner-expert episodes in the dataset (default: D of 'plmr train --init imitation').")
+SEED = typer.Option(DATASET_SEED, "--seed", min=0, help="Dataset episode i is reset with seed + i.")
+NOISE = typer.Option(DATASET_NOISE, "--action-noise", min=0.0, max=2.0,
+                     help="DART noise on the executed expert action, in units of the action half-range (labels stay the expert's).")
 CACHE = typer.Option(None, "--cache", help="Cache folder (default $PLMR_CACHE_DIR or ./cache).")
 JSON = typer.Option(False, "--json", help="Print one JSON object.")
 
@@ -61,14 +67,16 @@ JSON = typer.Option(False, "--json", help="Print one JSON object.")
 @expert_app.command("collect")
 def collect(
     damper: DamperName = DAMPER, difficulty: DifficultyName = DIFFICULTY, episodes: int = EPISODES, seed: int = SEED,
+    action_noise: float = NOISE,
     out: Path | None = typer.Option(None, "--out", help="Dataset file (.npz; a .json manifest goes beside it)."),
     cache: Path | None = CACHE, as_json: bool = JSON,
 ) -> None:
-    """Roll out the planner expert and save D = {<S, u*>} (reused when the same config exists)."""
-    from agents.expert.dataset import collect_dataset
+    """Roll out the planner expert and save D = {<S, u*>} (reused when the same config exists).
 
+    The defaults build the D of ``plmr train --policy global --init imitation``, so one reuses the other.
+    """
     out = _out_file(out, ".npz")
-    ds = collect_dataset(damper.value, difficulty.value, episodes, seed, cache_dir=cache, out=out)
+    ds = _dataset(damper, difficulty, episodes, seed, action_noise, cache, out)
     info = {"path": str(ds.path), "samples": len(ds), "episodes": int(len(ds.episodes["success"])),
             "expert_success_rate": ds.success_rate,
             "expert_collision_rate": float(sum(ds.episodes["collision"]) / max(len(ds.episodes["collision"]), 1)),
@@ -84,6 +92,7 @@ def collect(
 @expert_app.command("fit")
 def fit(
     damper: DamperName = DAMPER, difficulty: DifficultyName = DIFFICULTY, episodes: int = EPISODES, seed: int = SEED,
+    action_noise: float = NOISE,
     data: Path | None = typer.Option(None, "--data", help="Dataset file from 'plmr expert collect --out' (default: the cached one for these options)."),
     out: Path | None = typer.Option(None, "--out", help="Forest file (.joblib; a .json manifest goes beside it)."),
     trees: int = typer.Option(100, "--trees", min=1, max=10_000, help="Trees in the random forest."),
@@ -91,7 +100,7 @@ def fit(
 ) -> None:
     """Fit the random-forest learnable expert on D and report its held-out R^2 and MSE."""
     import sim2d
-    from agents.expert.dataset import Dataset, collect_dataset, default_cache_dir
+    from agents.expert.dataset import Dataset, default_cache_dir
     from agents.expert.forest import ForestConfig, fit_or_load_forest
 
     out = _out_file(out, ".joblib")
@@ -103,7 +112,7 @@ def fit(
         except (OSError, ValueError, KeyError) as exc:
             raise UserError(f"--data {str(data)!r}: unreadable dataset ({type(exc).__name__})") from None
     else:
-        ds = collect_dataset(damper.value, difficulty.value, episodes, seed, cache_dir=cache)
+        ds = _dataset(damper, difficulty, episodes, seed, action_noise, cache, None)
     env = sim2d.make_env("global", damper=damper.value, difficulty=difficulty.value)
     low, high = env.action_space.low, env.action_space.high
     env.close()
@@ -172,6 +181,16 @@ def evaluate(
                    f"{episodes} episodes: success {_fmt(res['success_rate'], True)}{rel}, collision "
                    f"{_fmt(res['collision_rate'], True)}, path {_fmt(res['path_length_mean'])} m, "
                    f"time {_fmt(res['completion_time_mean'])} s, {res['wall_time_s']:.1f} s wall")
+
+
+def _dataset(damper: DamperName, difficulty: DifficultyName, episodes: int, seed: int, action_noise: float,
+             cache: Path | None, out: Path | None):
+    """D with the imitation's planner settings (the imitable variant, docs/departures_expert.md E13)."""
+    from agents.expert.dataset import collect_dataset
+    from agents.imitation import ImitationConfig
+
+    return collect_dataset(damper.value, difficulty.value, episodes, seed, planner=ImitationConfig().planner,
+                           action_noise=action_noise, cache_dir=cache, out=out)
 
 
 def _check_forest_file(forest_file: Path | None) -> None:

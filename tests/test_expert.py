@@ -383,3 +383,18 @@ def test_dagger_keep_best_loads_the_iterate_with_the_highest_rollout_success():
     actor.load_state_dict(states[2])
     kept = _keep_best_iterate(actor, [(states[0], 0.0), (states[1], 0.0)], "FD-5", "low", cfg, seed=0)
     assert kept["iterate"] == 2  # the last iterate ties at 0 % or beats 0 %: the later one is kept
+
+
+def test_cli_collect_builds_the_dataset_that_init_imitation_reuses(tmp_path, capsys):
+    """``plmr expert collect`` defaults to the D of ``plmr train --init imitation`` (same config hash)."""
+    from agents.imitation import ImitationConfig, expert_dataset
+    from plmr_cli import expert_cmd
+    from plmr_cli.main import main
+
+    cfg = ImitationConfig()
+    assert (expert_cmd.DATASET_EPISODES, expert_cmd.DATASET_SEED, expert_cmd.DATASET_NOISE) == \
+        (cfg.episodes, cfg.data_seed, cfg.action_noise)
+    assert main(["expert", "collect", "--episodes", "1", "--cache", str(tmp_path), "--json"]) == 0
+    collected = json.loads(capsys.readouterr().out)
+    reused = expert_dataset("FD-5", "low", ImitationConfig(episodes=1), tmp_path)
+    assert str(reused.path) == collected["path"]
