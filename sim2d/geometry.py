@@ -294,22 +294,14 @@ def _wrap(a: float) -> float:
 
 def _engaged(tlx: float, tly: float, tipx: float, tipy: float, tool_angle: float, bhx: float, bhy: float,
              ax: float, ay: float, advance: float, tool_length: float, coax_tol: float, ang_tol: float) -> bool:
-    """:func:`tool_engaged` on plain floats; ``advance`` = progress * travel."""
+    """True when the socket (tool-left point, tip, angle) is coaxial with the bolt (eq. 11) and aligned, so
+    it may slide over the head; on plain floats, with the bolt head, its axis and ``advance`` = progress * travel."""
     hx, hy = bhx - advance * ax, bhy - advance * ay  # DamperGeometry.head_at
     eps_tc = _coax_err(tlx, tly, tipx, tipy, hx + tool_length * ax, hy + tool_length * ay, hx, hy)
     if not eps_tc < coax_tol:
         return False
     return abs(_wrap(tool_angle - math.atan2(-ay, -ax))) < ang_tol
 
-
-def tool_engaged(pose: ArmPose, damper: DamperGeometry, progress: float, robot: RobotParams,
-                 coax_tol: float, ang_tol: float) -> bool:
-    """True when the socket is coaxial with the bolt (eq. 11) and aligned, so it may slide over the head."""
-    tl, tip = pose.tool_left, pose.tool_tip
-    bh, axis = damper.bolt_head, damper.axis_out
-    return _engaged(float(tl[0]), float(tl[1]), float(tip[0]), float(tip[1]), float(pose.tool_angle),
-                    float(bh[0]), float(bh[1]), float(axis[0]), float(axis[1]), progress * damper.travel,
-                    robot.tool_length, coax_tol, ang_tol)
 
 
 def collisions(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margin: float = 0.0,
@@ -320,17 +312,21 @@ def collisions(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margi
     against the target bolt only when it is not engaged, i.e. not coaxial); the upper arm, forearm,
     wrist link and tool against the platform; every pair of non-adjacent links.
     """
-    caps = {name: (float(a[0]), float(a[1]), float(b[0]), float(b[1]), r)
-            for name, (a, b, r) in robot_capsules(pose, robot).items()}
-    return _collisions(caps, float(pose.tool_angle), scene, robot, margin, coax_tol, ang_tol, False)
+    return _collisions(_float_capsules(pose, robot), float(pose.tool_angle), scene, robot, margin, coax_tol, ang_tol,
+                       False)
 
 
 def collides(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margin: float = 0.0,
              coax_tol: float = 0.006, ang_tol: float = 0.15) -> bool:
     """``bool(collisions(...))``, stopping at the first contact."""
-    caps = {name: (float(a[0]), float(a[1]), float(b[0]), float(b[1]), r)
+    return bool(_collisions(_float_capsules(pose, robot), float(pose.tool_angle), scene, robot, margin, coax_tol,
+                            ang_tol, True))
+
+
+def _float_capsules(pose: ArmPose, robot: RobotParams) -> dict[str, tuple[float, float, float, float, float]]:
+    """:func:`robot_capsules` as (ax, ay, bx, by, radius) floats, the form :func:`_collisions` reads."""
+    return {name: (float(a[0]), float(a[1]), float(b[0]), float(b[1]), r)
             for name, (a, b, r) in robot_capsules(pose, robot).items()}
-    return bool(_collisions(caps, float(pose.tool_angle), scene, robot, margin, coax_tol, ang_tol, True))
 
 
 def chain_collides(points: list[tuple[float, float]], tool_left: tuple[float, float], tool_angle: float,
@@ -353,7 +349,7 @@ def _collisions(caps: dict[str, tuple[float, float, float, float, float]], tool_
     obstacles = _scene_obstacles_cached(scene, robot)
     dmp = scene.target_damper()
     tlx, tly, tipx, tipy, _ = caps["tool"]
-    bh, axis = dmp.bolt_head, dmp.axis_out  # tool_engaged, on the capsule floats
+    bh, axis = dmp.bolt_head, dmp.axis_out
     engaged = _engaged(tlx, tly, tipx, tipy, tool_angle, float(bh[0]), float(bh[1]), float(axis[0]),
                        float(axis[1]), scene.bolt_progress * dmp.travel, robot.tool_length, coax_tol, ang_tol)
     target_bolt = f"bolt{dmp.conductor}"

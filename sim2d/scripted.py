@@ -134,14 +134,15 @@ class ScriptedController:
     def _action_fraction(self, phase: str | None = None) -> float:
         """Fraction of the torque limits this phase may use: a master env's bound of the phase's
         sub-policy (the local ones are at half scale), else the env's own action space."""
-        robot = self.episode.params.robot
         limits = getattr(self.env.unwrapped, "sub_policy_limits", None)
-        if limits is not None and phase in limits:
-            return float(np.min(np.asarray(limits[phase]) / np.array(robot.torque_limits)))
         space = getattr(self.env, "action_space", None)
-        if space is not None and hasattr(space, "high") and np.shape(space.high) == (4,):
-            return float(np.min(np.asarray(space.high) / np.array(robot.torque_limits)))
-        return 1.0
+        if limits is not None and phase in limits:
+            bounds = limits[phase]
+        elif space is not None and hasattr(space, "high") and np.shape(space.high) == (4,):
+            bounds = space.high
+        else:
+            return 1.0
+        return float(np.min(np.asarray(bounds) / np.array(self.episode.params.robot.torque_limits)))
 
     # global: roadmap in joint space ------------------------------------------------
     def _scene(self, margin_progress: float | None = None) -> geometry.SceneGeometry:
