@@ -1,0 +1,186 @@
+"""Scratch diagnosis (not part of the package) of DDPG on local approach, FD-5 low, seed 0, 1 worker.
+
+    python diagnose_approach.py collision-free CONFIG OUT STEPS [OVERRIDES]
+        train *and* evaluate with collisions ignored (no -200, no termination): a plain reach to the head
+    python diagnose_approach.py switch SRC OUT STEPS
+        copy the run SRC (a collision-free one), then resume it up to STEPS env steps with the true
+        collision rule (the replay buffer restarts empty: configs here keep save_buffer = false)
+    python diagnose_approach.py coax C CONFIG OUT STEPS [OVERRIDES]
+        training envs' dense reward: eq. 14 + C * M_tc (the coaxiality metric of eq. 11)
+    python diagnose_approach.py soft C CONFIG OUT STEPS [OVERRIDES]
+        training envs: a contact does not end the episode (the arm is kinematic and passes through);
+        each step in contact costs C instead (eq. 14 otherwise); evaluation keeps the true -200 and termination
+    python diagnose_approach.py penalty P CONFIG OUT STEPS [OVERRIDES]
+        training envs: a collision still ends the episode but is rewarded P instead of -200
+    python diagnose_approach.py axis K CONFIG OUT STEPS [OVERRIDES]
+        training envs' dense reward: a_a * exp(-(|axial| + K |lateral|) / 0.03) + b_a * M_ta, an
+        axis-aware M_tp in which the tip's offset from the bolt axis weighs K times its axial distance
+
+    python diagnose_approach.py action-scale F CONFIG OUT STEPS [OVERRIDES]
+        the approach env's torque bounds at F of the global limits (the paper's and the package's: 0.5),
+        in training and evaluation
+
+    python diagnose_approach.py funnel
+        print which tool poses in front of the first evaluation episode's bolt head touch something: X
+        (rows: axial distance of the tip; columns: its offset from the bolt axis; per tool-angle error)
+
+OVERRIDES is a Python dict literal merged into the config (e.g. "{'ddpg': {'ou_std': 0.1}}"). In the
+reward modes the evaluation envs keep eq. 14. Monkeypatches of sim2d; the trainer is unchanged.
+"""
+import dataclasses
+import math
+import shutil
+import sys
+from ast import literal_eval
+
+import sim2d.envs as envs
+from agents.trainer import build_trainer, make_config
+from sim2d.episode import Episode
+
+
+def ignore_collisions() -> None:
+    step = Episode.step
+    Episode.step = lambda self, u: dataclasses.replace(step(self, u), collision=False, contacts=[])
+
+
+def training_reward(dense) -> dict:
+    """Replace the approach training envs' dense reward by ``dense(env, e, m)``; returns train_env_kwargs."""
+    reward, init = envs.PlanarLineEnv._reward, envs.LocalApproachEnv.__init__
+
+    def _reward(self, e, m, effort):
+        r, success = reward(self, e, m, effort)
+        if self.task == "approach" and not success and getattr(self, "_train_reward", False):
+            r = dense(self, e, m)
+        return r, success
+
+    def _init(self, *a, train_reward=False, **k):
+        init(self, *a, **k)
+        self._train_reward = train_reward
+
+    envs.PlanarLineEnv._reward, envs.LocalApproachEnv.__init__ = _reward, _init
+    return {"train_reward": True}
+
+
+def soft_contacts(c: float) -> dict:
+    """Training envs: contacts cost ``c`` per step and do not terminate; returns train_env_kwargs."""
+    step, init = envs.PlanarLineEnv.step, envs.LocalApproachEnv.__init__
+    episode_step = Episode.step
+
+    def _episode_step(self, u):
+        report = episode_step(self, u)
+        self.soft_contact = report.collision
+        if report.collision and getattr(self, "soft", False):
+            report = dataclasses.replace(report, collision=False, contacts=[])
+        return report
+
+    def _step(self, action):
+        obs, r, term, trunc, info = step(self, action)
+        if getattr(self.episode, "soft", False) and self.episode.soft_contact:
+            r -= c
+        return obs, r, term, trunc, info
+
+    def _init(self, *a, soft=False, **k):
+        init(self, *a, **k)
+        self.episode.soft = soft
+
+    Episode.step, envs.PlanarLineEnv.step, envs.LocalApproachEnv.__init__ = _episode_step, _step, _init
+    return {"soft": True}
+
+
+def collision_reward(p: float) -> dict:
+    """Training envs: a collision is rewarded ``p`` (still terminal); returns train_env_kwargs."""
+    init = envs.LocalApproachEnv.__init__
+
+    def _init(self, *a, collision_reward=None, **k):
+        init(self, *a, **k)
+        if collision_reward is not None:
+            params = self.episode.params
+            self.episode.params = dataclasses.replace(
+                params, rewards=dataclasses.replace(params.rewards, collision=collision_reward))
+
+    envs.LocalApproachEnv.__init__ = _init
+    return {"collision_reward": p}
+
+
+def axis_aware(k: float):
+    def dense(env, e, m):
+        ax = env.episode.world.damper_now(env.episode.world.target).axis_out
+        v = -e.e_tp_head  # head -> tip
+        axial, lateral = float(v @ ax), abs(float(v[0] * ax[1] - v[1] * ax[0]))
+        w, th = env.episode.params.rewards, env.episode.params.thresholds
+        return w.a_a * math.exp(-(abs(axial) + k * lateral) / th.metric_scale_tp_local) + w.b_a * m.m_ta
+    return dense
+
+
+def coaxiality(c: float):
+    def dense(env, e, m):
+        w = env.episode.params.rewards
+        return w.a_a * m.m_tp_local + w.b_a * m.m_ta + c * m.m_tc
+    return dense
+
+
+def train(config: str, out: str, steps: int, overrides: str | None, train_env_kwargs: dict | None = None) -> None:
+    extra = literal_eval(overrides) if overrides else {}
+    tek = {**(train_env_kwargs or {}), **extra.pop("train_env_kwargs", {})}
+    cfg = make_config(config, {"steps": steps, "seed": 0, **extra, **({"train_env_kwargs": tek} if tek else {})})
+    print(build_trainer(cfg, out, quiet=True).run().get("final_eval"))
+
+
+def funnel() -> None:
+    import numpy as np
+
+    import sim2d
+    from sim2d import geometry
+
+    env = sim2d.make_env("approach")
+    env.reset(seed=10**6)
+    ep = env.unwrapped.episode
+    world, state, robot, th = ep.world, ep.state, ep.params.robot, ep.params.thresholds
+    damper = world.damper_now(world.target)
+    axis = damper.axis_out
+    normal = np.array([-axis[1], axis[0]])
+    angle = math.atan2(-axis[1], -axis[0])
+    scene = world.scene_geometry(state, 0.0)
+    offsets = (-0.012, -0.008, -0.006, -0.004, -0.002, 0.0, 0.002, 0.004, 0.006, 0.008, 0.012)
+    print("lateral offsets (mm):", " ".join(f"{1000 * y:+.0f}" for y in offsets))
+    for angle_error in (0.0, 0.04, 0.08):
+        print(f"tool-angle error {angle_error} rad")
+        for s_ax in (0.03, 0.02, 0.015, 0.01, 0.005, 0.0):
+            row = ""
+            for y in offsets:
+                sols = geometry.inverse_kinematics(damper.bolt_head + s_ax * axis + y * normal, angle + angle_error,
+                                                   state.platform, robot, float(state.q[0]))
+                if not sols:
+                    row += "?"
+                    continue
+                q = min(sols, key=lambda z: float(np.abs(z - state.q).sum()))
+                points, tool_left, tool_angle = geometry.arm_chain(q, state.platform, robot)
+                row += "X" if geometry.chain_collides(points, tool_left, tool_angle, scene, robot, margin=0.0,
+                                                      coax_tol=th.engage_coax_tol,
+                                                      ang_tol=th.engage_ang_tol) else "."
+            print(f"  tip {100 * s_ax:4.1f} cm in front: {row}")
+
+
+mode, args = sys.argv[1], sys.argv[2:]
+if mode == "collision-free":
+    ignore_collisions()
+    train(args[0], args[1], int(args[2]), args[3] if len(args) > 3 else None)
+elif mode == "switch":
+    src, out, steps = args[0], args[1], int(args[2])
+    shutil.copytree(src, out)
+    cfg = make_config(f"{out}/config.toml", {"steps": steps})
+    print(build_trainer(cfg, out, resume=True, quiet=True).run().get("final_eval"))
+elif mode in ("coax", "axis"):
+    dense = (coaxiality if mode == "coax" else axis_aware)(float(args[0]))
+    train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, training_reward(dense))
+elif mode == "funnel":
+    funnel()
+elif mode == "action-scale":
+    envs.LocalApproachEnv.action_scale = float(args[0])
+    train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None)
+elif mode == "penalty":
+    train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, collision_reward(float(args[0])))
+elif mode == "soft":
+    train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, soft_contacts(float(args[0])))
+else:
+    raise SystemExit(f"mode {mode!r}: allowed collision-free, switch, coax, axis, soft, penalty, action-scale, funnel")
