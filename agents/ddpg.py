@@ -40,7 +40,7 @@ from agents.config import DDPGConfig
 from agents.fused import GradStep, flatten_parameters_, is_flat_in, linear_layers, linear_stack
 from agents.manual_grad import (FlatGrads, linear_backward, mse_loss_backward, relu_backward, stack_backward,
                                 stack_forward, tanh_backward)
-from agents.networks import Actor, Critic, normalise_obs, obs_to_tensor
+from agents.networks import Actor, Critic, normalise, normalise_obs, obs_norm_of, obs_to_tensor
 from agents.noise import OrnsteinUhlenbeckNoise
 
 
@@ -59,7 +59,7 @@ class _ActorParts(NamedTuple):
 
     @classmethod
     def of(cls, actor: Actor) -> _ActorParts:
-        return cls(linear_layers(actor.body), _norm_of(actor), actor.action_scale, actor.action_bias)
+        return cls(linear_layers(actor.body), obs_norm_of(actor), actor.action_scale, actor.action_bias)
 
 
 class _CriticParts(NamedTuple):
@@ -79,7 +79,7 @@ class _CriticParts(NamedTuple):
     @classmethod
     def of(cls, critic: Critic) -> _CriticParts:
         inv = 1.0 / critic.action_scale
-        return cls(linear_layers(critic.state_path), _norm_of(critic), critic.action_scale, critic.action_bias,
+        return cls(linear_layers(critic.state_path), obs_norm_of(critic), critic.action_scale, critic.action_bias,
                    inv, -critic.action_bias * inv,
                    critic.action_path.weight, critic.action_path.bias, critic.out.weight, critic.out.bias)
 
@@ -107,15 +107,6 @@ _ZERO = torch.zeros(1)  # the ignored input of an addmm with beta = 0
 
 def _f32(t: torch.Tensor) -> torch.Tensor:
     return t if t.dtype == torch.float32 else t.float()
-
-
-def _norm_of(module: torch.nn.Module) -> tuple[torch.Tensor, torch.Tensor] | None:
-    return (module.obs_offset, module.obs_scale) if module.normalises_obs else None
-
-
-def _normalise(norm: tuple[torch.Tensor, torch.Tensor] | None, obs: torch.Tensor) -> torch.Tensor:
-    """:func:`agents.networks.normalise_obs` on cached buffers (same op)."""
-    return obs if norm is None else (obs - norm[0]) / norm[1]
 
 
 def _check_box(space: Any, what: str) -> None:
@@ -286,8 +277,8 @@ class DDPG(OffPolicyAgent):
     def _targets(self, next_obs: torch.Tensor, rewards: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
         at, ct = self._parts["actor_target"], self._parts["critic_target"]
         a2c = self._a2c["target"]
-        x_actor = _normalise(at.norm, next_obs)
-        x_critic = x_actor if self._shared_norm else _normalise(ct.norm, next_obs)
+        x_actor = normalise(next_obs, at.norm)
+        x_critic = x_actor if self._shared_norm else normalise(next_obs, ct.norm)
         a_next = torch.tanh(linear_stack(at.layers, x_actor))
         if a2c is not None:
             a_next = torch.addcmul(a2c[1], a_next, a2c[0])
@@ -300,7 +291,7 @@ class DDPG(OffPolicyAgent):
         c = self.config
         obs, actions = _f32(batch.obs), _f32(batch.actions)
         y = self._targets(batch.next_obs, batch.rewards, batch.terminated)
-        critic_in = _normalise(self._parts["critic"].norm, obs)  # the critic's input, shared by both steps
+        critic_in = normalise(obs, self._parts["critic"].norm)  # the critic's input, shared by both steps
         dq, q = self._critic_update(critic_in, actions, y)  # eq. 2
         # Actor: eq. 4 on the just-updated critic. During the critic warm-up (actor_warmup_updates, A16)
         # the actor is only evaluated, not stepped.
@@ -353,7 +344,7 @@ class DDPG(OffPolicyAgent):
         """
         ac, cr = self._parts["actor"], self._parts["critic"]
         a2c = self._a2c["online"]
-        u, actor_in = stack_forward(ac.layers, critic_in if self._shared_norm else _normalise(ac.norm, obs))
+        u, actor_in = stack_forward(ac.layers, critic_in if self._shared_norm else normalise(obs, ac.norm))
         t = torch.tanh(u)
         state = linear_stack(cr.state, critic_in)  # no actor parameter: no gradient needed
         z = cr.joined(state, t if a2c is None else torch.addcmul(a2c[1], t, a2c[0]))

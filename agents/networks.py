@@ -44,15 +44,23 @@ def _obs_norm(offset: Sequence[float] | np.ndarray | None, scale: Sequence[float
     return off.float(), sc.float()
 
 
-def normalise_obs(module: nn.Module, obs: torch.Tensor) -> torch.Tensor:
-    """``(obs - module.obs_offset) / module.obs_scale`` if the module normalises its input, else ``obs``.
+def normalise(obs: torch.Tensor, norm: tuple[torch.Tensor, torch.Tensor] | None) -> torch.Tensor:
+    """``(obs - offset) / scale`` for ``norm = (offset, scale)``, else ``obs`` (departure A14).
 
-    The one place this op is written, so the module forwards and the fused update (:mod:`agents.ddpg`)
-    stay bit-identical.
+    The one place this op is written, so the module forwards and the fused update (:mod:`agents.ddpg`,
+    which caches the pair) stay bit-identical.
     """
-    if module.normalises_obs:
-        return (obs - module.obs_offset) / module.obs_scale
-    return obs
+    return obs if norm is None else (obs - norm[0]) / norm[1]
+
+
+def obs_norm_of(module: nn.Module) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The module's ``(obs_offset, obs_scale)`` buffers, or None when it takes raw observations."""
+    return (module.obs_offset, module.obs_scale) if module.normalises_obs else None
+
+
+def normalise_obs(module: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """:func:`normalise` with the module's own buffers."""
+    return normalise(obs, obs_norm_of(module))
 
 
 def _bounds(low: Sequence[float] | np.ndarray, high: Sequence[float] | np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:

@@ -197,9 +197,9 @@ class Episode:
         tlx, tly = tipx - tl * cs[3], tipy - tl * sn[3]
         bhx, bhy = world._bolt_head_f(target)
         ax, ay = dmp.axis_out.tolist()
-        engaged = geometry._engaged(tlx, tly, tipx, tipy, ang[3], bhx, bhy, ax, ay,
-                                    self.progress * dmp.travel, self.params.robot.tool_length,
-                                    th.engage_coax_tol, th.engage_ang_tol)
+        engaged = geometry.socket_engaged(tlx, tly, tipx, tipy, ang[3], bhx, bhy, ax, ay,
+                                          self.progress * dmp.travel, self.params.robot.tool_length,
+                                          th.engage_coax_tol, th.engage_ang_tol)
         if engaged:  # the socket feeds along the axis: the bolt advances (planar stand-in for turning)
             damper = world.damper_now(target)
             depth = float((damper.bolt_head - np.array((tipx, tipy))) @ damper.axis_out)

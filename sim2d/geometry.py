@@ -292,8 +292,8 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _engaged(tlx: float, tly: float, tipx: float, tipy: float, tool_angle: float, bhx: float, bhy: float,
-             ax: float, ay: float, advance: float, tool_length: float, coax_tol: float, ang_tol: float) -> bool:
+def socket_engaged(tlx: float, tly: float, tipx: float, tipy: float, tool_angle: float, bhx: float, bhy: float,
+                   ax: float, ay: float, advance: float, tool_length: float, coax_tol: float, ang_tol: float) -> bool:
     """True when the socket (tool-left point, tip, angle) is coaxial with the bolt (eq. 11) and aligned, so
     it may slide over the head; on plain floats, with the bolt head, its axis and ``advance`` = progress * travel."""
     hx, hy = bhx - advance * ax, bhy - advance * ay  # DamperGeometry.head_at
@@ -350,8 +350,8 @@ def _collisions(caps: dict[str, tuple[float, float, float, float, float]], tool_
     dmp = scene.target_damper()
     tlx, tly, tipx, tipy, _ = caps["tool"]
     bh, axis = dmp.bolt_head, dmp.axis_out
-    engaged = _engaged(tlx, tly, tipx, tipy, tool_angle, float(bh[0]), float(bh[1]), float(axis[0]),
-                       float(axis[1]), scene.bolt_progress * dmp.travel, robot.tool_length, coax_tol, ang_tol)
+    engaged = socket_engaged(tlx, tly, tipx, tipy, tool_angle, float(bh[0]), float(bh[1]), float(axis[0]),
+                             float(axis[1]), scene.bolt_progress * dmp.travel, robot.tool_length, coax_tol, ang_tol)
     target_bolt = f"bolt{dmp.conductor}"
     for name, (ax, ay, bx, by, r) in caps.items():
         lo_x, hi_x = min(ax, bx) - r - margin, max(ax, bx) + r + margin
