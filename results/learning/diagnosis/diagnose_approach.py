@@ -2,6 +2,8 @@
 
     python diagnose_approach.py collision-free CONFIG OUT STEPS [OVERRIDES]
         train *and* evaluate with collisions ignored (no -200, no termination): a plain reach to the head
+    python diagnose_approach.py collision-free-axis K CONFIG OUT STEPS [OVERRIDES]
+        the same, with the training envs' dense reward of the ``axis`` mode below
     python diagnose_approach.py switch SRC OUT STEPS
         copy the run SRC (a collision-free one), then resume it up to STEPS env steps with the true
         collision rule (the replay buffer restarts empty: configs here keep save_buffer = false)
@@ -12,6 +14,9 @@
         each step in contact costs C instead (eq. 14 otherwise); evaluation keeps the true -200 and termination
     python diagnose_approach.py penalty P CONFIG OUT STEPS [OVERRIDES]
         training envs: a collision still ends the episode but is rewarded P instead of -200
+    python diagnose_approach.py spread F0 RAMP CONFIG OUT STEPS [OVERRIDES]
+        training envs: the stand-off start's position and tool-angle spread (1.5 cm, 0.08 rad) times f,
+        f rising linearly from F0 to 1 over the first RAMP training env steps (a start-spread curriculum)
     python diagnose_approach.py axis K CONFIG OUT STEPS [OVERRIDES]
         training envs' dense reward: a_a * exp(-(|axial| + K |lateral|) / 0.03) + b_a * M_ta, an
         axis-aware M_tp in which the tip's offset from the bolt axis weighs K times its axial distance
@@ -20,6 +25,13 @@
         the approach env's torque bounds at F of the global limits (the paper's and the package's: 0.5),
         in training and evaluation
 
+    python diagnose_approach.py task-space V W CONFIG OUT STEPS [OVERRIDES]
+        the approach env's action is a task-space rate in [-1, 1]^3, in training and evaluation: the tip's
+        velocity along the bolt axis and across it (times V m/s) and the tool's angular rate (times W rad/s),
+        turned into shoulder, elbow and wrist rates by the planar arm's Jacobian (base joint held), then into
+        torques u = b * rate (clipped to the half-scale bounds, scaled uniformly)
+    python diagnose_approach.py task-space-axis V W K CONFIG OUT STEPS [OVERRIDES]
+        the same, with the training envs' dense reward of the ``axis`` mode below
     python diagnose_approach.py funnel
         print which tool poses in front of the first evaluation episode's bolt head touch something: X
         (rows: axial distance of the tip; columns: its offset from the bolt axis; per tool-angle error)
@@ -102,6 +114,78 @@ def collision_reward(p: float) -> dict:
     return {"collision_reward": p}
 
 
+class _ScaledNormal:
+    """A numpy Generator whose ``normal`` draws have their scale multiplied by ``factor``."""
+
+    def __init__(self, rng, factor: float) -> None:
+        self._rng, self._factor = rng, factor
+
+    def normal(self, loc=0.0, scale=1.0, size=None):
+        return self._rng.normal(loc, scale * self._factor, size)
+
+    def __getattr__(self, name):
+        return getattr(self._rng, name)
+
+
+def start_spread(f0: float, ramp: int) -> dict:
+    """Training envs: the stand-off start spread scaled by a factor rising from f0 to 1; returns train_env_kwargs."""
+    sample, step = Episode._sample_start, Episode.step
+    steps = [0]
+
+    def _sample(self, rng, start, state, standoff=None):
+        if getattr(self, "spread_curriculum", False):
+            rng = _ScaledNormal(rng, f0 + (1.0 - f0) * min(1.0, steps[0] / ramp))
+        return sample(self, rng, start, state, standoff)
+
+    def _step(self, u):
+        if getattr(self, "spread_curriculum", False):
+            steps[0] += 1
+        return step(self, u)
+
+    init = envs.LocalApproachEnv.__init__
+
+    def _init(self, *a, spread_curriculum=False, **k):
+        init(self, *a, **k)
+        self.episode.spread_curriculum = spread_curriculum
+
+    Episode._sample_start, Episode.step, envs.LocalApproachEnv.__init__ = _sample, _step, _init
+    return {"spread_curriculum": True}
+
+
+def task_space_actions(v_max: float, w_max: float) -> None:
+    """Give LocalApproachEnv a 3-D task-space action (see the module doc); train and evaluation envs alike."""
+    import gymnasium as gym
+    import numpy as np
+
+    init, step = envs.LocalApproachEnv.__init__, envs.LocalApproachEnv.step
+
+    def _init(self, *a, **k):
+        init(self, *a, **k)
+        self.torque_bounds = self.action_space.high.astype(float)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    def _step(self, action):
+        ep = self.episode
+        robot, state = ep.params.robot, ep.state
+        axis = ep.world.damper_now(ep.world.target).axis_out
+        across = np.array([-axis[1], axis[0]])
+        a = np.clip(np.nan_to_num(np.asarray(action, dtype=float)), -1.0, 1.0)
+        want = np.array([*(v_max * (-a[0] * axis + a[1] * across)), w_max * a[2]])  # tip vx, vy, tool omega
+        theta = float(state.platform[2]) + np.cumsum(state.q)  # absolute link angles (planar chain)
+        lengths = np.array(robot.link_lengths)
+        jac = np.zeros((3, 3))
+        for col, j in enumerate((1, 2, 3)):
+            jac[0, col] = -np.sum(lengths[j:] * np.sin(theta[j:]))
+            jac[1, col] = np.sum(lengths[j:] * np.cos(theta[j:]))
+            jac[2, col] = 1.0
+        rates = np.concatenate([[0.0], np.linalg.lstsq(jac, want, rcond=None)[0]])
+        torque = rates * np.array(robot.joint_damping)
+        over = float(np.max(np.abs(torque) / self.torque_bounds))
+        return step(self, torque / over if over > 1.0 else torque)
+
+    envs.LocalApproachEnv.__init__, envs.LocalApproachEnv.step = _init, _step
+
+
 def axis_aware(k: float):
     def dense(env, e, m):
         ax = env.episode.world.damper_now(env.episode.world.target).axis_out
@@ -165,6 +249,9 @@ mode, args = sys.argv[1], sys.argv[2:]
 if mode == "collision-free":
     ignore_collisions()
     train(args[0], args[1], int(args[2]), args[3] if len(args) > 3 else None)
+elif mode == "collision-free-axis":
+    ignore_collisions()
+    train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, training_reward(axis_aware(float(args[0]))))
 elif mode == "switch":
     src, out, steps = args[0], args[1], int(args[2])
     shutil.copytree(src, out)
@@ -173,6 +260,12 @@ elif mode == "switch":
 elif mode in ("coax", "axis"):
     dense = (coaxiality if mode == "coax" else axis_aware)(float(args[0]))
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, training_reward(dense))
+elif mode == "task-space":
+    task_space_actions(float(args[0]), float(args[1]))
+    train(args[2], args[3], int(args[4]), args[5] if len(args) > 5 else None)
+elif mode == "task-space-axis":
+    task_space_actions(float(args[0]), float(args[1]))
+    train(args[3], args[4], int(args[5]), args[6] if len(args) > 6 else None, training_reward(axis_aware(float(args[2]))))
 elif mode == "funnel":
     funnel()
 elif mode == "action-scale":
@@ -180,7 +273,10 @@ elif mode == "action-scale":
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None)
 elif mode == "penalty":
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, collision_reward(float(args[0])))
+elif mode == "spread":
+    train(args[2], args[3], int(args[4]), args[5] if len(args) > 5 else None,
+          start_spread(float(args[0]), int(args[1])))
 elif mode == "soft":
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, soft_contacts(float(args[0])))
 else:
-    raise SystemExit(f"mode {mode!r}: allowed collision-free, switch, coax, axis, soft, penalty, action-scale, funnel")
+    raise SystemExit(f"mode {mode!r}: allowed collision-free, collision-free-axis, switch, coax, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel")
