@@ -7,6 +7,9 @@
     python diagnose_approach.py switch SRC OUT STEPS
         copy the run SRC (a collision-free one), then resume it up to STEPS env steps with the true
         collision rule (the replay buffer restarts empty: configs here keep save_buffer = false)
+    python diagnose_approach.py switch-reward P SHIFT SRC OUT STEPS
+        as ``switch``, with every approach env's collision rewarded P and its dense reward shifted by SHIFT
+        (success and collision *rates* are those of the true task; only the returns differ)
     python diagnose_approach.py coax C CONFIG OUT STEPS [OVERRIDES]
         training envs' dense reward: eq. 14 + C * M_tc (the coaxiality metric of eq. 11)
     python diagnose_approach.py soft C CONFIG OUT STEPS [OVERRIDES]
@@ -257,6 +260,24 @@ elif mode == "switch":
     shutil.copytree(src, out)
     cfg = make_config(f"{out}/config.toml", {"steps": steps})
     print(build_trainer(cfg, out, resume=True, quiet=True).run().get("final_eval"))
+elif mode == "switch-reward":
+    p, shift = float(args[0]), float(args[1])
+    reward, init = envs.PlanarLineEnv._reward, envs.LocalApproachEnv.__init__
+
+    def _shifted(self, e, m, effort):
+        r, success = reward(self, e, m, effort)
+        return (r if success else r + shift), success
+
+    def _init_p(self, *a, **k):
+        init(self, *a, **k)
+        params = self.episode.params
+        self.episode.params = dataclasses.replace(params, rewards=dataclasses.replace(params.rewards, collision=p))
+
+    envs.PlanarLineEnv._reward, envs.LocalApproachEnv.__init__ = _shifted, _init_p
+    src, out, steps = args[2], args[3], int(args[4])
+    shutil.copytree(src, out)
+    cfg = make_config(f"{out}/config.toml", {"steps": steps})
+    print(build_trainer(cfg, out, resume=True, quiet=True).run().get("final_eval"))
 elif mode in ("coax", "axis"):
     dense = (coaxiality if mode == "coax" else axis_aware)(float(args[0]))
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, training_reward(dense))
@@ -279,4 +300,4 @@ elif mode == "spread":
 elif mode == "soft":
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, soft_contacts(float(args[0])))
 else:
-    raise SystemExit(f"mode {mode!r}: allowed collision-free, collision-free-axis, switch, coax, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel")
+    raise SystemExit(f"mode {mode!r}: allowed collision-free, collision-free-axis, switch, switch-reward, coax, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel")
