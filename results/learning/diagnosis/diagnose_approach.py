@@ -20,6 +20,10 @@
     python diagnose_approach.py spread F0 RAMP CONFIG OUT STEPS [OVERRIDES]
         training envs: the stand-off start's position and tool-angle spread (1.5 cm, 0.08 rad) times f,
         f rising linearly from F0 to 1 over the first RAMP training env steps (a start-spread curriculum)
+    python diagnose_approach.py effort C CONFIG OUT STEPS [OVERRIDES]
+        training envs' dense reward: eq. 14 - C * sum_i (u_i / u_lim,i)^2 / 4 (an effort penalty)
+    python diagnose_approach.py weights A_A B_A CONFIG OUT STEPS [OVERRIDES]
+        training envs' dense reward: A_A * M_tp + B_A * M_ta (other eq. 14 weights)
     python diagnose_approach.py axis K CONFIG OUT STEPS [OVERRIDES]
         training envs' dense reward: a_a * exp(-(|axial| + K |lateral|) / 0.03) + b_a * M_ta, an
         axis-aware M_tp in which the tip's offset from the bolt axis weighs K times its axial distance
@@ -59,13 +63,14 @@ def ignore_collisions() -> None:
 
 
 def training_reward(dense) -> dict:
-    """Replace the approach training envs' dense reward by ``dense(env, e, m)``; returns train_env_kwargs."""
+    """Replace the approach training envs' dense reward r (eq. 14) by ``dense(env, e, m, effort, r)``;
+    returns train_env_kwargs."""
     reward, init = envs.PlanarLineEnv._reward, envs.LocalApproachEnv.__init__
 
     def _reward(self, e, m, effort):
         r, success = reward(self, e, m, effort)
         if self.task == "approach" and not success and getattr(self, "_train_reward", False):
-            r = dense(self, e, m)
+            r = dense(self, e, m, effort, r)
         return r, success
 
     def _init(self, *a, train_reward=False, **k):
@@ -190,7 +195,7 @@ def task_space_actions(v_max: float, w_max: float) -> None:
 
 
 def axis_aware(k: float):
-    def dense(env, e, m):
+    def dense(env, e, m, effort, r):
         ax = env.episode.world.damper_now(env.episode.world.target).axis_out
         v = -e.e_tp_head  # head -> tip
         axial, lateral = float(v @ ax), abs(float(v[0] * ax[1] - v[1] * ax[0]))
@@ -200,10 +205,15 @@ def axis_aware(k: float):
 
 
 def coaxiality(c: float):
-    def dense(env, e, m):
-        w = env.episode.params.rewards
-        return w.a_a * m.m_tp_local + w.b_a * m.m_ta + c * m.m_tc
-    return dense
+    return lambda env, e, m, effort, r: r + c * m.m_tc
+
+
+def effort_penalty(c: float):
+    return lambda env, e, m, effort, r: r - c * effort / 4.0
+
+
+def weights(a_a: float, b_a: float):
+    return lambda env, e, m, effort, r: a_a * m.m_tp_local + b_a * m.m_ta
 
 
 def train(config: str, out: str, steps: int, overrides: str | None, train_env_kwargs: dict | None = None) -> None:
@@ -278,9 +288,12 @@ elif mode == "switch-reward":
     shutil.copytree(src, out)
     cfg = make_config(f"{out}/config.toml", {"steps": steps})
     print(build_trainer(cfg, out, resume=True, quiet=True).run().get("final_eval"))
-elif mode in ("coax", "axis"):
-    dense = (coaxiality if mode == "coax" else axis_aware)(float(args[0]))
+elif mode in ("coax", "axis", "effort"):
+    dense = {"coax": coaxiality, "axis": axis_aware, "effort": effort_penalty}[mode](float(args[0]))
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, training_reward(dense))
+elif mode == "weights":
+    dense = weights(float(args[0]), float(args[1]))
+    train(args[2], args[3], int(args[4]), args[5] if len(args) > 5 else None, training_reward(dense))
 elif mode == "task-space":
     task_space_actions(float(args[0]), float(args[1]))
     train(args[2], args[3], int(args[4]), args[5] if len(args) > 5 else None)
@@ -300,4 +313,4 @@ elif mode == "spread":
 elif mode == "soft":
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, soft_contacts(float(args[0])))
 else:
-    raise SystemExit(f"mode {mode!r}: allowed collision-free, collision-free-axis, switch, switch-reward, coax, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel")
+    raise SystemExit(f"mode {mode!r}: allowed collision-free, collision-free-axis, switch, switch-reward, coax, effort, weights, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel")
