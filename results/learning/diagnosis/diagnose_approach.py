@@ -24,6 +24,11 @@
         training envs' dense reward: eq. 14 - C * sum_i (u_i / u_lim,i)^2 / 4 (an effort penalty)
     python diagnose_approach.py weights A_A B_A CONFIG OUT STEPS [OVERRIDES]
         training envs' dense reward: A_A * M_tp + B_A * M_ta (other eq. 14 weights)
+    python diagnose_approach.py adaptive CONFIG OUT STEPS [OVERRIDES]
+        training envs: an adaptive reverse curriculum (Florensa et al. 2017). Each episode starts at a distance
+        drawn uniformly from [5 mm, d_max] in front of the head (A20's start_distance); d_max starts at 1 cm, grows
+        by 20 % when 60 % of the env's last 20 episodes succeeded and shrinks by 20 % below 20 % (within 1-10 cm).
+        The progress of d_max is printed every 50 episodes
     python diagnose_approach.py axis K CONFIG OUT STEPS [OVERRIDES]
         training envs' dense reward: a_a * exp(-(|axial| + K |lateral|) / 0.03) + b_a * M_ta, an
         axis-aware M_tp in which the tip's offset from the bolt axis weighs K times its axial distance
@@ -42,6 +47,9 @@
     python diagnose_approach.py funnel
         print which tool poses in front of the first evaluation episode's bolt head touch something: X
         (rows: axial distance of the tip; columns: its offset from the bolt axis; per tool-angle error)
+
+Any mode that trains also takes a leading ``--reward-scale F``: the training envs' rewards (all of them:
+completion, collision, dense) times F, an exact rescaling of the return that leaves the optimal policy unchanged.
 
 OVERRIDES is a Python dict literal merged into the config (e.g. "{'ddpg': {'ou_std': 0.1}}"). In the
 reward modes the evaluation envs keep eq. 14. Monkeypatches of sim2d; the trainer is unchanged.
@@ -194,6 +202,39 @@ def task_space_actions(v_max: float, w_max: float) -> None:
     envs.LocalApproachEnv.__init__, envs.LocalApproachEnv.step = _init, _step
 
 
+def adaptive_starts() -> dict:
+    """Training envs: start distances from an adaptive reverse curriculum (see the module doc)."""
+    import collections
+
+    reset, step, init = envs.LocalApproachEnv.reset, envs.LocalApproachEnv.step, envs.LocalApproachEnv.__init__
+
+    def _init(self, *a, adaptive=False, **k):
+        init(self, *a, **k)
+        self.adaptive, self.d_max, self.outcomes, self.episodes = adaptive, 0.01, collections.deque(maxlen=20), 0
+
+    def _reset(self, *, seed=None, options=None):
+        if self.adaptive:
+            self.start_distance = (0.005, self.d_max)
+        return reset(self, seed=seed, options=options)
+
+    def _step(self, action):
+        out = step(self, action)
+        if self.adaptive and (out[2] or out[3]):
+            self.outcomes.append(bool(out[4]["success"]))
+            self.episodes += 1
+            if len(self.outcomes) == self.outcomes.maxlen:
+                rate = sum(self.outcomes) / len(self.outcomes)
+                if rate >= 0.6 or rate <= 0.2:
+                    self.d_max = min(0.10, max(0.01, self.d_max * (1.2 if rate >= 0.6 else 1 / 1.2)))
+                    self.outcomes.clear()
+            if self.episodes % 50 == 0:
+                print(f"episode {self.episodes}: d_max {self.d_max:.3f} m", flush=True)
+        return out
+
+    envs.LocalApproachEnv.__init__, envs.LocalApproachEnv.reset, envs.LocalApproachEnv.step = _init, _reset, _step
+    return {"adaptive": True}
+
+
 def axis_aware(k: float):
     def dense(env, e, m, effort, r):
         ax = env.episode.world.damper_now(env.episode.world.target).axis_out
@@ -216,9 +257,28 @@ def weights(a_a: float, b_a: float):
     return lambda env, e, m, effort, r: a_a * m.m_tp_local + b_a * m.m_ta
 
 
+def scaled_rewards(f: float) -> dict:
+    """Training envs: every reward times ``f``; returns train_env_kwargs."""
+    step, init = envs.LocalApproachEnv.step, envs.LocalApproachEnv.__init__
+
+    def _step(self, action):
+        obs, r, term, trunc, info = step(self, action)
+        return obs, r * self.reward_scale, term, trunc, info
+
+    def _init(self, *a, reward_scale=1.0, **k):
+        init(self, *a, **k)
+        self.reward_scale = reward_scale
+
+    envs.LocalApproachEnv.step, envs.LocalApproachEnv.__init__ = _step, _init
+    return {"reward_scale": f}
+
+
+REWARD_SCALE: dict = {}
+
+
 def train(config: str, out: str, steps: int, overrides: str | None, train_env_kwargs: dict | None = None) -> None:
     extra = literal_eval(overrides) if overrides else {}
-    tek = {**(train_env_kwargs or {}), **extra.pop("train_env_kwargs", {})}
+    tek = {**REWARD_SCALE, **(train_env_kwargs or {}), **extra.pop("train_env_kwargs", {})}
     cfg = make_config(config, {"steps": steps, "seed": 0, **extra, **({"train_env_kwargs": tek} if tek else {})})
     print(build_trainer(cfg, out, quiet=True).run().get("final_eval"))
 
@@ -258,6 +318,9 @@ def funnel() -> None:
             print(f"  tip {100 * s_ax:4.1f} cm in front: {row}")
 
 
+if sys.argv[1] == "--reward-scale":
+    REWARD_SCALE = scaled_rewards(float(sys.argv[2]))
+    del sys.argv[1:3]
 mode, args = sys.argv[1], sys.argv[2:]
 if mode == "collision-free":
     ignore_collisions()
@@ -310,7 +373,9 @@ elif mode == "penalty":
 elif mode == "spread":
     train(args[2], args[3], int(args[4]), args[5] if len(args) > 5 else None,
           start_spread(float(args[0]), int(args[1])))
+elif mode == "adaptive":
+    train(args[0], args[1], int(args[2]), args[3] if len(args) > 3 else None, adaptive_starts())
 elif mode == "soft":
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, soft_contacts(float(args[0])))
 else:
-    raise SystemExit(f"mode {mode!r}: allowed collision-free, collision-free-axis, switch, switch-reward, coax, effort, weights, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel")
+    raise SystemExit(f"mode {mode!r}: allowed adaptive, collision-free, collision-free-axis, switch, switch-reward, coax, effort, weights, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel")
