@@ -44,6 +44,8 @@
         torques u = b * rate (clipped to the half-scale bounds, scaled uniformly)
     python diagnose_approach.py task-space-axis V W K CONFIG OUT STEPS [OVERRIDES]
         the same, with the training envs' dense reward of the ``axis`` mode below
+    python diagnose_approach.py sway
+        how far the target bolt head moves per control step and per episode (zero torque, 20 episodes per difficulty)
     python diagnose_approach.py funnel
         print which tool poses in front of the first evaluation episode's bolt head touch something: X
         (rows: axial distance of the tip; columns: its offset from the bolt axis; per tool-angle error)
@@ -283,6 +285,32 @@ def train(config: str, out: str, steps: int, overrides: str | None, train_env_kw
     print(build_trainer(cfg, out, quiet=True).run().get("final_eval"))
 
 
+def sway() -> None:
+    import numpy as np
+
+    import sim2d
+
+    for difficulty in ("low", "high"):
+        env = sim2d.make_env("approach", difficulty=difficulty)
+        per_step, per_episode = [], []
+        for i in range(20):
+            env.reset(seed=10**6 + i)
+            ep = env.unwrapped.episode
+            heads = []
+            for _ in range(100):
+                heads.append(ep.world.damper_now(ep.world.target).bolt_head.copy())
+                _, _, term, trunc, _ = env.step(np.zeros(4))
+                if term or trunc:
+                    break
+            h = np.array(heads)
+            per_step += np.linalg.norm(np.diff(h, axis=0), axis=1).tolist()
+            per_episode.append(float(np.ptp(h, axis=0).max()))
+        s = 1000 * np.array(per_step)
+        print(f"{difficulty}: head motion per 0.1 s step (mm): median {np.median(s):.2f}, p95 {np.percentile(s, 95):.2f}, "
+              f"max {s.max():.2f}; peak to peak per episode (mm): median {1000 * np.median(per_episode):.1f}, "
+              f"max {1000 * max(per_episode):.1f}")
+
+
 def funnel() -> None:
     import numpy as np
 
@@ -365,6 +393,8 @@ elif mode == "task-space-axis":
     train(args[3], args[4], int(args[5]), args[6] if len(args) > 6 else None, training_reward(axis_aware(float(args[2]))))
 elif mode == "funnel":
     funnel()
+elif mode == "sway":
+    sway()
 elif mode == "action-scale":
     envs.LocalApproachEnv.action_scale = float(args[0])
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None)
@@ -378,4 +408,4 @@ elif mode == "adaptive":
 elif mode == "soft":
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, soft_contacts(float(args[0])))
 else:
-    raise SystemExit(f"mode {mode!r}: allowed adaptive, collision-free, collision-free-axis, switch, switch-reward, coax, effort, weights, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel")
+    raise SystemExit(f"mode {mode!r}: allowed adaptive, collision-free, collision-free-axis, switch, switch-reward, coax, effort, weights, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel, sway")
