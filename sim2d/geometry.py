@@ -303,7 +303,6 @@ def socket_engaged(tlx: float, tly: float, tipx: float, tipy: float, tool_angle:
     return abs(_wrap(tool_angle - math.atan2(-ay, -ax))) < ang_tol
 
 
-
 def collisions(pose: ArmPose, scene: SceneGeometry, robot: RobotParams, *, margin: float = 0.0,
                coax_tol: float = 0.006, ang_tol: float = 0.15) -> list[str]:
     """Names of all contacts of the arm with the scene and itself (empty list: collision-free).

@@ -72,10 +72,23 @@ def ignore_collisions() -> None:
     Episode.step = lambda self, u: dataclasses.replace(step(self, u), collision=False, contacts=[])
 
 
+def env_kwarg(name: str, default, apply) -> None:
+    """Let LocalApproachEnv take the keyword ``name`` (set on the training envs through train_env_kwargs);
+    ``apply(env, value)`` runs after the env's own __init__, with ``default`` where it is not given."""
+    init = envs.LocalApproachEnv.__init__
+
+    def _init(self, *a, **k):
+        value = k.pop(name, default)
+        init(self, *a, **k)
+        apply(self, value)
+
+    envs.LocalApproachEnv.__init__ = _init
+
+
 def training_reward(dense) -> dict:
     """Replace the approach training envs' dense reward r (eq. 14) by ``dense(env, e, m, effort, r)``;
     returns train_env_kwargs."""
-    reward, init = envs.PlanarLineEnv._reward, envs.LocalApproachEnv.__init__
+    reward = envs.PlanarLineEnv._reward
 
     def _reward(self, e, m, effort):
         r, success = reward(self, e, m, effort)
@@ -83,17 +96,14 @@ def training_reward(dense) -> dict:
             r = dense(self, e, m, effort, r)
         return r, success
 
-    def _init(self, *a, train_reward=False, **k):
-        init(self, *a, **k)
-        self._train_reward = train_reward
-
-    envs.PlanarLineEnv._reward, envs.LocalApproachEnv.__init__ = _reward, _init
+    envs.PlanarLineEnv._reward = _reward
+    env_kwarg("train_reward", False, lambda env, v: setattr(env, "_train_reward", v))
     return {"train_reward": True}
 
 
 def soft_contacts(c: float) -> dict:
     """Training envs: contacts cost ``c`` per step and do not terminate; returns train_env_kwargs."""
-    step, init = envs.PlanarLineEnv.step, envs.LocalApproachEnv.__init__
+    step = envs.PlanarLineEnv.step
     episode_step = Episode.step
 
     def _episode_step(self, u):
@@ -109,26 +119,19 @@ def soft_contacts(c: float) -> dict:
             r -= c
         return obs, r, term, trunc, info
 
-    def _init(self, *a, soft=False, **k):
-        init(self, *a, **k)
-        self.episode.soft = soft
-
-    Episode.step, envs.PlanarLineEnv.step, envs.LocalApproachEnv.__init__ = _episode_step, _step, _init
+    Episode.step, envs.PlanarLineEnv.step = _episode_step, _step
+    env_kwarg("soft", False, lambda env, v: setattr(env.episode, "soft", v))
     return {"soft": True}
 
 
 def collision_reward(p: float) -> dict:
     """Training envs: a collision is rewarded ``p`` (still terminal); returns train_env_kwargs."""
-    init = envs.LocalApproachEnv.__init__
+    def apply(env, value):
+        if value is not None:
+            params = env.episode.params
+            env.episode.params = dataclasses.replace(params, rewards=dataclasses.replace(params.rewards, collision=value))
 
-    def _init(self, *a, collision_reward=None, **k):
-        init(self, *a, **k)
-        if collision_reward is not None:
-            params = self.episode.params
-            self.episode.params = dataclasses.replace(
-                params, rewards=dataclasses.replace(params.rewards, collision=collision_reward))
-
-    envs.LocalApproachEnv.__init__ = _init
+    env_kwarg("collision_reward", None, apply)
     return {"collision_reward": p}
 
 
@@ -160,13 +163,8 @@ def start_spread(f0: float, ramp: int) -> dict:
             steps[0] += 1
         return step(self, u)
 
-    init = envs.LocalApproachEnv.__init__
-
-    def _init(self, *a, spread_curriculum=False, **k):
-        init(self, *a, **k)
-        self.episode.spread_curriculum = spread_curriculum
-
-    Episode._sample_start, Episode.step, envs.LocalApproachEnv.__init__ = _sample, _step, _init
+    Episode._sample_start, Episode.step = _sample, _step
+    env_kwarg("spread_curriculum", False, lambda env, v: setattr(env.episode, "spread_curriculum", v))
     return {"spread_curriculum": True}
 
 
@@ -208,11 +206,10 @@ def adaptive_starts() -> dict:
     """Training envs: start distances from an adaptive reverse curriculum (see the module doc)."""
     import collections
 
-    reset, step, init = envs.LocalApproachEnv.reset, envs.LocalApproachEnv.step, envs.LocalApproachEnv.__init__
+    reset, step = envs.LocalApproachEnv.reset, envs.LocalApproachEnv.step
 
-    def _init(self, *a, adaptive=False, **k):
-        init(self, *a, **k)
-        self.adaptive, self.d_max, self.outcomes, self.episodes = adaptive, 0.01, collections.deque(maxlen=20), 0
+    def apply(env, value):
+        env.adaptive, env.d_max, env.outcomes, env.episodes = value, 0.01, collections.deque(maxlen=20), 0
 
     def _reset(self, *, seed=None, options=None):
         if self.adaptive:
@@ -233,7 +230,8 @@ def adaptive_starts() -> dict:
                 print(f"episode {self.episodes}: d_max {self.d_max:.3f} m", flush=True)
         return out
 
-    envs.LocalApproachEnv.__init__, envs.LocalApproachEnv.reset, envs.LocalApproachEnv.step = _init, _reset, _step
+    envs.LocalApproachEnv.reset, envs.LocalApproachEnv.step = _reset, _step
+    env_kwarg("adaptive", False, apply)
     return {"adaptive": True}
 
 
@@ -261,17 +259,14 @@ def weights(a_a: float, b_a: float):
 
 def scaled_rewards(f: float) -> dict:
     """Training envs: every reward times ``f``; returns train_env_kwargs."""
-    step, init = envs.LocalApproachEnv.step, envs.LocalApproachEnv.__init__
+    step = envs.LocalApproachEnv.step
 
     def _step(self, action):
         obs, r, term, trunc, info = step(self, action)
         return obs, r * self.reward_scale, term, trunc, info
 
-    def _init(self, *a, reward_scale=1.0, **k):
-        init(self, *a, **k)
-        self.reward_scale = reward_scale
-
-    envs.LocalApproachEnv.step, envs.LocalApproachEnv.__init__ = _step, _init
+    envs.LocalApproachEnv.step = _step
+    env_kwarg("reward_scale", 1.0, lambda env, v: setattr(env, "reward_scale", v))
     return {"reward_scale": f}
 
 
