@@ -32,6 +32,9 @@
     python diagnose_approach.py axis K CONFIG OUT STEPS [OVERRIDES]
         training envs' dense reward: a_a * exp(-(|axial| + K |lateral|) / 0.03) + b_a * M_ta, an
         axis-aware M_tp in which the tip's offset from the bolt axis weighs K times its axial distance
+    python diagnose_approach.py axis-scale K S CONFIG OUT STEPS [OVERRIDES]
+        the same with the metric scale S (m) instead of eq. 14's 0.03 m: at the 10 cm stand-off exp(-0.10/0.03) = 0.04,
+        so M_tp barely pulls; S = 0.1 gives 0.37 there
 
     python diagnose_approach.py action-scale F CONFIG OUT STEPS [OVERRIDES]
         the approach env's torque bounds at F of the global limits (the paper's and the package's: 0.5),
@@ -44,6 +47,9 @@
         torques u = b * rate (clipped to the half-scale bounds, scaled uniformly)
     python diagnose_approach.py task-space-axis V W K CONFIG OUT STEPS [OVERRIDES]
         the same, with the training envs' dense reward of the ``axis`` mode below
+    python diagnose_approach.py rollout AGENT.pt
+        10 deterministic evaluation episodes of a trained agent (pass the leading flags it was trained with): per
+        episode the outcome, the start and the last 4 steps' tip offset along/across the bolt axis (mm) and tool-angle error
     python diagnose_approach.py sway
         how far the target bolt head moves per control step and per episode (zero torque, 20 episodes per difficulty)
     python diagnose_approach.py funnel
@@ -52,6 +58,11 @@
 
 Any mode that trains also takes a leading ``--reward-scale F``: the training envs' rewards (all of them:
 completion, collision, dense) times F, an exact rescaling of the return that leaves the optimal policy unchanged.
+And a leading ``--bolt-frame``: every env observes the tool error to the bolt head, r_t* - r_t (Table 1's M_tp
+vector), in the bolt's frame (along the axis, across it) instead of the world's, in training and evaluation.
+The same information; the collision funnel's boundary (|across| < 6 mm near the head) becomes a threshold on one
+input instead of a product of two. A leading ``--collision-reward P``: as the ``penalty`` mode, and a leading
+``--action-scale F``: as the ``action-scale`` mode, for any mode.
 
 OVERRIDES is a Python dict literal merged into the config (e.g. "{'ddpg': {'ou_std': 0.1}}"). In the
 reward modes the evaluation envs keep eq. 14. Monkeypatches of sim2d; the trainer is unchanged.
@@ -235,13 +246,13 @@ def adaptive_starts() -> dict:
     return {"adaptive": True}
 
 
-def axis_aware(k: float):
+def axis_aware(k: float, scale: float | None = None):
     def dense(env, e, m, effort, r):
         ax = env.episode.world.damper_now(env.episode.world.target).axis_out
         v = -e.e_tp_head  # head -> tip
         axial, lateral = float(v @ ax), abs(float(v[0] * ax[1] - v[1] * ax[0]))
         w, th = env.episode.params.rewards, env.episode.params.thresholds
-        return w.a_a * math.exp(-(abs(axial) + k * lateral) / th.metric_scale_tp_local) + w.b_a * m.m_ta
+        return w.a_a * math.exp(-(abs(axial) + k * lateral) / (scale or th.metric_scale_tp_local)) + w.b_a * m.m_ta
     return dense
 
 
@@ -270,12 +281,29 @@ def scaled_rewards(f: float) -> dict:
     return {"reward_scale": f}
 
 
-REWARD_SCALE: dict = {}
+LEADING_TRAIN_ENV_KWARGS: dict = {}
+
+
+def bolt_frame_observations() -> None:
+    """Observe r_t* - r_t (elements 1-2 of the M_tp_a indicator) in the bolt frame (see the module doc)."""
+    from sim2d.tasks import INDICATOR_SLICES
+
+    i = INDICATOR_SLICES["M_tp_a"].start + 1
+    full_state_vector = Episode._full_state_vector
+
+    def _vector(self, rng):
+        x = full_state_vector(self, rng)
+        ax = self._evaluate()[0].axis_out
+        v = x[i:i + 2].copy()
+        x[i], x[i + 1] = v[0] * ax[0] + v[1] * ax[1], v[0] * ax[1] - v[1] * ax[0]
+        return x
+
+    Episode._full_state_vector = _vector
 
 
 def train(config: str, out: str, steps: int, overrides: str | None, train_env_kwargs: dict | None = None) -> None:
     extra = literal_eval(overrides) if overrides else {}
-    tek = {**REWARD_SCALE, **(train_env_kwargs or {}), **extra.pop("train_env_kwargs", {})}
+    tek = {**LEADING_TRAIN_ENV_KWARGS, **(train_env_kwargs or {}), **extra.pop("train_env_kwargs", {})}
     cfg = make_config(config, {"steps": steps, "seed": 0, **extra, **({"train_env_kwargs": tek} if tek else {})})
     print(build_trainer(cfg, out, quiet=True).run().get("final_eval"))
 
@@ -304,6 +332,29 @@ def sway() -> None:
         print(f"{difficulty}: head motion per 0.1 s step (mm): median {np.median(s):.2f}, p95 {np.percentile(s, 95):.2f}, "
               f"max {s.max():.2f}; peak to peak per episode (mm): median {1000 * np.median(per_episode):.1f}, "
               f"max {1000 * max(per_episode):.1f}")
+
+
+def rollout(agent_path: str) -> None:
+    import numpy as np
+
+    import sim2d
+    from agents.checkpoint import load_agent
+
+    agent = load_agent(agent_path)[0]
+    env = sim2d.make_env("approach")
+    for i in range(10):
+        obs, _ = env.reset(seed=10**6 + i)
+        ep, rows = env.unwrapped.episode, []
+        while True:
+            t, e, _ = ep.errors()
+            v = -e.e_tp_head  # head -> tip
+            rows.append((1000 * float(v @ t.axis_out), 1000 * float(v[0] * t.axis_out[1] - v[1] * t.axis_out[0]), float(e.e_ta)))
+            obs, _, term, trunc, info = env.step(agent.predict(obs, deterministic=True))
+            if term or trunc:
+                break
+        outcome = "success" if info["success"] else "collision" if info["collision"] else "time limit"
+        last = "  ".join("%+.0f/%+.0f/%+.2f" % row for row in rows[-4:])
+        print(f"episode {i}: {outcome} after {len(rows)} steps; start {rows[0][0]:+.0f}/{rows[0][1]:+.0f} mm; last 4: {last}")
 
 
 def funnel() -> None:
@@ -341,9 +392,25 @@ def funnel() -> None:
             print(f"  tip {100 * s_ax:4.1f} cm in front: {row}")
 
 
-if sys.argv[1] == "--reward-scale":
-    REWARD_SCALE = scaled_rewards(float(sys.argv[2]))
-    del sys.argv[1:3]
+def apply_leading_flags(argv: list[str]) -> list[str]:
+    """Apply the leading ``--bolt-frame``, ``--action-scale F``, ``--collision-reward P`` and ``--reward-scale F``
+    (any order, see the module doc); returns the rest of argv."""
+    while argv and argv[0].startswith("--"):
+        flag = argv.pop(0)
+        if flag == "--bolt-frame":
+            bolt_frame_observations()
+        elif flag == "--action-scale":
+            envs.LocalApproachEnv.action_scale = float(argv.pop(0))
+        elif flag == "--collision-reward":
+            LEADING_TRAIN_ENV_KWARGS.update(collision_reward(float(argv.pop(0))))
+        elif flag == "--reward-scale":
+            LEADING_TRAIN_ENV_KWARGS.update(scaled_rewards(float(argv.pop(0))))
+        else:
+            raise SystemExit(f"flag {flag!r}: allowed --bolt-frame, --action-scale F, --collision-reward P, --reward-scale F")
+    return argv
+
+
+sys.argv[1:] = apply_leading_flags(sys.argv[1:])
 mode, args = sys.argv[1], sys.argv[2:]
 if mode == "collision-free":
     ignore_collisions()
@@ -377,6 +444,9 @@ elif mode == "switch-reward":
 elif mode in ("coax", "axis", "effort"):
     dense = {"coax": coaxiality, "axis": axis_aware, "effort": effort_penalty}[mode](float(args[0]))
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, training_reward(dense))
+elif mode == "axis-scale":
+    dense = axis_aware(float(args[0]), float(args[1]))
+    train(args[2], args[3], int(args[4]), args[5] if len(args) > 5 else None, training_reward(dense))
 elif mode == "weights":
     dense = weights(float(args[0]), float(args[1]))
     train(args[2], args[3], int(args[4]), args[5] if len(args) > 5 else None, training_reward(dense))
@@ -390,6 +460,8 @@ elif mode == "funnel":
     funnel()
 elif mode == "sway":
     sway()
+elif mode == "rollout":
+    rollout(args[0])
 elif mode == "action-scale":
     envs.LocalApproachEnv.action_scale = float(args[0])
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None)
@@ -403,4 +475,4 @@ elif mode == "adaptive":
 elif mode == "soft":
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, soft_contacts(float(args[0])))
 else:
-    raise SystemExit(f"mode {mode!r}: allowed adaptive, collision-free, collision-free-axis, switch, switch-reward, coax, effort, weights, axis, soft, penalty, spread, action-scale, task-space, task-space-axis, funnel, sway")
+    raise SystemExit(f"mode {mode!r}: allowed adaptive, collision-free, collision-free-axis, switch, switch-reward, coax, effort, weights, axis, axis-scale, soft, penalty, spread, action-scale, task-space, task-space-axis, rollout, funnel, sway")

@@ -1,7 +1,10 @@
-"""Peer check (not part of the package): Stable-Baselines3 TD3 on plmr/LocalApproach-v0, FD-5 low, seed 0,
-with the observation scaled as our networks see it (A14) and actions in [-1, 1].
+"""Peer check (not part of the package): Stable-Baselines3 TD3 (or SAC) on plmr/LocalApproach-v0, FD-5 low,
+seed 0, with the observation scaled as our networks see it (A14) and actions in [-1, 1].
 
-    python sb3_td3_normalised.py STEPS collision-free|real [LO,HI]
+    python sb3_td3_normalised.py [--sac] STEPS collision-free|real [LO,HI]
+
+``--sac``: SB3 SAC with its defaults (lr 3e-4, tau 0.005, batch 256, twin critics, automatic entropy
+coefficient, 256-256 networks, 100 warm-up steps changed to the same 1,000) instead of TD3.
 
 SB3 TD3 defaults (lr 1e-3, tau 0.005, batch 256, twin critics, delayed actor, target smoothing) with
 256-256 networks, Gaussian action noise 0.1, 1,000 warm-up steps. ``collision-free``: training and
@@ -16,7 +19,7 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3 import TD3
+from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import NormalActionNoise
 
@@ -25,6 +28,9 @@ from agents.obsnorm import policy_obs_scale
 from sim2d.episode import Episode
 
 torch.set_num_threads(1)
+sac = sys.argv[1] == "--sac"
+if sac:
+    del sys.argv[1]
 steps, rule = int(sys.argv[1]), sys.argv[2]
 near = tuple(float(x) for x in sys.argv[3].split(",")) if len(sys.argv) > 3 else None
 if rule == "collision-free":
@@ -51,8 +57,11 @@ class Normalised(gym.Wrapper):
 
 env = Normalised(sim2d.make_env("approach", **({"start_distance": near} if near else {})))
 eval_env = Normalised(sim2d.make_env("approach"))
-model = TD3("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros(4), 0.1 * np.ones(4)),
-            policy_kwargs=dict(net_arch=[256, 256]), learning_starts=1000, seed=0, verbose=0)
+if sac:
+    model = SAC("MlpPolicy", env, policy_kwargs=dict(net_arch=[256, 256]), learning_starts=1000, seed=0, verbose=0)
+else:
+    model = TD3("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros(4), 0.1 * np.ones(4)),
+                policy_kwargs=dict(net_arch=[256, 256]), learning_starts=1000, seed=0, verbose=0)
 model.set_logger(Logger(None, []))
 
 
