@@ -165,7 +165,7 @@ def bench_learner(env_id: str, seed: int, updates: int = 300) -> dict[str, float
 
 
 def _train_config(env_id: str, steps: int, seed: int, learning_starts: int, workers: int) -> Any:
-    from agents.trainer import make_config
+    from agents.run_config import make_config
 
     return make_config(overrides={
         "env_id": env_id, "steps": steps, "seed": seed, "workers": workers, "eval_every": 0, "eval_episodes": 0,

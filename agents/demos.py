@@ -82,7 +82,7 @@ def scripted_labels(env: Any, ctrl: Any, driver: Any, episodes: int, seed: int) 
 def clone_scripted(agent: Any, config: Any, log: Any = None) -> tuple[dict[str, Any], list[Any], np.ndarray, np.ndarray]:
     """``init = "scripted"`` (departure A19): behaviour cloning (eq. 5) of the scripted controller, then DAgger.
 
-    ``config`` is the run's :class:`agents.trainer.TrainConfig`: ``demo_episodes`` scripted episodes
+    ``config`` is the run's :class:`agents.run_config.TrainConfig`: ``demo_episodes`` scripted episodes
     give the first data set, ``config.imitation`` the cloning settings (epochs, batch, lr, schedule,
     input standardisation, DAgger rounds/roll-outs/epochs), exactly as for the global policy's expert.
     Returns (info, demonstration transitions for the replay buffer, all states, their scripted labels),

@@ -337,7 +337,7 @@ def init_actor_from_expert(agent: Any, config: Any, *, env_factory: Any = None, 
                            out_dir: str | Path | None = None, imitation: ImitationConfig | None = None,
                            cache_dir: str | Path | None = None) -> dict[str, Any]:
     """``plmr train --policy global --init imitation``: :func:`pretrain_global_actor` for the run's
-    damper and difficulty (``config`` is the :class:`agents.trainer.TrainConfig`); the info dict is
+    damper and difficulty (``config`` is the :class:`agents.run_config.TrainConfig`); the info dict is
     stored in the run's checkpoint metadata and written to ``out_dir/imitation.json``."""
     info = pretrain_global_actor(agent, config.damper, config.difficulty, imitation=imitation, seed=seed,
                                  cache_dir=cache_dir)
@@ -355,7 +355,8 @@ def cloned_global_actor(damper: str = "FD-5", difficulty: str = "low", *, seed: 
     The clone is cached like every imitation result, so evaluating it after a training run is cheap.
     """
     import sim2d
-    from agents.trainer import TrainConfig, build_agent
+    from agents.run_config import TrainConfig
+    from agents.trainer import build_agent
 
     env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
     try:

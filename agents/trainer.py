@@ -1,4 +1,4 @@
-"""Training runs: the typed run config, its TOML loader, env factories and the :class:`Trainer`.
+"""Training runs: env factories, agent construction and the :class:`Trainer` (the run config: :mod:`agents.run_config`).
 
 ``Trainer.run()`` reads top to bottom (CleanRL style): seed -> build (replay buffer, logs, resume
 state) -> loop (poll the experience source -> store -> ``updates_per_step`` gradient updates per env
@@ -35,25 +35,20 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import sys
 import time
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from agents.base import OffPolicyAgent
-from agents.config import DDPGConfig, DQNConfig
 from agents.evaluate import evaluate_policy
-from agents.imitation import ImitationConfig
 from agents.io import (
     FORMAT_VERSION,
     atomic_save_npz,
@@ -65,9 +60,8 @@ from agents.io import (
     output_lock,
 )
 from agents.parallel import EpisodeRecord, ExperienceSource, InlineSource, make_source
+from agents.run_config import ConfigError, TrainConfig, config_to_toml
 
-POLICY_NAMES = ("global", "approach", "tighten", "single", "master")  #: mirrors sim2d.POLICIES
-SUB_POLICY_NAMES = ("global", "approach", "tighten")
 EVAL_SEED_OFFSET = 1_000_000  #: eval episode i of a run with seed s is reset with s + EVAL_SEED_OFFSET + i
 RESUME_FILE = "resume.pt"
 AGENT_FILE = "agent.pt"
@@ -80,225 +74,8 @@ EVAL_FIELDS = ("env_steps", "episodes", "wall_time_s", "return_mean", "return_st
 RESUMABLE_KEYS = frozenset({"steps", "episodes", "eval_every", "eval_episodes", "checkpoint_every"})
 
 
-class ConfigError(ValueError):
-    """A bad run config: one line naming the file, the key, the value and what is allowed."""
-
-
 class ResumeError(RuntimeError):
     """``--resume`` cannot continue from the given folder (one line)."""
-
-
-# --------------------------------------------------------------------------------------------------
-# The run config
-# --------------------------------------------------------------------------------------------------
-class TrainConfig(BaseModel):
-    """One training run. Budgets count environment steps delivered to the learner."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    policy: Literal["global", "approach", "tighten", "single", "master"] = Field(
-        "global", description="Which policy to train (sim2d env of that policy).")
-    damper: Literal["FD-5", "FDZ-5F"] = Field("FD-5", description="Damper model of the target (Table 2).")
-    difficulty: Literal["low", "high"] = Field("low", description="Task difficulty level (Sect. 4.3).")
-    algo: Literal["ddpg", "dqn", "ddqn"] | None = Field(
-        None, description="Learning algorithm; default ddqn for the master, ddpg otherwise.")
-    env_id: str | None = Field(
-        None, description="Train on this registered Gymnasium id instead of the sim2d env (tests, benchmarks).")
-    env_kwargs: dict[str, Any] = Field(default_factory=dict, description="Extra keyword arguments of the env.")
-    train_env_kwargs: dict[str, Any] = Field(
-        default_factory=dict, description="Extra env keyword arguments of the training envs only (evaluation uses env_kwargs alone), e.g. the approach env's start_distance (departure A20).")
-    steps: int | None = Field(None, ge=1, le=10**10, description="Budget in env steps (default 100000 if no episodes).")
-    episodes: int | None = Field(None, ge=1, le=10**8, description="Budget in finished training episodes.")
-    workers: int = Field(1, ge=1, le=64, description="Parallel workers (APCE); 1 runs in-process, deterministically.")
-    seed: int = Field(0, ge=0, le=2**31 - 1, description="Run seed: networks, noise, replay, worker and eval seeds.")
-    eval_every: int = Field(10_000, ge=0, description="Evaluate at step 0 and every this many env steps (0: only at the end).")
-    eval_episodes: int = Field(10, ge=0, le=100_000, description="Episodes per evaluation (0: no evaluation).")
-    checkpoint_every: int = Field(50_000, ge=0, description="Write resume.pt/agent.pt every this many env steps (0: only at the end).")
-    broadcast_every: int = Field(
-        10, ge=1, description="Send actor parameters to workers every this many env steps (10 = the paper's 1 s sampling period at 10 Hz).")
-    chunk_size: int = Field(64, ge=1, le=65_536, description="Transitions per worker message (workers > 1).")
-    save_buffer: bool = Field(True, description="Include the replay buffer in resume.pt (exact resume; can be large).")
-    init: Literal["none", "imitation", "scripted"] = Field(
-        "none", description="Actor initialisation: imitation of the random-forest expert (global policy only, Sect. 2.2.3), "
-                            "or behaviour cloning + DAgger of the scripted controller (any operation or single policy, departure A19).")
-    sub_policies: dict[Literal["global", "approach", "tighten"], str] = Field(
-        default_factory=dict, description="Master only: checkpoint path of each frozen operation policy.")
-    ddpg: DDPGConfig = Field(default_factory=DDPGConfig, description="DDPG hyperparameters (operation policies).")
-    dqn: DQNConfig = Field(default_factory=DQNConfig, description="DQN/DDQN hyperparameters (master policy).")
-    demos: Literal["none", "scripted"] = Field(
-        "none", description="Start with the scripted controller's demonstrations in the replay buffer (and as the bc_alpha target): none (paper) or scripted (departure A18).")
-    demo_episodes: int = Field(100, ge=1, le=100_000, description="Scripted demonstration episodes (demos = 'scripted').")
-    imitation: ImitationConfig = Field(default_factory=ImitationConfig,
-                                       description="Expert data, random forest, cloning and DAgger of init = 'imitation' (Sect. 2.2.3).")
-
-    @model_validator(mode="after")
-    def _check(self) -> TrainConfig:
-        if self.steps is not None and self.episodes is not None:
-            raise ValueError("set either steps or episodes, not both")
-        if self.steps is None and self.episodes is None:
-            self.steps = 100_000
-        if self.algo is None:
-            self.algo = "ddqn" if self.policy == "master" else "ddpg"
-        if self.env_id is None:
-            if self.policy == "master" and self.algo == "ddpg":
-                raise ValueError("the master policy is discrete: algo must be dqn or ddqn")
-            if self.policy != "master" and self.algo != "ddpg":
-                raise ValueError(f"policy {self.policy!r} has continuous torques: algo must be ddpg")
-            if self.policy == "master":
-                missing = [k for k in SUB_POLICY_NAMES if k not in self.sub_policies]
-                if missing:
-                    raise ValueError(f"the master needs sub-policy checkpoints for {', '.join(missing)} "
-                                     "(--sub-policy NAME=PATH or [sub_policies])")
-        if self.ddpg.obs_norm == "indicators" and self.env_id is not None:
-            raise ValueError("ddpg.obs_norm 'indicators' needs a sim2d policy env (the Table 1 layout), not env_id")
-        if self.demos != "none" and (self.env_id is not None or self.policy == "master" or self.init == "imitation"):
-            raise ValueError("demos 'scripted' is for a sim2d operation or single policy without init 'imitation'")
-        if self.init == "imitation" and self.policy != "global":
-            raise ValueError(f"init 'imitation' is for the global policy only, not {self.policy!r}")
-        if self.init == "scripted":
-            if self.env_id is not None or self.policy == "master":
-                raise ValueError("init 'scripted' is for a sim2d operation or single policy (the scripted controller drives those)")
-            if self.demos != "none":
-                raise ValueError("init 'scripted' already starts from the scripted demonstrations: leave demos = 'none'")
-        if self.algo in ("dqn", "ddqn"):
-            double = self.algo == "ddqn"
-            if "double" in self.dqn.model_fields_set and self.dqn.double != double:
-                raise ValueError(f"algo {self.algo!r} contradicts dqn.double = {str(self.dqn.double).lower()}")
-            if self.dqn.double != double:
-                self.dqn = self.dqn.model_copy(update={"double": double})
-        return self
-
-    @property
-    def agent_config(self) -> DDPGConfig | DQNConfig:
-        return self.ddpg if self.algo == "ddpg" else self.dqn
-
-
-def _fmt_loc(loc: tuple[Any, ...]) -> str:
-    return ".".join(str(p) for p in loc if p not in ("[key]",)) or "(config)"
-
-
-def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str]:
-    """The field names of the (nested) model that ``loc[:-1]`` points into."""
-    current: Any = model
-    for part in loc[:-1]:
-        fields = getattr(current, "model_fields", None)
-        if not fields or part not in fields:
-            return []
-        current = fields[part].annotation
-    return sorted(getattr(current, "model_fields", {}))
-
-
-def format_validation_error(exc: ValidationError, source: str, model: type[BaseModel] = TrainConfig) -> str:
-    """The first problem of a pydantic error as ONE line: source, key, value, what is allowed."""
-    errors = exc.errors(include_url=False)
-    err = errors[0]
-    loc = tuple(err.get("loc", ()))
-    key = _fmt_loc(loc)
-    more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
-    if err["type"] == "extra_forbidden":
-        allowed = _allowed_keys(model, loc)
-        return f"{source}: unknown key {key!r} (allowed: {', '.join(allowed)}){more}"
-    msg = str(err.get("msg", "invalid")).replace("Value error, ", "")
-    if not loc:
-        return f"{source}: {msg}{more}"
-    value = err.get("input")
-    return f"{source}: invalid value {value!r} for {key!r}: {msg}{more}"
-
-
-def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in over.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = _deep_merge(dict(out[key]), value)
-        else:
-            out[key] = value
-    return out
-
-
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """The TOML file as a dict, or :class:`ConfigError` naming the file and the problem."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-
-
-def make_config(
-    file: str | Path | None = None,
-    overrides: Mapping[str, Any] | None = None,
-    *,
-    base: Mapping[str, Any] | None = None,
-) -> TrainConfig:
-    """Build a :class:`TrainConfig` from ``base`` <- TOML ``file`` <- command-line ``overrides``.
-
-    Any problem raises :class:`ConfigError` with one line naming where it came from (the file, or
-    "command line"), the key, the value and what is allowed.
-    """
-    data: dict[str, Any] = dict(base or {})
-    source = "config"
-    if file is not None:
-        data = _deep_merge(data, read_toml(file))
-        source = str(file)
-        try:
-            TrainConfig.model_validate(data)
-        except ValidationError as exc:
-            raise ConfigError(format_validation_error(exc, source)) from None
-    if overrides:
-        given = {k: v for k, v in overrides.items() if v is not None}
-        if "steps" in given or "episodes" in given:  # a budget given here replaces the file's budget
-            data.pop("steps", None)
-            data.pop("episodes", None)
-        data = _deep_merge(data, given)
-        source = f"{file} + command line" if file is not None else "command line"
-    try:
-        return TrainConfig.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, source)) from None
-
-
-def load_train_config(path: str | Path) -> TrainConfig:
-    """A :class:`TrainConfig` from a TOML file (see :func:`make_config`)."""
-    return make_config(path)
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value) if not (isinstance(value, float) and math.isinf(value)) else ("inf" if value > 0 else "-inf")
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, Mapping):
-        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in value.items() if v is not None) + "}"
-    raise TypeError(f"cannot write {value!r} to TOML")
-
-
-def config_to_toml(config: TrainConfig) -> str:
-    """The config as TOML that :func:`load_train_config` reads back to an equal config (None omitted)."""
-    data = config.model_dump(mode="json")
-    lines = ["# plmr train config (all values, defaults filled in)"]
-    tables = {}
-    for key, value in data.items():
-        if value is None:
-            continue
-        if isinstance(value, dict) and key in ("ddpg", "dqn", "imitation", "sub_policies", "env_kwargs"):
-            tables[key] = value
-        else:
-            lines.append(f"{key} = {_toml_value(value)}")
-    for name, table in tables.items():
-        lines.append("")
-        lines.append(f"[{name}]")
-        for key, value in table.items():
-            if value is not None:
-                lines.append(f"{json.dumps(key) if not key.isidentifier() else key} = {_toml_value(value)}")
-    return "\n".join(lines) + "\n"
 
 
 # --------------------------------------------------------------------------------------------------

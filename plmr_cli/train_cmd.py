@@ -73,7 +73,8 @@ def train(
     """Train one policy (DDPG operation policy or DQN/DDQN master) with the APCE workers."""
     from agents.checkpoint import CheckpointError
     from agents.io import OutputLocked
-    from agents.trainer import ConfigError, ResumeError, build_trainer, make_config
+    from agents.run_config import ConfigError, make_config
+    from agents.trainer import ResumeError, build_trainer
 
     overrides: dict[str, Any] = {
         "policy": _value(policy), "damper": _value(damper), "difficulty": _value(difficulty), "algo": _value(algo),

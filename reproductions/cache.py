@@ -10,7 +10,7 @@ Layout (default ``<out>/cache/``, i.e. ``results/cache/`` for ``plmr reproduce -
       fig5/                           Fig. 5 traces and the chosen task seed
       expert/                         the imitation expert's datasets and forests (PLMR_CACHE_DIR of agents.expert)
 
-``key`` = :func:`agents.io.config_hash` of: the full :class:`agents.trainer.TrainConfig` (all defaults
+``key`` = :func:`agents.io.config_hash` of: the full :class:`agents.run_config.TrainConfig` (all defaults
 filled in) with the master's sub-policy *paths* replaced by their own keys, plus
 :func:`code_fingerprint` (the source of the simulator and the learning code). Fig. 4, Fig. 5 and
 Table 2 ask for policies by config, so whatever one artefact trained the others reuse; a change of
@@ -87,7 +87,8 @@ def train_cached(config: dict[str, Any], folder: str | Path, resume: bool = Fals
     The result holds ``path`` (agent.pt), ``cached`` (nothing trained now), ``wall_s`` / ``cpu_s`` of
     this call, and the run's ``env_steps``, ``episodes`` and total training ``train_wall_s``.
     """
-    from agents.trainer import TrainConfig, build_trainer
+    from agents.run_config import TrainConfig
+    from agents.trainer import build_trainer
 
     folder = Path(folder)
     t0, c0 = time.perf_counter(), time.process_time()

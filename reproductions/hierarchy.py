@@ -58,8 +58,8 @@ SCRIPTED_INIT_POLICIES = ("approach", "tighten", "single")
 def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed: int, steps: int, *,
                  algo: str | None = None, init: str = "none",
                  sub_policies: dict[str, str] | None = None) -> dict[str, Any]:
-    """A full :class:`agents.trainer.TrainConfig` (as JSON data) for one run of ``preset``."""
-    from agents.trainer import TrainConfig
+    """A full :class:`agents.run_config.TrainConfig` (as JSON data) for one run of ``preset``."""
+    from agents.run_config import TrainConfig
 
     t = preset.train
     data: dict[str, Any] = {

@@ -62,7 +62,7 @@ def _int_at_least(value: dict[str, Any], key: str, minimum: int, where: str) -> 
 
 
 class TrainSettings(_Strict):
-    """How every training run is configured (passed to :class:`agents.trainer.TrainConfig`)."""
+    """How every training run is configured (passed to :class:`agents.run_config.TrainConfig`)."""
 
     apce_workers: int = Field(1, ge=1, le=64, description="APCE workers inside one training run (paper: 16).")
     global_init: Literal["imitation", "none"] = Field(

@@ -230,7 +230,8 @@ def test_trainer_hook_calls_init_actor_from_expert(tmp_path, monkeypatch):
     """``plmr train --init imitation`` reaches agents.imitation.init_actor_from_expert with the run's
     damper, difficulty and seed, and the info lands in out_dir/imitation.json (pretraining stubbed)."""
     import agents.imitation as imitation
-    from agents.trainer import EnvFactory, build_agent, init_from_expert, make_config
+    from agents.run_config import make_config
+    from agents.trainer import EnvFactory, build_agent, init_from_expert
 
     seen = {}
 
@@ -342,7 +343,8 @@ def test_scripted_demonstrations_fill_the_replay_of_a_local_policy(tmp_path):
     """``demos = "scripted"`` (A18): the scripted controller's transitions, within the action bounds, are in
     the buffer before the first env step; refused where the scripted controller does not apply."""
     from agents.demos import scripted_demonstrations
-    from agents.trainer import ConfigError, build_trainer, make_config
+    from agents.run_config import ConfigError, make_config
+    from agents.trainer import build_trainer
 
     transitions, states, actions = scripted_demonstrations("approach", "FD-5", "low", 2, seed=0)
     env = sim2d.make_env("approach")
@@ -363,7 +365,8 @@ def test_scripted_demonstrations_fill_the_replay_of_a_local_policy(tmp_path):
 def test_dagger_keep_best_loads_the_iterate_with_the_highest_rollout_success():
     """``dagger_keep = "best"``: the kept actor is the iterate whose own roll-outs succeeded most; ties keep the later."""
     from agents.imitation import ImitationConfig, _keep_best_iterate
-    from agents.trainer import TrainConfig, build_agent
+    from agents.run_config import TrainConfig
+    from agents.trainer import build_agent
 
     env = sim2d.make_env("global")
     agent = build_agent(TrainConfig(policy="global", steps=1), env)

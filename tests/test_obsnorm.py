@@ -15,7 +15,8 @@ from agents.checkpoint import load_agent, save_agent
 from agents.config import DDPGConfig
 from agents.ddpg import DDPG
 from agents.obsnorm import INDICATOR_SCALES, policy_obs_scale
-from agents.trainer import ConfigError, TrainConfig, build_agent, make_config
+from agents.run_config import ConfigError, TrainConfig, make_config
+from agents.trainer import build_agent
 from test_fast_update import BOX, N_UPDATES, OBS, RefDDPG, _assert_modules_close, _batches
 
 NORM = (np.linspace(-0.5, 0.5, 25).astype(np.float32), np.geomspace(0.01, 3.0, 25).astype(np.float32))

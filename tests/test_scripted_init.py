@@ -34,7 +34,8 @@ def test_scripted_labels_follow_the_driver_and_label_every_visited_state():
 
 
 def test_init_scripted_clones_the_controller_keeps_its_data_and_resumes(tmp_path):
-    from agents.trainer import ConfigError, build_trainer, make_config
+    from agents.run_config import ConfigError, make_config
+    from agents.trainer import build_trainer
 
     overrides = {"policy": "approach", "steps": 6, "init": "scripted", "demo_episodes": 4, "eval_every": 0,
                  "eval_episodes": 0, "checkpoint_every": 3, "ddpg": {"bc_alpha": 1.0},

@@ -11,15 +11,8 @@ import pytest
 import torch
 
 from agents.evaluate import evaluate_policy, summarize
-from agents.trainer import (
-    ConfigError,
-    ResumeError,
-    TrainConfig,
-    build_trainer,
-    config_to_toml,
-    load_train_config,
-    make_config,
-)
+from agents.run_config import ConfigError, TrainConfig, config_to_toml, load_train_config, make_config
+from agents.trainer import ResumeError, build_trainer
 
 TINY = {"env_id": "Pendulum-v1", "eval_every": 200, "eval_episodes": 1, "checkpoint_every": 0,
         "ddpg": {"learning_starts": 150, "buffer_size": 5000}}

@@ -47,9 +47,10 @@
         torques u = b * rate (clipped to the half-scale bounds, scaled uniformly)
     python diagnose_approach.py task-space-axis V W K CONFIG OUT STEPS [OVERRIDES]
         the same, with the training envs' dense reward of the ``axis`` mode below
-    python diagnose_approach.py rollout AGENT.pt
-        10 deterministic evaluation episodes of a trained agent (pass the leading flags it was trained with): per
-        episode the outcome, the start and the last 4 steps' tip offset along/across the bolt axis (mm) and tool-angle error
+    python diagnose_approach.py rollout AGENT.pt [N]
+        N (10) deterministic evaluation episodes of a trained agent under the true collision rule (pass the leading
+        flags it was trained with): per episode the outcome, the start and the last 4 steps' tip offset along/across
+        the bolt axis (mm) and tool-angle error (rad); then the success and collision counts
     python diagnose_approach.py sway
         how far the target bolt head moves per control step and per episode (zero torque, 20 episodes per difficulty)
     python diagnose_approach.py funnel
@@ -74,7 +75,8 @@ import sys
 from ast import literal_eval
 
 import sim2d.envs as envs
-from agents.trainer import build_trainer, make_config
+from agents.run_config import make_config
+from agents.trainer import build_trainer
 from sim2d.episode import Episode
 
 
@@ -334,7 +336,7 @@ def sway() -> None:
               f"max {1000 * max(per_episode):.1f}")
 
 
-def rollout(agent_path: str) -> None:
+def rollout(agent_path: str, n: int = 10) -> None:
     import numpy as np
 
     import sim2d
@@ -342,7 +344,8 @@ def rollout(agent_path: str) -> None:
 
     agent = load_agent(agent_path)[0]
     env = sim2d.make_env("approach")
-    for i in range(10):
+    outcomes = []
+    for i in range(n):
         obs, _ = env.reset(seed=10**6 + i)
         ep, rows = env.unwrapped.episode, []
         while True:
@@ -353,8 +356,10 @@ def rollout(agent_path: str) -> None:
             if term or trunc:
                 break
         outcome = "success" if info["success"] else "collision" if info["collision"] else "time limit"
+        outcomes.append(outcome)
         last = "  ".join("%+.0f/%+.0f/%+.2f" % row for row in rows[-4:])
         print(f"episode {i}: {outcome} after {len(rows)} steps; start {rows[0][0]:+.0f}/{rows[0][1]:+.0f} mm; last 4: {last}")
+    print(f"{outcomes.count('success')} successes, {outcomes.count('collision')} collisions in {n} episodes")
 
 
 def funnel() -> None:
@@ -461,7 +466,7 @@ elif mode == "funnel":
 elif mode == "sway":
     sway()
 elif mode == "rollout":
-    rollout(args[0])
+    rollout(args[0], int(args[1]) if len(args) > 1 else 10)
 elif mode == "action-scale":
     envs.LocalApproachEnv.action_scale = float(args[0])
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None)
