@@ -47,6 +47,9 @@
         torques u = b * rate (clipped to the half-scale bounds, scaled uniformly)
     python diagnose_approach.py task-space-axis V W K CONFIG OUT STEPS [OVERRIDES]
         the same, with the training envs' dense reward of the ``axis`` mode below
+    python diagnose_approach.py task-space-advance V W
+        with the task-space action, the fixed policy "advance along the bolt axis" at 1.0, 0.5 and 0.2 of V: success,
+        collision and time-limit counts in 40 evaluation episodes
     python diagnose_approach.py rollout AGENT.pt [N]
         N (10) deterministic evaluation episodes of a trained agent under the true collision rule (pass the leading
         flags it was trained with): per episode the outcome, the start and the last 4 steps' tip offset along/across
@@ -62,8 +65,10 @@ completion, collision, dense) times F, an exact rescaling of the return that lea
 And a leading ``--bolt-frame``: every env observes the tool error to the bolt head, r_t* - r_t (Table 1's M_tp
 vector), in the bolt's frame (along the axis, across it) instead of the world's, in training and evaluation.
 The same information; the collision funnel's boundary (|across| < 6 mm near the head) becomes a threshold on one
-input instead of a product of two. A leading ``--collision-reward P``: as the ``penalty`` mode, and a leading
-``--action-scale F``: as the ``action-scale`` mode, for any mode.
+input instead of a product of two. ``--bolt-frame-gain G``: the same, with the across-axis offset and the
+signed posture error observed G times larger (after the A14 scaling the funnel's ±6 mm and ±0.075 rad are
+±0.2 and ±0.25; with G = 5 they are ±1 and ±1.25). A leading ``--collision-reward P``: as the ``penalty`` mode, and a leading
+``--action-scale F`` and ``--task-space V W``: as the ``action-scale`` and ``task-space`` modes, for any mode.
 
 OVERRIDES is a Python dict literal merged into the config (e.g. "{'ddpg': {'ou_std': 0.1}}"). In the
 reward modes the evaluation envs keep eq. 14. Monkeypatches of sim2d; the trainer is unchanged.
@@ -286,18 +291,21 @@ def scaled_rewards(f: float) -> dict:
 LEADING_TRAIN_ENV_KWARGS: dict = {}
 
 
-def bolt_frame_observations() -> None:
-    """Observe r_t* - r_t (elements 1-2 of the M_tp_a indicator) in the bolt frame (see the module doc)."""
+def bolt_frame_observations(gain: float = 1.0) -> None:
+    """Observe r_t* - r_t (elements 1-2 of the M_tp_a indicator) in the bolt frame (see the module doc), the
+    across-axis offset and the signed posture error (element 1 of M_ta) times ``gain``."""
     from sim2d.tasks import INDICATOR_SLICES
 
     i = INDICATOR_SLICES["M_tp_a"].start + 1
+    j = INDICATOR_SLICES["M_ta"].start + 1
     full_state_vector = Episode._full_state_vector
 
     def _vector(self, rng):
         x = full_state_vector(self, rng)
         ax = self._evaluate()[0].axis_out
         v = x[i:i + 2].copy()
-        x[i], x[i + 1] = v[0] * ax[0] + v[1] * ax[1], v[0] * ax[1] - v[1] * ax[0]
+        x[i], x[i + 1] = v[0] * ax[0] + v[1] * ax[1], gain * (v[0] * ax[1] - v[1] * ax[0])
+        x[j] *= gain
         return x
 
     Episode._full_state_vector = _vector
@@ -362,6 +370,25 @@ def rollout(agent_path: str, n: int = 10) -> None:
     print(f"{outcomes.count('success')} successes, {outcomes.count('collision')} collisions in {n} episodes")
 
 
+def task_space_advance() -> None:
+    import numpy as np
+
+    import sim2d
+
+    env = sim2d.make_env("approach")
+    for speed in (1.0, 0.5, 0.2):
+        outcomes = []
+        for i in range(40):
+            env.reset(seed=10**6 + i)
+            while True:
+                _, _, term, trunc, info = env.step(np.array([speed, 0.0, 0.0]))
+                if term or trunc:
+                    outcomes.append("success" if info["success"] else "collision" if info["collision"] else "time limit")
+                    break
+        print(f"advance at {speed} of V: {outcomes.count('success')} successes, {outcomes.count('collision')} collisions, "
+              f"{outcomes.count('time limit')} time limits in 40 episodes")
+
+
 def funnel() -> None:
     import numpy as np
 
@@ -398,12 +425,16 @@ def funnel() -> None:
 
 
 def apply_leading_flags(argv: list[str]) -> list[str]:
-    """Apply the leading ``--bolt-frame``, ``--action-scale F``, ``--collision-reward P`` and ``--reward-scale F``
+    """Apply the leading ``--bolt-frame``, ``--bolt-frame-gain G``, ``--task-space V W``, ``--action-scale F``, ``--collision-reward P`` and ``--reward-scale F``
     (any order, see the module doc); returns the rest of argv."""
     while argv and argv[0].startswith("--"):
         flag = argv.pop(0)
         if flag == "--bolt-frame":
             bolt_frame_observations()
+        elif flag == "--bolt-frame-gain":
+            bolt_frame_observations(float(argv.pop(0)))
+        elif flag == "--task-space":
+            task_space_actions(float(argv.pop(0)), float(argv.pop(0)))
         elif flag == "--action-scale":
             envs.LocalApproachEnv.action_scale = float(argv.pop(0))
         elif flag == "--collision-reward":
@@ -411,7 +442,7 @@ def apply_leading_flags(argv: list[str]) -> list[str]:
         elif flag == "--reward-scale":
             LEADING_TRAIN_ENV_KWARGS.update(scaled_rewards(float(argv.pop(0))))
         else:
-            raise SystemExit(f"flag {flag!r}: allowed --bolt-frame, --action-scale F, --collision-reward P, --reward-scale F")
+            raise SystemExit(f"flag {flag!r}: allowed --bolt-frame, --bolt-frame-gain G, --task-space V W, --action-scale F, --collision-reward P, --reward-scale F")
     return argv
 
 
@@ -465,6 +496,9 @@ elif mode == "funnel":
     funnel()
 elif mode == "sway":
     sway()
+elif mode == "task-space-advance":
+    task_space_actions(float(args[0]), float(args[1]))
+    task_space_advance()
 elif mode == "rollout":
     rollout(args[0], int(args[1]) if len(args) > 1 else 10)
 elif mode == "action-scale":
@@ -480,4 +514,4 @@ elif mode == "adaptive":
 elif mode == "soft":
     train(args[1], args[2], int(args[3]), args[4] if len(args) > 4 else None, soft_contacts(float(args[0])))
 else:
-    raise SystemExit(f"mode {mode!r}: allowed adaptive, collision-free, collision-free-axis, switch, switch-reward, coax, effort, weights, axis, axis-scale, soft, penalty, spread, action-scale, task-space, task-space-axis, rollout, funnel, sway")
+    raise SystemExit(f"mode {mode!r}: allowed adaptive, collision-free, collision-free-axis, switch, switch-reward, coax, effort, weights, axis, axis-scale, soft, penalty, spread, action-scale, task-space, task-space-axis, task-space-advance, rollout, funnel, sway")
