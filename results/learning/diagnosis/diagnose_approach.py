@@ -69,6 +69,8 @@ input instead of a product of two. ``--bolt-frame-gain G``: the same, with the a
 signed posture error observed G times larger (after the A14 scaling the funnel's ±6 mm and ±0.075 rad are
 ±0.2 and ±0.25; with G = 5 they are ±1 and ±1.25). A leading ``--collision-reward P``: as the ``penalty`` mode, and a leading
 ``--action-scale F`` and ``--task-space V W``: as the ``action-scale`` and ``task-space`` modes, for any mode.
+``--smoothness C``: the training envs' reward minus C * sum_i ((a_i - a_prev,i) / a_lim,i)^2 / 4, a penalty on the
+action's change from the previous step (against bang-bang limit cycles).
 
 OVERRIDES is a Python dict literal merged into the config (e.g. "{'ddpg': {'ou_std': 0.1}}"). In the
 reward modes the evaluation envs keep eq. 14. Monkeypatches of sim2d; the trainer is unchanged.
@@ -291,6 +293,32 @@ def scaled_rewards(f: float) -> dict:
 LEADING_TRAIN_ENV_KWARGS: dict = {}
 
 
+def smoothness_penalty(c: float) -> dict:
+    """Training envs: reward minus c * sum_i ((a_i - a_prev_i) / a_lim,i)^2 / 4, a penalty on the change of the
+    action from the previous step (zero before the first); returns train_env_kwargs. The previous action is
+    in the observation (the arm is rate-controlled: V_j = u / b)."""
+    import numpy as np
+
+    reset, step = envs.LocalApproachEnv.reset, envs.LocalApproachEnv.step
+
+    def _reset(self, *, seed=None, options=None):
+        self.previous_action = None
+        return reset(self, seed=seed, options=options)
+
+    def _step(self, action):
+        obs, r, term, trunc, info = step(self, action)
+        if self.smoothness:
+            a = np.clip(np.asarray(action, dtype=float), self.action_space.low, self.action_space.high) / self.action_space.high
+            prev = np.zeros_like(a) if self.previous_action is None else self.previous_action
+            r -= self.smoothness * float(np.sum((a - prev) ** 2)) / 4.0
+            self.previous_action = a
+        return obs, r, term, trunc, info
+
+    envs.LocalApproachEnv.reset, envs.LocalApproachEnv.step = _reset, _step
+    env_kwarg("smoothness", 0.0, lambda env, v: setattr(env, "smoothness", v))
+    return {"smoothness": c}
+
+
 def bolt_frame_observations(gain: float = 1.0) -> None:
     """Observe r_t* - r_t (elements 1-2 of the M_tp_a indicator) in the bolt frame (see the module doc), the
     across-axis offset and the signed posture error (element 1 of M_ta) times ``gain``."""
@@ -425,7 +453,7 @@ def funnel() -> None:
 
 
 def apply_leading_flags(argv: list[str]) -> list[str]:
-    """Apply the leading ``--bolt-frame``, ``--bolt-frame-gain G``, ``--task-space V W``, ``--action-scale F``, ``--collision-reward P`` and ``--reward-scale F``
+    """Apply the leading ``--bolt-frame``, ``--bolt-frame-gain G``, ``--task-space V W``, ``--action-scale F``, ``--smoothness C``, ``--collision-reward P`` and ``--reward-scale F``
     (any order, see the module doc); returns the rest of argv."""
     while argv and argv[0].startswith("--"):
         flag = argv.pop(0)
@@ -437,12 +465,14 @@ def apply_leading_flags(argv: list[str]) -> list[str]:
             task_space_actions(float(argv.pop(0)), float(argv.pop(0)))
         elif flag == "--action-scale":
             envs.LocalApproachEnv.action_scale = float(argv.pop(0))
+        elif flag == "--smoothness":
+            LEADING_TRAIN_ENV_KWARGS.update(smoothness_penalty(float(argv.pop(0))))
         elif flag == "--collision-reward":
             LEADING_TRAIN_ENV_KWARGS.update(collision_reward(float(argv.pop(0))))
         elif flag == "--reward-scale":
             LEADING_TRAIN_ENV_KWARGS.update(scaled_rewards(float(argv.pop(0))))
         else:
-            raise SystemExit(f"flag {flag!r}: allowed --bolt-frame, --bolt-frame-gain G, --task-space V W, --action-scale F, --collision-reward P, --reward-scale F")
+            raise SystemExit(f"flag {flag!r}: allowed --bolt-frame, --bolt-frame-gain G, --task-space V W, --action-scale F, --smoothness C, --collision-reward P, --reward-scale F")
     return argv
 
 
