@@ -70,7 +70,8 @@ signed posture error observed G times larger (after the A14 scaling the funnel's
 ±0.2 and ±0.25; with G = 5 they are ±1 and ±1.25). A leading ``--collision-reward P``: as the ``penalty`` mode, and a leading
 ``--action-scale F`` and ``--task-space V W``: as the ``action-scale`` and ``task-space`` modes, for any mode.
 ``--smoothness C``: the training envs' reward minus C * sum_i ((a_i - a_prev,i) / a_lim,i)^2 / 4, a penalty on the
-action's change from the previous step (against bang-bang limit cycles).
+action's change from the previous step (against bang-bang limit cycles). ``--caps L``: instead, the actor's loss
+(eq. 4) plus L * mean |mu(S') - mu(S)|^2 (CAPS' temporal term, Mysore et al. 2021), by autograd.
 
 OVERRIDES is a Python dict literal merged into the config (e.g. "{'ddpg': {'ou_std': 0.1}}"). In the
 reward modes the evaluation envs keep eq. 14. Monkeypatches of sim2d; the trainer is unchanged.
@@ -293,6 +294,41 @@ def scaled_rewards(f: float) -> dict:
 LEADING_TRAIN_ENV_KWARGS: dict = {}
 
 
+def temporal_smoothness(lam: float) -> None:
+    """The DDPG actor loss of eq. 4 plus lam * mean |mu(S') - mu(S)|^2 in normalised action units (the temporal
+    term of CAPS, Mysore et al. 2021), S' the next state of the same sampled transition; gradients by autograd,
+    then the package's per-parameter clipping and Adam step. Replaces the hand-written actor step."""
+    import torch
+
+    from agents.ddpg import DDPG, _f32
+    from agents.fused import linear_stack
+
+    update, actor_update = DDPG.update, DDPG._actor_update
+
+    def _update(self, batch):
+        self._next_obs = _f32(batch.next_obs)
+        return update(self, batch)
+
+    def _actor_update(self, obs, critic_in, step):
+        if not step:
+            return actor_update(self, obs, critic_in, step)
+        with torch.enable_grad():
+            with torch.no_grad():
+                state = self._critic_head_state(critic_in)
+            mu = self._actor_forward(self.actor, self._actor_layers, obs)
+            mu_next = self._actor_forward(self.actor, self._actor_layers, self._next_obs)
+            q_mean = self._critic_head(self.critic, state, mu).mean()
+            scale = self.actor.action_scale
+            smooth = torch.mean(torch.sum(((mu_next - mu) / scale) ** 2, dim=1))
+            self._actor_step(-q_mean + lam * smooth)
+        return q_mean.detach()
+
+    def _critic_head_state(self, critic_in):
+        return linear_stack(self._critic_state, critic_in)
+
+    DDPG.update, DDPG._actor_update, DDPG._critic_head_state = _update, _actor_update, _critic_head_state
+
+
 def smoothness_penalty(c: float) -> dict:
     """Training envs: reward minus c * sum_i ((a_i - a_prev_i) / a_lim,i)^2 / 4, a penalty on the change of the
     action from the previous step (zero before the first); returns train_env_kwargs. The previous action is
@@ -453,7 +489,7 @@ def funnel() -> None:
 
 
 def apply_leading_flags(argv: list[str]) -> list[str]:
-    """Apply the leading ``--bolt-frame``, ``--bolt-frame-gain G``, ``--task-space V W``, ``--action-scale F``, ``--smoothness C``, ``--collision-reward P`` and ``--reward-scale F``
+    """Apply the leading ``--bolt-frame``, ``--bolt-frame-gain G``, ``--task-space V W``, ``--action-scale F``, ``--smoothness C``, ``--caps L``, ``--collision-reward P`` and ``--reward-scale F``
     (any order, see the module doc); returns the rest of argv."""
     while argv and argv[0].startswith("--"):
         flag = argv.pop(0)
@@ -465,6 +501,8 @@ def apply_leading_flags(argv: list[str]) -> list[str]:
             task_space_actions(float(argv.pop(0)), float(argv.pop(0)))
         elif flag == "--action-scale":
             envs.LocalApproachEnv.action_scale = float(argv.pop(0))
+        elif flag == "--caps":
+            temporal_smoothness(float(argv.pop(0)))
         elif flag == "--smoothness":
             LEADING_TRAIN_ENV_KWARGS.update(smoothness_penalty(float(argv.pop(0))))
         elif flag == "--collision-reward":
@@ -472,7 +510,7 @@ def apply_leading_flags(argv: list[str]) -> list[str]:
         elif flag == "--reward-scale":
             LEADING_TRAIN_ENV_KWARGS.update(scaled_rewards(float(argv.pop(0))))
         else:
-            raise SystemExit(f"flag {flag!r}: allowed --bolt-frame, --bolt-frame-gain G, --task-space V W, --action-scale F, --smoothness C, --collision-reward P, --reward-scale F")
+            raise SystemExit(f"flag {flag!r}: allowed --bolt-frame, --bolt-frame-gain G, --task-space V W, --action-scale F, --smoothness C, --caps L, --collision-reward P, --reward-scale F")
     return argv
 
 
