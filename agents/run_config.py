@@ -23,14 +23,11 @@ from agents.imitation import ImitationConfig
 POLICY_NAMES = ("global", "approach", "tighten", "single", "master")  #: mirrors sim2d.POLICIES
 SUB_POLICY_NAMES = ("global", "approach", "tighten")
 
+
 class ConfigError(ValueError):
     """A bad run config: one line naming the file, the key, the value and what is allowed."""
 
 
-
-# --------------------------------------------------------------------------------------------------
-# The run config
-# --------------------------------------------------------------------------------------------------
 class TrainConfig(BaseModel):
     """One training run. Budgets count environment steps delivered to the learner."""
 
