@@ -256,11 +256,19 @@ def adaptive_starts() -> dict:
     return {"adaptive": True}
 
 
+def along_across(v, axis) -> tuple[float, float]:
+    """The head -> tip vector ``v`` in the bolt's frame: (along the outward axis, across it, signed)."""
+    return float(v @ axis), float(v[0] * axis[1] - v[1] * axis[0])
+
+
+def outcome_of(info: dict) -> str:
+    return "success" if info["success"] else "collision" if info["collision"] else "time limit"
+
+
 def axis_aware(k: float, scale: float | None = None):
     def dense(env, e, m, effort, r):
-        ax = env.episode.world.damper_now(env.episode.world.target).axis_out
-        v = -e.e_tp_head  # head -> tip
-        axial, lateral = float(v @ ax), abs(float(v[0] * ax[1] - v[1] * ax[0]))
+        axial, lateral = along_across(-e.e_tp_head, env.episode.world.damper_now(env.episode.world.target).axis_out)
+        lateral = abs(lateral)
         w, th = env.episode.params.rewards, env.episode.params.thresholds
         return w.a_a * math.exp(-(abs(axial) + k * lateral) / (scale or th.metric_scale_tp_local)) + w.b_a * m.m_ta
     return dense
@@ -314,7 +322,7 @@ def temporal_smoothness(lam: float) -> None:
             return actor_update(self, obs, critic_in, step)
         with torch.enable_grad():
             with torch.no_grad():
-                state = self._critic_head_state(critic_in)
+                state = linear_stack(self._critic_state, critic_in)
             mu = self._actor_forward(self.actor, self._actor_layers, obs)
             mu_next = self._actor_forward(self.actor, self._actor_layers, self._next_obs)
             q_mean = self._critic_head(self.critic, state, mu).mean()
@@ -323,10 +331,7 @@ def temporal_smoothness(lam: float) -> None:
             self._actor_step(-q_mean + lam * smooth)
         return q_mean.detach()
 
-    def _critic_head_state(self, critic_in):
-        return linear_stack(self._critic_state, critic_in)
-
-    DDPG.update, DDPG._actor_update, DDPG._critic_head_state = _update, _actor_update, _critic_head_state
+    DDPG.update, DDPG._actor_update = _update, _actor_update
 
 
 def smoothness_penalty(c: float) -> dict:
@@ -368,6 +373,8 @@ def bolt_frame_observations(gain: float = 1.0) -> None:
         x = full_state_vector(self, rng)
         ax = self._evaluate()[0].axis_out
         v = x[i:i + 2].copy()
+        # along_across(v, ax) with the dot product written out: the committed bolt-frame runs used this form,
+        # and `v @ ax` differs from it in the last bit for about a quarter of the inputs
         x[i], x[i + 1] = v[0] * ax[0] + v[1] * ax[1], gain * (v[0] * ax[1] - v[1] * ax[0])
         x[j] *= gain
         return x
@@ -409,8 +416,6 @@ def sway() -> None:
 
 
 def rollout(agent_path: str, n: int = 10) -> None:
-    import numpy as np
-
     import sim2d
     from agents.checkpoint import load_agent
 
@@ -422,12 +427,12 @@ def rollout(agent_path: str, n: int = 10) -> None:
         ep, rows = env.unwrapped.episode, []
         while True:
             t, e, _ = ep.errors()
-            v = -e.e_tp_head  # head -> tip
-            rows.append((1000 * float(v @ t.axis_out), 1000 * float(v[0] * t.axis_out[1] - v[1] * t.axis_out[0]), float(e.e_ta)))
+            along, across = along_across(-e.e_tp_head, t.axis_out)
+            rows.append((1000 * along, 1000 * across, float(e.e_ta)))
             obs, _, term, trunc, info = env.step(agent.predict(obs, deterministic=True))
             if term or trunc:
                 break
-        outcome = "success" if info["success"] else "collision" if info["collision"] else "time limit"
+        outcome = outcome_of(info)
         outcomes.append(outcome)
         last = "  ".join("%+.0f/%+.0f/%+.2f" % row for row in rows[-4:])
         print(f"episode {i}: {outcome} after {len(rows)} steps; start {rows[0][0]:+.0f}/{rows[0][1]:+.0f} mm; last 4: {last}")
@@ -447,7 +452,7 @@ def task_space_advance() -> None:
             while True:
                 _, _, term, trunc, info = env.step(np.array([speed, 0.0, 0.0]))
                 if term or trunc:
-                    outcomes.append("success" if info["success"] else "collision" if info["collision"] else "time limit")
+                    outcomes.append(outcome_of(info))
                     break
         print(f"advance at {speed} of V: {outcomes.count('success')} successes, {outcomes.count('collision')} collisions, "
               f"{outcomes.count('time limit')} time limits in 40 episodes")
