@@ -84,6 +84,7 @@ class EpisodeRecord:
     tool_path_length: float  #: m, cumulative end-tool path (NaN if the env does not report it)
     time_s: float  #: s, simulated episode time (NaN if the env does not report it)
     terminated: bool  #: True for a real termination, False for a time-limit truncation
+    start_distance: float = float("nan")  #: m, info["start_distance"] of the last step (the approach env's start)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -177,6 +178,7 @@ class Rollout:
                 tool_path_length=_info_float(info, "tool_path_length"),
                 time_s=_info_float(info, "time_s"),
                 terminated=bool(terminated),
+                start_distance=_info_float(info, "start_distance"),
             )
             self.episode += 1
             self.obs = None

@@ -66,7 +66,7 @@ EVAL_SEED_OFFSET = 1_000_000  #: eval episode i of a run with seed s is reset wi
 RESUME_FILE = "resume.pt"
 AGENT_FILE = "agent.pt"
 EPISODE_FIELDS = ("episode", "env_steps", "return", "success", "collision", "physics_fault", "wall_time_s",
-                  "worker", "length", "tool_path_length", "time_s", "terminated")
+                  "worker", "length", "tool_path_length", "time_s", "terminated", "start_distance")
 EVAL_FIELDS = ("env_steps", "episodes", "wall_time_s", "return_mean", "return_std", "success_rate",
                "collision_rate", "physics_fault_rate", "path_length_mean", "path_length_std",
                "completion_time_mean", "completion_time_std", "length_mean", "eval_episodes")
@@ -398,7 +398,7 @@ class Trainer:
             "success": int(record.success), "collision": int(record.collision),
             "physics_fault": int(record.physics_fault), "wall_time_s": round(self._wall(), 3),
             "worker": record.worker, "length": record.length, "tool_path_length": record.tool_path_length,
-            "time_s": record.time_s, "terminated": int(record.terminated),
+            "time_s": record.time_s, "terminated": int(record.terminated), "start_distance": record.start_distance,
         })
 
     def _evaluate(self) -> dict[str, Any] | None:

@@ -19,6 +19,8 @@ import numpy as np
 from gymnasium import spaces
 
 from sim2d import tasks
+from sim2d.bolt_frame import to_bolt_frame, tool_twist_torques
+from sim2d.curriculum import AdaptiveStartDistance
 from sim2d.episode import Episode
 from sim2d.params import MASTER_PERIOD_STEPS, SceneParams
 
@@ -74,6 +76,7 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         super().reset(seed=seed)
         options = options or {}
         standoff = options["standoff"] if "standoff" in options else self._draw_standoff()
+        self._standoff = standoff
         self.episode.reset(self.np_random, options.get("start", self.start), options.get("target"),
                            options.get("heads"), standoff)
         self._phase = 0
@@ -153,27 +156,82 @@ class LocalApproachEnv(PlanarLineEnv):
     **Reward** (eq. 14): +100 when the tip is within 8 mm of the head and the posture error is
     below 0.08 rad, -200 on collision (the socket touching the head off-axis is a collision),
     otherwise ``a_a*M_tp + b_a*M_ta``. **Termination**: sub-goal or collision. **Truncation**:
-    100 steps (10 s) or a physics fault. **Arguments** as :class:`GlobalAvoidEnv`, and
+    100 steps (10 s) or a physics fault. ``info["start_distance"]``: the episode's start distance in
+    front of the head (m). **Arguments** as :class:`GlobalAvoidEnv`, and
     ``start_distance=(lo, hi)`` (m): draw each episode's start distance in front of the head
     uniformly from it instead of the stand-off's 0.10 m (a training start distribution, departure
-    A20; reset ``options={"standoff": d}`` sets one episode's). **Version** v0.
+    A20; reset ``options={"standoff": d}`` sets one episode's); ``start_distance="adaptive"``: from
+    an adaptive reverse curriculum that moves the starts out to the stand-off as the env's episodes
+    succeed (:class:`sim2d.curriculum.AdaptiveStartDistance`, departure A22);
+    ``frame="bolt"``: observe the tool error in the bolt's frame and act by a tool twist
+    ``Box(-1, 1, (3,))`` (along the bolt axis towards the head, across it, turn rate) that a
+    resolved-rate layer turns into the same joint torques (:mod:`sim2d.bolt_frame`, departure A21);
+    ``frame="joint"`` (default) is the paper's interface above. **Version** v0.
     """
 
     task = policy = "approach"
     start = "standoff"
     action_scale = LOCAL_ACTION_SCALE
+    FRAMES = ("joint", "bolt")
 
     def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
                  wind_angle: float | None = None, render_mode: str | None = None,
-                 params: SceneParams | None = None, start_distance: tuple[float, float] | None = None) -> None:
+                 params: SceneParams | None = None, start_distance: tuple[float, float] | str | None = None,
+                 frame: str = "joint") -> None:
+        if frame not in self.FRAMES:
+            raise ValueError(f"frame {frame!r}: allowed {', '.join(map(repr, self.FRAMES))}")
         super().__init__(damper, difficulty, wind, wind_angle, render_mode, params)
-        self.start_distance = _checked_start_distance(start_distance)
+        self.frame = frame
+        self.curriculum = None
+        if start_distance == "adaptive":
+            self.curriculum = AdaptiveStartDistance(d_cap=self.episode.params.thresholds.standoff)
+            self.start_distance = None
+        else:
+            self.start_distance = _checked_start_distance(start_distance)
+        self._episode_open = False
+        if frame == "bolt":
+            self.torque_bounds = self.action_space.high.astype(float)
+            self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if self.curriculum is not None and self._episode_open:
+            self.curriculum.record(False)  # the last episode ended without a termination
+        self._episode_open = True
+        return super().reset(seed=seed, options=options)
+
+    def step(self, action):
+        if self.frame == "bolt":
+            ep = self.episode
+            state = ep.state
+            axis = ep.world.damper_now(ep.world.target).axis_out
+            action = tool_twist_torques(action, state.q, float(state.platform[2]), axis, ep.params.robot,
+                                        self.torque_bounds)
+        out = super().step(action)
+        if out[2]:
+            self._episode_open = False
+            if self.curriculum is not None:
+                self.curriculum.record(out[4]["success"])
+        return out
 
     def _draw_standoff(self) -> float | None:
+        if self.curriculum is not None:
+            return self.curriculum.draw(self.np_random)
         if self.start_distance is None:
             return None
         lo, hi = self.start_distance
         return float(self.np_random.uniform(lo, hi))
+
+    def _observe(self) -> np.ndarray:
+        if self.frame == "joint":
+            return super()._observe()
+        axis = self.episode.targets().axis_out
+        return self.episode.observation(self.np_random, self._index, lambda x: to_bolt_frame(x, axis))
+
+    def _info(self, success, collision, contacts, fault=False):
+        info = super()._info(success, collision, contacts, fault)
+        standoff = self._standoff
+        info["start_distance"] = float(self.episode.params.thresholds.standoff if standoff is None else standoff)
+        return info
 
 
 def _checked_start_distance(value: Any) -> tuple[float, float] | None:
@@ -183,9 +241,9 @@ def _checked_start_distance(value: Any) -> tuple[float, float] | None:
     try:
         lo, hi = (float(v) for v in value)
     except (TypeError, ValueError):
-        raise ValueError(f"start_distance {value!r}: allowed a pair (lo, hi) of distances in m") from None
+        raise ValueError(f"start_distance {value!r}: allowed a pair (lo, hi) of distances in m, or 'adaptive'") from None
     if not (0.005 <= lo <= hi <= 0.3):
-        raise ValueError(f"start_distance {value!r}: allowed 0.005 <= lo <= hi <= 0.3 (m)")
+        raise ValueError(f"start_distance {value!r}: allowed 0.005 <= lo <= hi <= 0.3 (m), or 'adaptive'")
     return lo, hi
 
 

@@ -293,9 +293,13 @@ class Episode:
         """Table 1 indicators, with the wind-driven observation disturbance if ``rng`` is given."""
         return self._full_state_vector(rng).astype(np.float32)
 
-    def observation(self, rng: np.random.Generator | None, index: np.ndarray) -> np.ndarray:
-        """``full_state(rng)[index]`` (the same numbers, without converting the unobserved entries)."""
-        return self._full_state_vector(rng)[index].astype(np.float32)
+    def observation(self, rng: np.random.Generator | None, index: np.ndarray, transform=None) -> np.ndarray:
+        """``full_state(rng)[index]`` (the same numbers, without converting the unobserved entries).
+
+        ``transform``, if given, maps the float64 full vector (disturbance included) to another one
+        before the selection, e.g. :func:`sim2d.bolt_frame.to_bolt_frame`."""
+        x = self._full_state_vector(rng)
+        return (x if transform is None else transform(x))[index].astype(np.float32)
 
     def scene(self) -> geometry.SceneGeometry:
         return self.world.scene_geometry(self.state, self.progress)

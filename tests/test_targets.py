@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 
 from agents.base import Batch
@@ -64,10 +65,12 @@ def test_ddpg_target_hand_example():
     torch.testing.assert_close(y, torch.tensor([0.5 + 9.9, 2.0, -1.0 - 3.96]))
 
 
-def test_ddpg_agent_target_goes_through_target_actor_and_critic():
+@pytest.mark.parametrize("reward_scale", [1.0, 0.01])
+def test_ddpg_agent_target_goes_through_target_actor_and_critic(reward_scale):
+    """y = s R + gamma (1 - terminated) Q'(S', mu'(S')), s the reward scale (1: paper; departure A23)."""
     obs_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
     act_space = gym.spaces.Box(-3.0, 3.0, (1,), np.float32)
-    agent = DDPG(obs_space, act_space, DDPGConfig(gamma=0.5), seed=0)
+    agent = DDPG(obs_space, act_space, DDPGConfig(gamma=0.5, reward_scale=reward_scale), seed=0)
     with torch.no_grad():
         # Target critic Q'(s, a) = 4 + 2 * a_normalised, target actor mu'(s) = 3 * tanh(c) with c fixed.
         for p in agent.critic_target.parameters():
@@ -82,4 +85,5 @@ def test_ddpg_agent_target_goes_through_target_actor_and_critic():
     batch = Batch(torch.zeros(2, 2), torch.zeros(2, 1), torch.tensor([1.0, 1.0]), torch.zeros(2, 2),
                   torch.tensor([0.0, 1.0]))
     q_next = 4.0 + 10.0 + 2.0 * 0.5
-    torch.testing.assert_close(agent.critic_targets(batch), torch.tensor([1.0 + 0.5 * q_next, 1.0]))
+    torch.testing.assert_close(agent.critic_targets(batch),
+                               torch.tensor([reward_scale + 0.5 * q_next, reward_scale]))

@@ -200,3 +200,17 @@ def test_train_env_kwargs_reach_the_training_envs_only(tmp_path):
 def _written_config(trainer) -> Path:
     trainer._write_config()
     return trainer.out_dir / "config.toml"
+
+
+def test_bolt_frame_approach_with_the_adaptive_curriculum_trains_and_logs_its_starts(tmp_path):
+    """The bolt-frame config of results/learning (A21-A23) runs end to end: a 3-D twist agent, training
+    starts from the curriculum (within its first 1 cm) logged per episode, evaluation from the stand-off."""
+    cfg = make_config(overrides={"policy": "approach", "steps": 120, "eval_every": 0, "eval_episodes": 1,
+                                 "env_kwargs": {"frame": "bolt"}, "train_env_kwargs": {"start_distance": "adaptive"},
+                                 "ddpg": {"learning_starts": 50, "reward_scale": 0.01, "gamma": 0.8}})
+    trainer = build_trainer(cfg, tmp_path / "run", quiet=True)
+    summary = trainer.run()
+    assert trainer.agent.action_space.shape == (3,) and summary["updates"] > 0
+    starts = [float(r["start_distance"]) for r in _rows(tmp_path / "run" / "episodes.csv")]
+    assert starts and all(0.005 <= d <= 0.01 for d in starts)
+    assert load_train_config(_written_config(trainer)) == cfg
