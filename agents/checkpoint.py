@@ -202,6 +202,10 @@ def load_agent(path: str | Path, *, expect_policy: str | None = None, expect_env
 
 def load_policy(path: str | Path, *, expect_policy: str | None = None, expect_env_id: str | None = None,
                 env: Any = None) -> Policy:
-    """The agent at ``path`` as a :class:`~agents.base.Policy` (``predict(obs, deterministic=True)``)."""
-    agent, _ = load_agent(path, expect_policy=expect_policy, expect_env_id=expect_env_id, env=env)
+    """The agent at ``path`` as a :class:`~agents.base.Policy` (``predict(obs, deterministic=True)``).
+
+    Its ``trained_env_kwargs`` are the checkpoint's env keyword arguments, so that an env that runs it as a
+    sub-policy knows its interface (``sim2d.envs.sub_policy_frame``)."""
+    agent, meta = load_agent(path, expect_policy=expect_policy, expect_env_id=expect_env_id, env=env)
+    agent.trained_env_kwargs = dict(meta["env_kwargs"])
     return agent

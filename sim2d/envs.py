@@ -301,6 +301,12 @@ class FullTaskEnv(PlanarLineEnv):
         return info
 
 
+def sub_policy_frame(policy: Any) -> str:
+    """The interface a sub-policy was trained with: ``"bolt"`` for a bolt-frame approach policy (A21), whose
+    ``trained_env_kwargs`` (set by ``agents.checkpoint.load_policy`` from its checkpoint) say so; else ``"joint"``."""
+    return (getattr(policy, "trained_env_kwargs", None) or {}).get("frame", "joint")
+
+
 def _predict(policy: Any, obs: np.ndarray) -> np.ndarray:
     """``policy.predict`` accepting both a bare array and SB3's ``(action, state)`` return."""
     out = policy.predict(obs, deterministic=True)
@@ -315,7 +321,9 @@ class MasterEnv(_SceneRendering, gym.Env):
     or 1 (local tightening); the chosen sub-policy then drives the joints for 10 control steps
     (1 s at 10 Hz) from its own observation subset. The sub-policies are any objects with
     ``predict(obs, deterministic)`` (ours, Stable-Baselines3 models, the scripted controller);
-    ``sub_policies=None`` uses the scripted controller's phases. **Action** ``Discrete(3, start=-1)``.
+    ``sub_policies=None`` uses the scripted controller's phases. A bolt-frame approach policy
+    (:func:`sub_policy_frame`) sees its observation in the bolt's frame and its tool twist is resolved
+    into torques, as in ``LocalApproachEnv(frame="bolt")``. **Action** ``Discrete(3, start=-1)``.
     **Observation** ``Box(-10, 10, (40,))``: all Table 1 indicators. **Reward** (eq. 12) per
     decision: +100 when the bolt is screwed down, -200 on collision, otherwise
     ``a_m*M_tp + b_m*M_tc - c_m*u^T u`` near the bolt ("final goal approach") and
@@ -376,9 +384,15 @@ class MasterEnv(_SceneRendering, gym.Env):
         efforts, trace = [], []
         fault = collision = False
         contacts: list[str] = []
+        bolt_frame = sub_policy_frame(policy) == "bolt"
         for _ in range(MASTER_PERIOD_STEPS):
-            sub_obs = self._full[self._index[name]]
-            u = np.clip(_predict(policy, sub_obs), -limits, limits)
+            if bolt_frame:
+                sub_obs = to_bolt_frame(self._full.astype(float), ep.targets().axis_out)[self._index[name]]
+                twist = _predict(policy, sub_obs.astype(np.float32))
+                axis = ep.world.damper_now(ep.world.target).axis_out
+                u = tool_twist_torques(twist, ep.state.q, float(ep.state.platform[2]), axis, ep.params.robot, limits)
+            else:
+                u = np.clip(_predict(policy, self._full[self._index[name]]), -limits, limits)
             report = ep.step(u)
             efforts.append(report.effort / 4.0)
             trace.append({"time_s": ep.time, "q": ep.state.q.tolist(), "policy": name})

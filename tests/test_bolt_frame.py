@@ -140,3 +140,49 @@ def test_adaptive_env_counts_time_limits_as_failures_and_reports_the_start():
     assert sim2d.make_env("approach").unwrapped.curriculum is None
     _, info = sim2d.make_env("approach").reset(seed=0)
     assert info["start_distance"] == 0.10
+
+
+class _Advance:
+    """A bolt-frame approach policy that always advances along the axis (and records what it saw)."""
+
+    trained_env_kwargs = {"frame": "bolt"}
+
+    def __init__(self):
+        self.seen = []
+
+    def predict(self, obs, deterministic=True):
+        self.seen.append(np.asarray(obs))
+        return np.array([0.5, 0.0, 0.0], np.float32)
+
+
+def test_master_env_runs_a_bolt_frame_approach_policy_through_the_resolved_rate_layer():
+    from sim2d.envs import sub_policy_frame
+
+    policy = _Advance()
+    zero = type("Zero", (), {"predict": lambda self, obs, deterministic=True: np.zeros(4)})()
+    assert sub_policy_frame(policy) == "bolt" and sub_policy_frame(zero) == "joint"
+    env = sim2d.make_env("master", sub_policies={"global": zero, "approach": policy, "tighten": zero})
+    full, _ = env.reset(seed=0)
+    ep = env.unwrapped.episode
+    axis = ep.targets().axis_out
+    q0 = ep.state.q.copy()
+    info = env.step(0)[4]  # one decision of the approach policy: up to 10 control steps
+    assert len(policy.seen) == len(info["trace"]) >= 1 and policy.seen[0].shape == (31,)
+    idx = list(policy_index("approach"))
+    i = idx.index(INDICATOR_SLICES["M_tp_a"].start + 1)
+    world = full[INDICATOR_SLICES["M_tp_a"].start + 1:INDICATOR_SLICES["M_tp_a"].start + 3]
+    assert policy.seen[0][i] == pytest.approx(world[0] * axis[0] + world[1] * axis[1], abs=1e-6)
+    q1 = np.array(info["trace"][0]["q"])
+    assert q1[0] == pytest.approx(q0[0]) and not np.allclose(q1[1:], q0[1:])  # base held, the others move
+
+
+def test_load_policy_carries_the_checkpoints_env_kwargs(tmp_path):
+    from agents.checkpoint import load_policy, save_agent
+    from agents.config import DDPGConfig
+    from agents.ddpg import DDPG
+
+    env = sim2d.make_env("approach", frame="bolt")
+    agent = DDPG(env.observation_space, env.action_space, DDPGConfig(), seed=0)
+    save_agent(tmp_path / "a.pt", agent, policy="approach", env_id="plmr/LocalApproach-v0",
+               env_kwargs={"frame": "bolt"}, config=agent.config)
+    assert load_policy(tmp_path / "a.pt").trained_env_kwargs == {"frame": "bolt"}
