@@ -43,7 +43,7 @@ class DDPGConfig(BaseModel):
     bc_alpha: float = Field(
         0.0, ge=0.0, description="0: paper (eq. 4 alone). > 0 and expert data set (imitation runs): actor loss -alpha*Q/mean|Q| + |pi(S_D) - u*|^2 on D's states, TD3+BC (Fujimoto & Gu 2021), so fine-tuning keeps the cloned behaviour where the critic is uncertain; departure A17.")
     reward_scale: float = Field(
-        1.0, gt=0.0, description="1: paper. Rewards enter eq. 3's target times this factor: the same optimal policy (the return scales alike), but Q, its gradients and hence the per-parameter clipping and L2 work at another scale (departure A23).")
+        1.0, gt=0.0, description="1: paper. Rewards enter eq. 3's target times this factor: the same optimal policy (the return scales alike), but Q, its gradients and hence the per-parameter clipping and L2 work at another scale (departure A24).")
     actor_out_init: float = Field(
         0.0, ge=0.0, le=1.0, description="0: Glorot actor output layer (MATLAB); > 0: its weights and biases uniform in +-this (Lillicrap et al. 2015: 3e-3), a near-zero initial policy (departure A15).")
 

@@ -284,7 +284,7 @@ class DDPG(OffPolicyAgent):
             a_next = torch.addcmul(a2c[1], a_next, a2c[0])
         z = ct.joined(linear_stack(ct.state, x_critic), a_next)
         q_next = F.linear(z, ct.wo, ct.bo).squeeze(-1)
-        if self.config.reward_scale != 1.0:  # departure A23
+        if self.config.reward_scale != 1.0:  # departure A24
             rewards = rewards * self.config.reward_scale
         return ddpg_targets(rewards, terminated, q_next, self.config.gamma)
 

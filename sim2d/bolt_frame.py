@@ -1,4 +1,4 @@
-"""The local approach in the bolt's frame (departure A21): what the policy sees and what it commands.
+"""The local approach in the bolt's frame (departure A22): what the policy sees and what it commands.
 
 The paper's local approach policy observes world-frame errors and outputs joint torques (Sect. 2.2.2,
 3.3.3). With that interface our DDPG does not learn the approach (results/learning/README.md): near the

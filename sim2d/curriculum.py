@@ -1,4 +1,4 @@
-"""An adaptive reverse curriculum of the local approach's start distance (departure A22).
+"""An adaptive reverse curriculum of the local approach's start distance (departure A23).
 
 Florensa et al. (2017, "Reverse curriculum generation") start training episodes near the goal and move
 the starts out as the policy succeeds from them. Here each training episode of

@@ -162,10 +162,10 @@ class LocalApproachEnv(PlanarLineEnv):
     uniformly from it instead of the stand-off's 0.10 m (a training start distribution, departure
     A20; reset ``options={"standoff": d}`` sets one episode's); ``start_distance="adaptive"``: from
     an adaptive reverse curriculum that moves the starts out to the stand-off as the env's episodes
-    succeed (:class:`sim2d.curriculum.AdaptiveStartDistance`, departure A22);
+    succeed (:class:`sim2d.curriculum.AdaptiveStartDistance`, departure A23);
     ``frame="bolt"``: observe the tool error in the bolt's frame and act by a tool twist
     ``Box(-1, 1, (3,))`` (along the bolt axis towards the head, across it, turn rate) that a
-    resolved-rate layer turns into the same joint torques (:mod:`sim2d.bolt_frame`, departure A21);
+    resolved-rate layer turns into the same joint torques (:mod:`sim2d.bolt_frame`, departure A22);
     ``frame="joint"`` (default) is the paper's interface above. **Version** v0.
     """
 
@@ -302,7 +302,7 @@ class FullTaskEnv(PlanarLineEnv):
 
 
 def sub_policy_frame(policy: Any) -> str:
-    """The interface a sub-policy was trained with: ``"bolt"`` for a bolt-frame approach policy (A21), whose
+    """The interface a sub-policy was trained with: ``"bolt"`` for a bolt-frame approach policy (A22), whose
     ``trained_env_kwargs`` (set by ``agents.checkpoint.load_policy`` from its checkpoint) say so; else ``"joint"``."""
     return (getattr(policy, "trained_env_kwargs", None) or {}).get("frame", "joint")
 

@@ -1,4 +1,4 @@
-"""The local approach in the bolt's frame (departure A21) and the adaptive start curriculum (A22)."""
+"""The local approach in the bolt's frame (departure A22) and the adaptive start curriculum (A23)."""
 import math
 
 import numpy as np

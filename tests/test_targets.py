@@ -67,7 +67,7 @@ def test_ddpg_target_hand_example():
 
 @pytest.mark.parametrize("reward_scale", [1.0, 0.01])
 def test_ddpg_agent_target_goes_through_target_actor_and_critic(reward_scale):
-    """y = s R + gamma (1 - terminated) Q'(S', mu'(S')), s the reward scale (1: paper; departure A23)."""
+    """y = s R + gamma (1 - terminated) Q'(S', mu'(S')), s the reward scale (1: paper; departure A24)."""
     obs_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
     act_space = gym.spaces.Box(-3.0, 3.0, (1,), np.float32)
     agent = DDPG(obs_space, act_space, DDPGConfig(gamma=0.5, reward_scale=reward_scale), seed=0)

@@ -203,7 +203,7 @@ def _written_config(trainer) -> Path:
 
 
 def test_bolt_frame_approach_with_the_adaptive_curriculum_trains_and_logs_its_starts(tmp_path):
-    """The bolt-frame config of results/learning (A21-A23) runs end to end: a 3-D twist agent, training
+    """The bolt-frame config of results/learning (A22-A24) runs end to end: a 3-D twist agent, training
     starts from the curriculum (within its first 1 cm) logged per episode, evaluation from the stand-off."""
     cfg = make_config(overrides={"policy": "approach", "steps": 120, "eval_every": 0, "eval_episodes": 1,
                                  "env_kwargs": {"frame": "bolt"}, "train_env_kwargs": {"start_distance": "adaptive"},
