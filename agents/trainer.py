@@ -14,6 +14,8 @@ Files written into ``out_dir`` (every write atomic, the folder locked for the ru
 ``episodes.csv``   one row per finished training episode (:data:`EPISODE_FIELDS`)
 ``eval.csv``       one row per evaluation (:data:`EVAL_FIELDS`), on separately seeded envs, no noise
 ``agent.pt``       the latest agent (:func:`agents.checkpoint.save_agent`; ``plmr evaluate`` reads it)
+``best.pt``        the agent of the evaluation with the highest mean return so far (checkpoint selection
+                   on the evaluation episodes: judge it on other seeds, e.g. ``plmr evaluate --seed``)
 ``resume.pt``      everything ``--resume`` needs, in one file (below)
 ``summary.json``   the final summary
 =================  ==================================================================================
@@ -65,6 +67,7 @@ from agents.run_config import ConfigError, TrainConfig, config_to_toml
 EVAL_SEED_OFFSET = 1_000_000  #: eval episode i of a run with seed s is reset with s + EVAL_SEED_OFFSET + i
 RESUME_FILE = "resume.pt"
 AGENT_FILE = "agent.pt"
+BEST_FILE = "best.pt"
 EPISODE_FIELDS = ("episode", "env_steps", "return", "success", "collision", "physics_fault", "wall_time_s",
                   "worker", "length", "tool_path_length", "time_s", "terminated", "start_distance")
 EVAL_FIELDS = ("env_steps", "episodes", "wall_time_s", "return_mean", "return_std", "success_rate",
@@ -261,6 +264,7 @@ class Trainer:
         self.last_broadcast = 0
         self.next_eval = config.eval_every or math.inf
         self.next_checkpoint = config.checkpoint_every or math.inf
+        self.best_eval_return = -math.inf  #: mean return of the evaluation that wrote best.pt
         self.wall_offset = 0.0
         self.episode_rows: list[dict[str, Any]] = []
         self.eval_rows: list[dict[str, Any]] = []
@@ -410,6 +414,9 @@ class Trainer:
         row.update(env_steps=self.env_steps, episodes=self.n_episodes, wall_time_s=round(self._wall(), 3),
                    eval_episodes=result["episodes"])
         self.eval_rows.append(row)
+        if result["return_mean"] > self.best_eval_return:
+            self.best_eval_return = float(result["return_mean"])
+            self._save_agent(BEST_FILE)
         self._flush_logs()
         return result
 
@@ -424,6 +431,7 @@ class Trainer:
                 "env_steps": self.env_steps, "n_episodes": self.n_episodes, "n_updates": self.n_updates,
                 "update_debt": self.update_debt, "last_broadcast": self.last_broadcast,
                 "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint, "wall_time_s": self._wall(),
+                "best_eval_return": self.best_eval_return,
             },
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict() if self.config.save_buffer else None,
@@ -439,13 +447,13 @@ class Trainer:
         self._save_agent()
         self._flush_logs()
 
-    def _save_agent(self) -> None:
+    def _save_agent(self, name: str = AGENT_FILE) -> None:
         from agents.checkpoint import save_agent
 
         factory = self.env_factory
         env_kwargs = factory.as_dict() if isinstance(factory, EnvFactory) else {}
         save_agent(
-            self.out_dir / AGENT_FILE, self.agent, policy=self.config.policy, env_id=self._env_id(),
+            self.out_dir / name, self.agent, policy=self.config.policy, env_id=self._env_id(),
             env_kwargs=env_kwargs, config=self.config.agent_config,
             extra={"train_config": self.config.model_dump(mode="json"), "env_steps": self.env_steps,
                    "episodes": self.n_episodes, "updates": self.n_updates, **self.extra_meta},
@@ -476,6 +484,7 @@ class Trainer:
         self.next_checkpoint = counters["next_checkpoint"] if c.checkpoint_every == old.get("checkpoint_every") else (
             (self.env_steps // c.checkpoint_every + 1) * c.checkpoint_every if c.checkpoint_every else math.inf)
         self.wall_offset = float(counters["wall_time_s"])
+        self.best_eval_return = float(counters.get("best_eval_return", -math.inf))
         self.agent.load_state_dict(state["agent"])
         if state["buffer"] is not None:
             self.buffer.load_state_dict(state["buffer"])
@@ -516,6 +525,8 @@ class Trainer:
             "last_eval": self.eval_rows[-1] if self.eval_rows else None,
             "final_eval_ran": final_eval is not None,
             "agent_checkpoint": str(self.out_dir / AGENT_FILE),
+            "best_checkpoint": str(self.out_dir / BEST_FILE) if math.isfinite(self.best_eval_return) else None,
+            "best_eval_return": self.best_eval_return if math.isfinite(self.best_eval_return) else None,
         }
         if self.episode_rows:
             last = self.episode_rows[-100:]

@@ -108,6 +108,8 @@ def train(
             f"{summary['wall_time_s']:.1f} s ({summary['steps_per_s']:.0f} steps/s); last eval return "
             f"{_fmt(last.get('return_mean'))}, success {_fmt(last.get('success_rate'), pct=True)}; "
             f"agent: {summary['agent_checkpoint']}"
+            + (f"; best eval return {_fmt(summary['best_eval_return'])}: {summary['best_checkpoint']}"
+               if summary.get("best_checkpoint") else "")
         )
 
 

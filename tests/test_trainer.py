@@ -214,3 +214,16 @@ def test_bolt_frame_approach_with_the_adaptive_curriculum_trains_and_logs_its_st
     starts = [float(r["start_distance"]) for r in _rows(tmp_path / "run" / "episodes.csv")]
     assert starts and all(0.005 <= d <= 0.01 for d in starts)
     assert load_train_config(_written_config(trainer)) == cfg
+
+
+def test_best_checkpoint_is_the_evaluation_with_the_highest_return(tmp_path):
+    """best.pt holds the agent of the best periodic evaluation (its env_steps recorded), agent.pt the last."""
+    from agents.checkpoint import load_agent
+
+    summary = _train(tmp_path / "run", 420)
+    rows = _rows(tmp_path / "run" / "eval.csv")
+    best = max(rows, key=lambda r: float(r["return_mean"]))
+    assert summary["best_eval_return"] == pytest.approx(float(best["return_mean"]))
+    _, meta = load_agent(summary["best_checkpoint"])
+    assert meta["extra"]["env_steps"] == int(best["env_steps"])
+    assert load_agent(summary["agent_checkpoint"])[1]["extra"]["env_steps"] == 420
