@@ -1,0 +1,100 @@
+"""Curve and table of the bolt-frame local-approach runs (issue #3's learning check), from this folder's files.
+
+    python results/learning/bolt_frame/report.py
+
+reads ``seed*/eval.csv`` (the periodic evaluations: 20 deterministic episodes from the stand-off, seeds
+1,000,000 + i), ``seed*/summary.json`` and ``seed*/heldout_{final,best}.json`` (``plmr evaluate --episodes
+100 --seed 2000000 --json`` of agent.pt and best.pt, episode rows dropped), and writes ``curve.png`` and
+``results.md`` beside them. Nothing is typed in by hand.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import pandas as pd  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+TARGET = 0.8
+
+
+def load(folder: Path) -> dict:
+    seed = int(folder.name.removeprefix("seed"))
+    held = {k: json.loads((folder / f"heldout_{k}.json").read_text()) for k in ("final", "best")
+            if (folder / f"heldout_{k}.json").exists()}
+    return {"seed": seed, "eval": pd.read_csv(folder / "eval.csv"),
+            "summary": json.loads((folder / "summary.json").read_text()), "heldout": held}
+
+
+def first_at_target(ev: pd.DataFrame) -> pd.Series | None:
+    hit = ev[ev.success_rate >= TARGET]
+    return None if hit.empty else hit.iloc[0]
+
+
+def pct(x: float) -> str:
+    return f"{100 * x:.0f} %"
+
+
+def table(runs: list[dict]) -> str:
+    lines = ["| seed | first evaluation ≥ 80 %: env steps (wall-clock) | evaluations ≥ 80 % from then on | "
+             "last evaluation | agent.pt, 100 held-out episodes: success / collision | "
+             "best.pt (step), 100 held-out episodes: success / collision | run wall-clock |",
+             "|---|---|---|---|---|---|---|"]
+    for r in runs:
+        ev, s = r["eval"], r["summary"]
+        hit = first_at_target(ev)
+        if hit is None:
+            first, later = "never", "–"
+        else:
+            after = ev[ev.env_steps >= hit.env_steps]
+            first = f"{int(hit.env_steps):,} ({hit.wall_time_s / 60:.1f} min)"
+            later = f"{int((after.success_rate >= TARGET).sum())} of {len(after)}"
+        last = ev.iloc[-1]
+        cells = []
+        for kind in ("final", "best"):
+            h = r["heldout"].get(kind)
+            if h is None:
+                cells.append("–")
+                continue
+            step = f" ({h['env_steps']:,})" if kind == "best" and "env_steps" in h else ""
+            cells.append(f"{pct(h['success_rate'])} / {pct(h['collision_rate'])}{step}")
+        lines.append(f"| {r['seed']} | {first} | {later} | {pct(last.success_rate)} | {cells[0]} | {cells[1]} | "
+                     f"{s['wall_time_s'] / 60:.1f} min |")
+    return "\n".join(lines)
+
+
+def plot(runs: list[dict], path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for r in runs:
+        ev = r["eval"]
+        ax.plot(ev.env_steps / 1000, 100 * ev.success_rate, marker="o", ms=3, label=f"seed {r['seed']}")
+    ax.axhline(100 * TARGET, color="grey", ls="--", lw=1, label="issue #3 target (80 %)")
+    ax.set_xlabel("env steps (thousands)")
+    ax.set_ylabel("evaluation success (%)")
+    ax.set_ylim(-3, 103)
+    ax.set_title("DDPG, local approach FD-5 low, bolt frame (A22–A24)", fontsize=10)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    runs = [load(d) for d in sorted(HERE.glob("seed*")) if (d / "eval.csv").exists()]
+    plot(runs, HERE / "curve.png")
+    text = ["# Bolt-frame local approach: results (written by report.py)", "", table(runs), "",
+            "Evaluation success per checkpoint (20 episodes each):", ""]
+    wide = pd.concat([r["eval"].set_index("env_steps").success_rate.rename(f"seed {r['seed']}") for r in runs], axis=1)
+    text += ["| env steps | " + " | ".join(wide.columns) + " |", "|---" * (len(wide.columns) + 1) + "|"]
+    text += [f"| {int(step):,} | " + " | ".join("–" if v != v else pct(v) for v in row) + " |"
+             for step, row in wide.iterrows()]
+    (HERE / "results.md").write_text("\n".join(text) + "\n")
+    print("\n".join(text))
+
+
+if __name__ == "__main__":
+    main()
