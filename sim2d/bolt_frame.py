@@ -50,17 +50,19 @@ def to_bolt_frame(full_state: np.ndarray, axis_out: np.ndarray, gain: float = BO
 
 
 def tool_twist_torques(action: np.ndarray, q: np.ndarray, platform_angle: float, axis_out: np.ndarray,
-                       robot: RobotParams, torque_bounds: np.ndarray) -> np.ndarray:
+                       robot: RobotParams, torque_bounds: np.ndarray, speed: float = TOOL_SPEED,
+                       turn_rate: float = TOOL_TURN_RATE) -> np.ndarray:
     """Joint torques for the tool twist ``action`` (see the module doc) at joint angles ``q``.
 
-    ``action`` is clipped to [-1, 1] (NaN -> 0). The shoulder, elbow and wrist rates are the least-squares
-    solution of J(q) rates = (v_x, v_y, omega) for the planar chain, the base joint is held; torques
-    ``b * rate`` are scaled by one common factor if any exceeds ``torque_bounds``.
+    ``action`` is clipped to [-1, 1] (NaN -> 0) and scaled by ``speed`` (m/s) and ``turn_rate`` (rad/s).
+    The shoulder, elbow and wrist rates are the least-squares solution of J(q) rates = (v_x, v_y, omega)
+    for the planar chain, the base joint is held; torques ``b * rate`` are scaled by one common factor if
+    any exceeds ``torque_bounds``.
     """
     axis = np.asarray(axis_out, dtype=float)
     across = np.array([-axis[1], axis[0]])
     a = np.clip(np.nan_to_num(np.asarray(action, dtype=float)), -1.0, 1.0)
-    want = np.array([*(TOOL_SPEED * (-a[0] * axis + a[1] * across)), TOOL_TURN_RATE * a[2]])
+    want = np.array([*(speed * (-a[0] * axis + a[1] * across)), turn_rate * a[2]])
     theta = float(platform_angle) + np.cumsum(q)  # absolute link angles of the planar chain
     lengths = np.array(robot.link_lengths)
     jac = np.zeros((3, 3))

@@ -190,9 +190,12 @@ def start_spread(f0: float, ramp: int) -> dict:
 
 
 def task_space_actions(v_max: float, w_max: float) -> None:
-    """Give LocalApproachEnv a 3-D task-space action (see the module doc); train and evaluation envs alike."""
+    """Give LocalApproachEnv a 3-D task-space action (see the module doc); train and evaluation envs alike.
+    The same resolved-rate layer as the package's ``frame="bolt"`` (:func:`sim2d.bolt_frame.tool_twist_torques`)."""
     import gymnasium as gym
     import numpy as np
+
+    from sim2d.bolt_frame import tool_twist_torques
 
     init, step = envs.LocalApproachEnv.__init__, envs.LocalApproachEnv.step
 
@@ -203,22 +206,10 @@ def task_space_actions(v_max: float, w_max: float) -> None:
 
     def _step(self, action):
         ep = self.episode
-        robot, state = ep.params.robot, ep.state
+        state = ep.state
         axis = ep.world.damper_now(ep.world.target).axis_out
-        across = np.array([-axis[1], axis[0]])
-        a = np.clip(np.nan_to_num(np.asarray(action, dtype=float)), -1.0, 1.0)
-        want = np.array([*(v_max * (-a[0] * axis + a[1] * across)), w_max * a[2]])  # tip vx, vy, tool omega
-        theta = float(state.platform[2]) + np.cumsum(state.q)  # absolute link angles (planar chain)
-        lengths = np.array(robot.link_lengths)
-        jac = np.zeros((3, 3))
-        for col, j in enumerate((1, 2, 3)):
-            jac[0, col] = -np.sum(lengths[j:] * np.sin(theta[j:]))
-            jac[1, col] = np.sum(lengths[j:] * np.cos(theta[j:]))
-            jac[2, col] = 1.0
-        rates = np.concatenate([[0.0], np.linalg.lstsq(jac, want, rcond=None)[0]])
-        torque = rates * np.array(robot.joint_damping)
-        over = float(np.max(np.abs(torque) / self.torque_bounds))
-        return step(self, torque / over if over > 1.0 else torque)
+        return step(self, tool_twist_torques(action, state.q, float(state.platform[2]), axis, ep.params.robot,
+                                             self.torque_bounds, v_max, w_max))
 
     envs.LocalApproachEnv.__init__, envs.LocalApproachEnv.step = _init, _step
 
@@ -362,22 +353,15 @@ def smoothness_penalty(c: float) -> dict:
 
 def bolt_frame_observations(gain: float = 1.0) -> None:
     """Observe r_t* - r_t (elements 1-2 of the M_tp_a indicator) in the bolt frame (see the module doc), the
-    across-axis offset and the signed posture error (element 1 of M_ta) times ``gain``."""
-    from sim2d.tasks import INDICATOR_SLICES
+    across-axis offset and the signed posture error (element 1 of M_ta) times ``gain``: the package's
+    :func:`sim2d.bolt_frame.to_bolt_frame` (the same floating-point operations as this script's first version),
+    applied to every full state vector."""
+    from sim2d.bolt_frame import to_bolt_frame
 
-    i = INDICATOR_SLICES["M_tp_a"].start + 1
-    j = INDICATOR_SLICES["M_ta"].start + 1
     full_state_vector = Episode._full_state_vector
 
     def _vector(self, rng):
-        x = full_state_vector(self, rng)
-        ax = self._evaluate()[0].axis_out
-        v = x[i:i + 2].copy()
-        # along_across(v, ax) with the dot product written out: the committed bolt-frame runs used this form,
-        # and `v @ ax` differs from it in the last bit for about a quarter of the inputs
-        x[i], x[i + 1] = v[0] * ax[0] + v[1] * ax[1], gain * (v[0] * ax[1] - v[1] * ax[0])
-        x[j] *= gain
-        return x
+        return to_bolt_frame(full_state_vector(self, rng), self._evaluate()[0].axis_out, gain)
 
     Episode._full_state_vector = _vector
 
