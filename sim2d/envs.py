@@ -88,7 +88,6 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         if report.physics_fault:
             return self._obs.copy(), 0.0, False, True, self._info(False, False, [], fault=True)
         rew = self.episode.params.rewards
-        th = self.episode.params.thresholds
         _, e, m = self.episode.errors()
         if report.collision:
             self._obs = self._observe()
