@@ -252,9 +252,16 @@ class DDPG(OffPolicyAgent):
         DDPG's policy is deterministic; exploration noise belongs to the explorer, so ``deterministic``
         is accepted for the :class:`~agents.base.Policy` protocol and ignored.
         """
+        return self._act(self.actor, obs)
+
+    def _act(self, actor: Actor, obs: np.ndarray) -> np.ndarray:
         x, single = obs_to_tensor(obs, self.obs_dim)
-        a = np.clip(self.actor(x).numpy(), self.low, self.high).astype(np.float32)
+        a = np.clip(actor(x).numpy(), self.low, self.high).astype(np.float32)
         return a[0] if single else a
+
+    def target_policy(self) -> TargetActorPolicy:
+        """The target actor mu'(S) as a policy (see :class:`TargetActorPolicy`)."""
+        return TargetActorPolicy(self)
 
     def make_explorer(self, seed: int) -> DDPGExplorer:
         c = self.config
@@ -411,3 +418,20 @@ class DDPG(OffPolicyAgent):
             self._refresh_constants()  # loaded buffers (action bounds, normalisation) may differ
         else:
             self._build_fast_path()
+
+
+class TargetActorPolicy:
+    """A DDPG agent's target actor mu'(S) as a :class:`~agents.base.Policy` (departure A25).
+
+    The target actor is the Polyak average of the actor's parameters, theta' <- tau theta + (1 - tau) theta'
+    each update (eq. 3's target network, tau 1e-3: about the last 1,000 updates), so it does not carry the
+    last few hundred updates' swings. ``plmr evaluate --actor target`` evaluates it.
+    """
+
+    def __init__(self, agent: DDPG) -> None:
+        self.agent = agent
+
+    @torch.no_grad()
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        return self.agent._act(self.agent.actor_target, obs)
+

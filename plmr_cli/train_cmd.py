@@ -113,12 +113,19 @@ def train(
         )
 
 
+class ActorKind(str, Enum):
+    online = "online"
+    target = "target"
+
+
 @app.command("evaluate")
 def evaluate(
     checkpoint: Path = typer.Argument(..., help="Agent checkpoint (agent.pt of a training run)."),
     episodes: int = typer.Option(20, "--episodes", min=1, max=100_000, help="Evaluation episodes."),
     seed: int = typer.Option(0, "--seed", min=0, help="Episode i is reset with seed + i."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object (aggregates and rows)."),
+    actor: ActorKind = typer.Option(ActorKind.online, "--actor",
+                                    help="DDPG: the online actor, or the target actor (its Polyak average, A25)."),
 ) -> None:
     """Evaluate a trained policy deterministically on separately seeded episodes."""
     from agents.checkpoint import CheckpointError, load_agent
@@ -127,13 +134,18 @@ def evaluate(
         agent, meta = load_agent(checkpoint)
     except CheckpointError as exc:
         raise UserError(str(exc)) from None
+    policy = agent
+    if actor is ActorKind.target:
+        if meta["algo"] != "ddpg":
+            raise UserError(f"--actor target: allowed only for a DDPG checkpoint, {str(checkpoint)!r} is {meta['algo']}")
+        policy = agent.target_policy()
     factory = _factory_from_meta(meta, checkpoint)
     try:
-        result = evaluate_policy(agent, factory, episodes, seed)
+        result = evaluate_policy(policy, factory, episodes, seed)
     except CheckpointError as exc:  # a master's sub-policy checkpoint
         raise UserError(str(exc)) from None
     result = {"checkpoint": str(checkpoint), "policy": meta["policy"], "algo": meta["algo"],
-              "env_id": meta["env_id"], **result}
+              "env_id": meta["env_id"], "actor": actor.value, **result}
     if as_json:
         typer.echo(json.dumps(strict_json(result)))
         return

@@ -186,3 +186,22 @@ def test_load_policy_carries_the_checkpoints_env_kwargs(tmp_path):
     save_agent(tmp_path / "a.pt", agent, policy="approach", env_id="plmr/LocalApproach-v0",
                env_kwargs={"frame": "bolt"}, config=agent.config)
     assert load_policy(tmp_path / "a.pt").trained_env_kwargs == {"frame": "bolt"}
+
+
+def test_target_policy_acts_with_the_target_actor():
+    """TargetActorPolicy (A25) is mu'(S): it follows the target actor, not the online one."""
+    import torch
+
+    from agents.config import DDPGConfig
+    from agents.ddpg import DDPG
+
+    env = sim2d.make_env("approach", frame="bolt")
+    agent = DDPG(env.observation_space, env.action_space, DDPGConfig(), seed=0)
+    obs, _ = env.reset(seed=0)
+    with torch.no_grad():
+        for p in agent.actor.body[-1].parameters():
+            p.add_(0.5)  # the online actor moves, the target does not (yet)
+    policy = agent.target_policy()
+    assert not np.allclose(agent.predict(obs), policy.predict(obs))
+    agent.actor_target.load_state_dict(agent.actor.state_dict())
+    np.testing.assert_array_equal(agent.predict(obs), policy.predict(obs))

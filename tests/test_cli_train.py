@@ -43,6 +43,10 @@ def test_tiny_train_then_evaluate(tmp_path, capsys):
     assert main(["evaluate", str(out / "agent.pt"), "--episodes", "2", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["episodes"] == 2 and result["env_id"] == "Pendulum-v1" and len(result["rows"]) == 2
+    assert result["actor"] == "online"
+    assert main(["evaluate", str(out / "agent.pt"), "--episodes", "2", "--json", "--actor", "target"]) == 0
+    target = json.loads(capsys.readouterr().out)
+    assert target["actor"] == "target" and target["return_mean"] != result["return_mean"]  # another actor
     assert main(["evaluate", str(out / "resume.pt")]) == 2  # not an agent checkpoint
     assert "not a plmr agent checkpoint" in _one_line_error(capsys)
     assert main(["train", "--config", str(cfg), "--out", str(out), "--quiet"]) == 2  # already holds a run

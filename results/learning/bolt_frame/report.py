@@ -3,9 +3,9 @@
     python results/learning/bolt_frame/report.py
 
 reads ``seed*/eval.csv`` (the periodic evaluations: 20 deterministic episodes from the stand-off, seeds
-1,000,000 + i), ``seed*/summary.json`` and ``seed*/heldout_{final,best}.json`` (``plmr evaluate --episodes
-100 --seed 2000000 --json`` of agent.pt and best.pt, episode rows dropped), and writes ``curve.png`` and
-``results.md`` beside them. Nothing is typed in by hand.
+1,000,000 + i), ``seed*/summary.json`` and ``seed*/heldout_{final,best,target}.json`` (``plmr evaluate
+--episodes 100 --seed 2000000 --json`` of agent.pt, of best.pt and of agent.pt with ``--actor target``;
+episode rows dropped), and writes ``curve.png`` and ``results.md`` beside them. Nothing is typed in by hand.
 """
 from __future__ import annotations
 
@@ -20,11 +20,13 @@ import pandas as pd  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 TARGET = 0.8
+#: held-out evaluations (100 episodes from seed 2,000,000): file suffix -> column title
+HELDOUT = {"final": "agent.pt", "best": "best.pt (its step)", "target": "agent.pt, target actor (A25)"}
 
 
 def load(folder: Path) -> dict:
     seed = int(folder.name.removeprefix("seed"))
-    held = {k: json.loads((folder / f"heldout_{k}.json").read_text()) for k in ("final", "best")
+    held = {k: json.loads((folder / f"heldout_{k}.json").read_text()) for k in HELDOUT
             if (folder / f"heldout_{k}.json").exists()}
     return {"seed": seed, "eval": pd.read_csv(folder / "eval.csv"),
             "summary": json.loads((folder / "summary.json").read_text()), "heldout": held}
@@ -40,10 +42,9 @@ def pct(x: float) -> str:
 
 
 def table(runs: list[dict]) -> str:
-    lines = ["| seed | first evaluation ≥ 80 %: env steps (wall-clock) | evaluations ≥ 80 % from then on | "
-             "last evaluation | agent.pt, 100 held-out episodes: success / collision | "
-             "best.pt (step), 100 held-out episodes: success / collision | run wall-clock |",
-             "|---|---|---|---|---|---|---|"]
+    heads = " | ".join(f"{title}: success / collision" for title in HELDOUT.values())
+    lines = [f"| seed | first evaluation ≥ 80 %: env steps (wall-clock) | evaluations ≥ 80 % from then on | "
+             f"last evaluation | {heads} | run wall-clock |", "|---" * (5 + len(HELDOUT)) + "|"]
     for r in runs:
         ev, s = r["eval"], r["summary"]
         hit = first_at_target(ev)
@@ -53,17 +54,19 @@ def table(runs: list[dict]) -> str:
             after = ev[ev.env_steps >= hit.env_steps]
             first = f"{int(hit.env_steps):,} ({hit.wall_time_s / 60:.1f} min)"
             later = f"{int((after.success_rate >= TARGET).sum())} of {len(after)}"
-        last = ev.iloc[-1]
         cells = []
-        for kind in ("final", "best"):
+        for kind in HELDOUT:
             h = r["heldout"].get(kind)
-            if h is None:
-                cells.append("–")
-                continue
-            step = f" ({h['env_steps']:,})" if kind == "best" and "env_steps" in h else ""
-            cells.append(f"{pct(h['success_rate'])} / {pct(h['collision_rate'])}{step}")
-        lines.append(f"| {r['seed']} | {first} | {later} | {pct(last.success_rate)} | {cells[0]} | {cells[1]} | "
+            step = f" ({h['env_steps']:,})" if h and kind == "best" else ""
+            cells.append("–" if h is None else f"{pct(h['success_rate'])} / {pct(h['collision_rate'])}{step}")
+        lines.append(f"| {r['seed']} | {first} | {later} | {pct(ev.iloc[-1].success_rate)} | {' | '.join(cells)} | "
                      f"{s['wall_time_s'] / 60:.1f} min |")
+    means = []
+    for kind in HELDOUT:
+        rates = [r["heldout"][kind] for r in runs if kind in r["heldout"]]
+        means.append(f"{pct(sum(h['success_rate'] for h in rates) / len(rates))} / "
+                     f"{pct(sum(h['collision_rate'] for h in rates) / len(rates))}" if rates else "–")
+    lines.append(f"| mean | | | | {' | '.join(means)} | |")
     return "\n".join(lines)
 
 
