@@ -434,4 +434,3 @@ class TargetActorPolicy:
     @torch.no_grad()
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         return self.agent._act(self.agent.actor_target, obs)
-

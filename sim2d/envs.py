@@ -119,6 +119,7 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
             "wind_speed": float(ep.wind_spec.mean_speed),
         }
 
+
 class GlobalAvoidEnv(PlanarLineEnv):
     """Global obstacle avoidance sub-policy (Sect. 3.3.2, eq. 13).
 
@@ -312,7 +313,6 @@ def _predict(policy: Any, obs: np.ndarray) -> np.ndarray:
     return np.asarray(out[0] if isinstance(out, tuple) else out, dtype=float)
 
 
-
 class MasterEnv(_SceneRendering, gym.Env):
     """Master policy: choose the operation sub-policy once per second (Sect. 3.2-3.3.1, eq. 9, 12).
 
@@ -416,6 +416,7 @@ class MasterEnv(_SceneRendering, gym.Env):
         _, e, m = ep.errors()
         reward = tasks.master_reward(e, m, float(np.mean(efforts)), th, w)
         return self._full, float(reward), False, False, info
+
 
 ENV_CLASSES = {
     "global": GlobalAvoidEnv,
