@@ -204,8 +204,12 @@ def load_policy(path: str | Path, *, expect_policy: str | None = None, expect_en
                 env: Any = None) -> Policy:
     """The agent at ``path`` as a :class:`~agents.base.Policy` (``predict(obs, deterministic=True)``).
 
-    Its ``trained_env_kwargs`` are the checkpoint's env keyword arguments, so that an env that runs it as a
-    sub-policy knows its interface (``sim2d.envs.sub_policy_frame``)."""
+    Its ``trained_env_kwargs`` are the keyword arguments of the env it was trained on (a trainer's
+    checkpoint stores its env factory; these are that factory's ``env_kwargs``), so that an env that runs it
+    as a sub-policy knows its interface (``sim2d.envs.sub_policy_frame``)."""
     agent, meta = load_agent(path, expect_policy=expect_policy, expect_env_id=expect_env_id, env=env)
-    agent.trained_env_kwargs = dict(meta["env_kwargs"])
+    kwargs = dict(meta["env_kwargs"])
+    if {"policy", "env_id", "env_kwargs"} <= set(kwargs):  # written by agents.trainer (an EnvFactory)
+        kwargs = dict(kwargs["env_kwargs"] or {})
+    agent.trained_env_kwargs = kwargs
     return agent

@@ -186,6 +186,11 @@ def test_load_policy_carries_the_checkpoints_env_kwargs(tmp_path):
     save_agent(tmp_path / "a.pt", agent, policy="approach", env_id="plmr/LocalApproach-v0",
                env_kwargs={"frame": "bolt"}, config=agent.config)
     assert load_policy(tmp_path / "a.pt").trained_env_kwargs == {"frame": "bolt"}
+    factory = {"policy": "approach", "damper": "FD-5", "difficulty": "low", "env_id": None,
+               "env_kwargs": {"frame": "bolt"}, "sub_policies": {}}  # what agents.trainer stores
+    save_agent(tmp_path / "b.pt", agent, policy="approach", env_id="plmr/LocalApproach-v0",
+               env_kwargs=factory, config=agent.config)
+    assert load_policy(tmp_path / "b.pt").trained_env_kwargs == {"frame": "bolt"}
 
 
 def test_target_policy_acts_with_the_target_actor():
