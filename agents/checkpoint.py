@@ -200,6 +200,13 @@ def load_agent(path: str | Path, *, expect_policy: str | None = None, expect_env
     return agent, meta
 
 
+def trainer_env_factory(meta: dict[str, Any]) -> dict[str, Any] | None:
+    """The env factory (``agents.trainer.EnvFactory.as_dict()``) that a trainer's checkpoint stores as its
+    ``env_kwargs``, or None for a checkpoint written otherwise (whose ``env_kwargs`` are the env's own)."""
+    kwargs = meta.get("env_kwargs") or {}
+    return dict(kwargs) if {"policy", "env_id", "env_kwargs"} <= set(kwargs) else None
+
+
 def load_policy(path: str | Path, *, expect_policy: str | None = None, expect_env_id: str | None = None,
                 env: Any = None) -> Policy:
     """The agent at ``path`` as a :class:`~agents.base.Policy` (``predict(obs, deterministic=True)``).
@@ -208,8 +215,6 @@ def load_policy(path: str | Path, *, expect_policy: str | None = None, expect_en
     checkpoint stores its env factory; these are that factory's ``env_kwargs``), so that an env that runs it
     as a sub-policy knows its interface (``sim2d.envs.sub_policy_frame``)."""
     agent, meta = load_agent(path, expect_policy=expect_policy, expect_env_id=expect_env_id, env=env)
-    kwargs = dict(meta["env_kwargs"])
-    if {"policy", "env_id", "env_kwargs"} <= set(kwargs):  # written by agents.trainer (an EnvFactory)
-        kwargs = dict(kwargs["env_kwargs"] or {})
-    agent.trained_env_kwargs = kwargs
+    factory = trainer_env_factory(meta)
+    agent.trained_env_kwargs = dict((factory["env_kwargs"] or {}) if factory else meta["env_kwargs"])
     return agent

@@ -431,6 +431,11 @@ class TargetActorPolicy:
     def __init__(self, agent: DDPG) -> None:
         self.agent = agent
 
+    @property
+    def trained_env_kwargs(self) -> dict[str, Any] | None:
+        """The agent's (set by ``agents.checkpoint.load_policy``): the target actor shares its interface."""
+        return getattr(self.agent, "trained_env_kwargs", None)
+
     @torch.no_grad()
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         return self.agent._act(self.agent.actor_target, obs)

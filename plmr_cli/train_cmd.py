@@ -164,14 +164,16 @@ def evaluate(
 
 def _factory_from_meta(meta: dict[str, Any], checkpoint: Path) -> Any:
     """The env a checkpoint was trained on, from what the trainer stored in it."""
+    from agents.checkpoint import trainer_env_factory
     from agents.trainer import EnvFactory
 
-    kwargs = dict(meta.get("env_kwargs") or {})
-    if {"policy", "env_id", "env_kwargs"} <= set(kwargs):  # written by agents.trainer
+    stored = trainer_env_factory(meta)
+    if stored is not None:
         try:
-            return EnvFactory(**kwargs)
+            return EnvFactory(**stored)
         except TypeError as exc:
             raise UserError(f"checkpoint {str(checkpoint)!r} has an unreadable env description: {exc}") from None
+    kwargs = dict(meta.get("env_kwargs") or {})
     if str(meta["env_id"]).startswith("plmr/"):
         return EnvFactory(policy=str(meta["policy"]), env_kwargs=kwargs)
     return EnvFactory(env_id=str(meta["env_id"]), env_kwargs=kwargs)

@@ -49,6 +49,21 @@ def to_bolt_frame(full_state: np.ndarray, axis_out: np.ndarray, gain: float = BO
     return full_state
 
 
+def observe_in_bolt_frame(episode, rng, index: np.ndarray) -> np.ndarray:
+    """``episode.observation(rng, index)`` with the tool error in the target bolt's frame (:func:`to_bolt_frame`)."""
+    axis = episode.targets().axis_out
+    return episode.observation(rng, index, lambda x: to_bolt_frame(x, axis))
+
+
+def episode_twist_torques(episode, action: np.ndarray, torque_bounds: np.ndarray, speed: float = TOOL_SPEED,
+                          turn_rate: float = TOOL_TURN_RATE) -> np.ndarray:
+    """:func:`tool_twist_torques` at the episode's current arm pose, about the target bolt's current axis."""
+    state = episode.state
+    axis = episode.world.damper_now(episode.world.target).axis_out
+    return tool_twist_torques(action, state.q, float(state.platform[2]), axis, episode.params.robot, torque_bounds,
+                              speed, turn_rate)
+
+
 def tool_twist_torques(action: np.ndarray, q: np.ndarray, platform_angle: float, axis_out: np.ndarray,
                        robot: RobotParams, torque_bounds: np.ndarray, speed: float = TOOL_SPEED,
                        turn_rate: float = TOOL_TURN_RATE) -> np.ndarray:

@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sim2d import tasks
-from sim2d.bolt_frame import to_bolt_frame, tool_twist_torques
+from sim2d.bolt_frame import episode_twist_torques, observe_in_bolt_frame, to_bolt_frame
 from sim2d.curriculum import AdaptiveStartDistance
 from sim2d.episode import Episode
 from sim2d.params import MASTER_PERIOD_STEPS, SceneParams
@@ -201,11 +201,7 @@ class LocalApproachEnv(PlanarLineEnv):
 
     def step(self, action):
         if self.frame == "bolt":
-            ep = self.episode
-            state = ep.state
-            axis = ep.world.damper_now(ep.world.target).axis_out
-            action = tool_twist_torques(action, state.q, float(state.platform[2]), axis, ep.params.robot,
-                                        self.torque_bounds)
+            action = episode_twist_torques(self.episode, action, self.torque_bounds)
         out = super().step(action)
         if out[2]:
             self._episode_open = False
@@ -224,8 +220,7 @@ class LocalApproachEnv(PlanarLineEnv):
     def _observe(self) -> np.ndarray:
         if self.frame == "joint":
             return super()._observe()
-        axis = self.episode.targets().axis_out
-        return self.episode.observation(self.np_random, self._index, lambda x: to_bolt_frame(x, axis))
+        return observe_in_bolt_frame(self.episode, self.np_random, self._index)
 
     def _info(self, success, collision, contacts, fault=False):
         info = super()._info(success, collision, contacts, fault)
@@ -387,9 +382,7 @@ class MasterEnv(_SceneRendering, gym.Env):
         for _ in range(MASTER_PERIOD_STEPS):
             if bolt_frame:
                 sub_obs = to_bolt_frame(self._full.astype(float), ep.targets().axis_out)[self._index[name]]
-                twist = _predict(policy, sub_obs.astype(np.float32))
-                axis = ep.world.damper_now(ep.world.target).axis_out
-                u = tool_twist_torques(twist, ep.state.q, float(ep.state.platform[2]), axis, ep.params.robot, limits)
+                u = episode_twist_torques(ep, _predict(policy, sub_obs.astype(np.float32)), limits)
             else:
                 u = np.clip(_predict(policy, self._full[self._index[name]]), -limits, limits)
             report = ep.step(u)

@@ -34,9 +34,7 @@ def run(approach, n: int) -> tuple[int, int]:
 
 
 def main(path: str, n: int) -> None:
-    agent = load_policy(path, expect_policy="approach")
-    learned = agent.target_policy()
-    learned.trained_env_kwargs = agent.trained_env_kwargs  # the bolt-frame interface travels with it
+    learned = load_policy(path, expect_policy="approach").target_policy()  # carries the bolt-frame interface
     for name, approach in (("scripted approach", None), ("learned approach (target actor)", learned)):
         wins, hits = run(approach, n)
         print(f"{name}: {wins} successes, {hits} collisions in {n} episodes")

@@ -195,7 +195,7 @@ def task_space_actions(v_max: float, w_max: float) -> None:
     import gymnasium as gym
     import numpy as np
 
-    from sim2d.bolt_frame import tool_twist_torques
+    from sim2d.bolt_frame import episode_twist_torques
 
     init, step = envs.LocalApproachEnv.__init__, envs.LocalApproachEnv.step
 
@@ -205,11 +205,7 @@ def task_space_actions(v_max: float, w_max: float) -> None:
         self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
 
     def _step(self, action):
-        ep = self.episode
-        state = ep.state
-        axis = ep.world.damper_now(ep.world.target).axis_out
-        return step(self, tool_twist_torques(action, state.q, float(state.platform[2]), axis, ep.params.robot,
-                                             self.torque_bounds, v_max, w_max))
+        return step(self, episode_twist_torques(self.episode, action, self.torque_bounds, v_max, w_max))
 
     envs.LocalApproachEnv.__init__, envs.LocalApproachEnv.step = _init, _step
 
