@@ -9,12 +9,29 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 PositiveInt = Annotated[int, Field(gt=0)]
+Update = Literal["fast", "reference"]
+_UPDATE_HELP = ("fast: the hand-written update of agents.ddpg / agents.dqn (default); reference: the plain autograd "
+                "update of agents.reference_update, the readable spec the fast one is tested equal to. Same results "
+                "to float32 rounding; a loss term the fast update does not implement needs reference.")
 
 
-class DDPGConfig(BaseModel):
+class _AlgoConfig(BaseModel):
+    """Shared by both configs: the dump omits ``update`` when it is the default "fast", so configs, hashes
+    and manifests written before the field existed stay equal (resume and checkpoint checks compare them);
+    "reference" is recorded."""
+
+    @model_serializer(mode="wrap")
+    def _omit_fast_update(self, handler: SerializerFunctionWrapHandler) -> dict:
+        data = handler(self)
+        if isinstance(data, dict) and data.get("update") == "fast":
+            del data["update"]
+        return data
+
+
+class DDPGConfig(_AlgoConfig):
     """DDPG for the operation policies (global obstacle avoidance, local approach, local tightening)."""
 
     model_config = ConfigDict(extra="forbid")
@@ -46,9 +63,10 @@ class DDPGConfig(BaseModel):
         1.0, gt=0.0, description="1: paper. Rewards enter eq. 3's target times this factor: the same optimal policy (the return scales alike), but Q, its gradients and hence the per-parameter clipping and L2 work at another scale (departure A24).")
     actor_out_init: float = Field(
         0.0, ge=0.0, le=1.0, description="0: Glorot actor output layer (MATLAB); > 0: its weights and biases uniform in +-this (Lillicrap et al. 2015: 3e-3), a near-zero initial policy (departure A15).")
+    update: Update = Field("fast", description=_UPDATE_HELP)
 
 
-class DQNConfig(BaseModel):
+class DQNConfig(_AlgoConfig):
     """DQN / DDQN for the master policy (selects global, approach or tightening)."""
 
     model_config = ConfigDict(extra="forbid")
@@ -67,3 +85,4 @@ class DQNConfig(BaseModel):
     double: bool = Field(True, description="True: DDQN target of eq. 3 (online argmax, target evaluation); False: plain DQN max target.")
     hidden: tuple[PositiveInt, PositiveInt] = Field((128, 256), description="Hidden ReLU widths of the Q network (Sect. 2.2.2).")
     updates_per_step: int = Field(1, gt=0, description="Gradient updates per environment step collected (trainer-side).")
+    update: Update = Field("fast", description=_UPDATE_HELP)

@@ -24,6 +24,10 @@ critic through a cached affine map, the identity for the actor's tanh output whe
 the bounds (always so), instead of scaling to the bounds and back. The rarely used TD3+BC actor loss
 (``bc_alpha``, A17) keeps ``torch.autograd.grad`` for the actor. ``torch.compile`` is not used: on these
 nets it costs more than it saves.
+
+The same update as plain autograd, the readable spec, is :func:`agents.reference_update.ddpg_update`
+(``update = "reference"``). The fast update refuses a config field it does not know (:data:`FAST_PATH_FIELDS`)
+with a non-default value, e.g. a new loss term written in the reference first.
 """
 from __future__ import annotations
 
@@ -42,6 +46,15 @@ from agents.manual_grad import (FlatGrads, linear_backward, mse_loss_backward, r
                                 stack_forward, tanh_backward)
 from agents.networks import Actor, Critic, normalise, normalise_obs, obs_norm_of, obs_to_tensor
 from agents.noise import OrnsteinUhlenbeckNoise
+from agents.reference_update import ddpg_update, fields_unknown_to_fast_path
+
+#: The DDPGConfig fields the fast update implements or that do not touch the update (exploration, sizes,
+#: trainer-side schedules). A field outside this set with a non-default value is refused by the fast update.
+FAST_PATH_FIELDS = frozenset({
+    "gamma", "tau", "critic_lr", "actor_lr", "grad_threshold", "l2", "batch_size", "buffer_size", "learning_starts",
+    "ou_std", "ou_std_decay", "ou_std_min", "ou_mean_attraction", "sample_time", "hidden", "action_hidden",
+    "updates_per_step", "obs_norm", "actor_warmup_updates", "bc_alpha", "reward_scale", "actor_out_init", "update",
+})
 
 
 def ddpg_targets(rewards: torch.Tensor, terminated: torch.Tensor, q_target_next: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -161,6 +174,11 @@ class DDPG(OffPolicyAgent):
         placeholder, for an agent whose state (and so its buffers) is loaded next. Ignored with "none"."""
         _check_box(obs_space, "observation")
         _check_box(action_space, "action")
+        unknown = fields_unknown_to_fast_path(config, FAST_PATH_FIELDS) if config.update == "fast" else []
+        if unknown:
+            raise ValueError(f"the fast DDPG update does not implement ddpg.{', ddpg.'.join(unknown)}: set ddpg.update = "
+                             "\"reference\" (agents/reference_update.py), or implement it in agents/ddpg.py and add it "
+                             "to FAST_PATH_FIELDS")
         self.obs_space = obs_space
         self.action_space = action_space
         self.config = config
@@ -197,6 +215,13 @@ class DDPG(OffPolicyAgent):
             raise ValueError(f"bc data must be (N, {self.obs_dim}) states and (N, {self.act_dim}) actions, "
                              f"got {tuple(obs_t.shape)} and {tuple(y.shape)}")
         self.bc_data = (obs_t, y.clamp(-1.0, 1.0))
+
+    def bc_sample(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """n expert (state, normalised action) pairs of ``bc_data``, drawn with replacement from the agent's
+        own generator (both update paths draw the same samples)."""
+        obs, y = self.bc_data
+        idx = torch.randint(0, len(obs), (n,), generator=self._bc_gen)
+        return obs[idx], y[idx]
 
     def _build_fast_path(self) -> None:
         """Flat parameter buffers, functional layer lists and fused optimiser steps (see the module doc)."""
@@ -295,8 +320,14 @@ class DDPG(OffPolicyAgent):
             rewards = rewards * self.config.reward_scale
         return ddpg_targets(rewards, terminated, q_next, self.config.gamma)
 
-    @torch.no_grad()
     def update(self, batch: Batch) -> dict[str, float]:
+        """One update of eq. 2–4 (see the module doc), by the fast path or the reference (``config.update``)."""
+        if self.config.update == "reference":
+            return ddpg_update(self, batch)
+        return self._fast_update(batch)
+
+    @torch.no_grad()
+    def _fast_update(self, batch: Batch) -> dict[str, float]:
         c = self.config
         obs, actions = _f32(batch.obs), _f32(batch.actions)
         y = self._targets(batch.next_obs, batch.rewards, batch.terminated)
@@ -385,10 +416,9 @@ class DDPG(OffPolicyAgent):
 
     def _bc_loss(self, n: int) -> torch.Tensor:
         """Eq. 5 on n expert samples, in the actor's normalised action units."""
-        obs, y = self.bc_data
-        idx = torch.randint(0, len(obs), (n,), generator=self._bc_gen)
-        pred = (self._actor_forward(self.actor, self._actor_layers, obs[idx]) - self.actor.action_bias) / self.actor.action_scale
-        return torch.mean(torch.sum((pred - y[idx]) ** 2, dim=1))
+        obs, y = self.bc_sample(n)
+        pred = (self._actor_forward(self.actor, self._actor_layers, obs) - self.actor.action_bias) / self.actor.action_scale
+        return torch.mean(torch.sum((pred - y) ** 2, dim=1))
 
     # ---- persistence --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

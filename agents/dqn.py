@@ -13,7 +13,9 @@ As in :mod:`agents.ddpg`, the update runs with few ops (:mod:`agents.fused`, :mo
 a functional forward that keeps its activations, a hand-written backward of eq. 2 (no autograd graph)
 into one preallocated gradient buffer with MATLAB's L2 folded into the weight-gradient products,
 per-parameter clipping, one fused Adam call on the state of the (still ``torch.optim.Adam``) ``opt``, one
-``lerp_`` for the soft update.
+``lerp_`` for the soft update. The same update as plain autograd, the readable spec, is
+:func:`agents.reference_update.dqn_update` (``update = "reference"``); the fast update refuses a config field
+it does not know (:data:`FAST_PATH_FIELDS`) with a non-default value.
 
 Discrete spaces with ``start != 0`` (the master's Discrete(3, start=-1) for {-1, 0, 1}) are handled:
 network output i is env action ``start + i``; replay and explorers hold env actions.
@@ -32,6 +34,14 @@ from agents.config import DQNConfig
 from agents.fused import GradStep, flatten_parameters_, is_flat_in, linear_layers, linear_stack
 from agents.manual_grad import FlatGrads, mse_loss_backward, stack_backward, stack_forward
 from agents.networks import QNetwork, obs_to_tensor
+from agents.reference_update import dqn_update, fields_unknown_to_fast_path
+
+#: The DQNConfig fields the fast update implements or that do not touch the update (exploration, sizes,
+#: trainer-side schedules). A field outside this set with a non-default value is refused by the fast update.
+FAST_PATH_FIELDS = frozenset({
+    "gamma", "tau", "lr", "grad_threshold", "l2", "batch_size", "buffer_size", "learning_starts", "epsilon",
+    "epsilon_min", "epsilon_decay", "double", "hidden", "updates_per_step", "update",
+})
 
 
 def td_targets(q_online_next: torch.Tensor, q_target_next: torch.Tensor, rewards: torch.Tensor,
@@ -108,6 +118,11 @@ class DQN(OffPolicyAgent):
 
     def __init__(self, obs_space: gym.spaces.Box, action_space: gym.spaces.Discrete, config: DQNConfig, seed: int) -> None:
         _check_spaces(obs_space, action_space)
+        unknown = fields_unknown_to_fast_path(config, FAST_PATH_FIELDS) if config.update == "fast" else []
+        if unknown:
+            raise ValueError(f"the fast DQN update does not implement dqn.{', dqn.'.join(unknown)}: set dqn.update = "
+                             "\"reference\" (agents/reference_update.py), or implement it in agents/dqn.py and add it "
+                             "to FAST_PATH_FIELDS")
         self.obs_space = obs_space
         self.action_space = action_space
         self.config = config
@@ -167,12 +182,18 @@ class DQN(OffPolicyAgent):
         return td_targets(q_online_next, q_target_next, batch.rewards, batch.terminated, self.config.gamma,
                           self.config.double)
 
-    @torch.no_grad()
     def update(self, batch: Batch) -> dict[str, float]:
+        """One update of eq. 2–3 (see the module doc), by the fast path or the reference (``config.update``)."""
         idx = batch.actions.long().reshape(-1) - self.start
         lo, hi = torch.aminmax(idx)
         if int(lo) < 0 or int(hi) >= self.n_actions:
             raise ValueError(f"batch holds actions outside {self.action_space!r}")
+        if self.config.update == "reference":
+            return dqn_update(self, batch)
+        return self._fast_update(batch, idx)
+
+    @torch.no_grad()
+    def _fast_update(self, batch: Batch, idx: torch.Tensor) -> dict[str, float]:
         y = self._targets(batch)
         q_all, inputs = stack_forward(self._layers, batch.obs)
         idx_col = idx.unsqueeze(1)
