@@ -56,12 +56,14 @@ def _check_table() -> None:
             raise RuntimeError(f"INDICATOR_SCALES[{name!r}] has {len(INDICATOR_SCALES[name])} entries, the indicator {size}")
 
 
-def policy_obs_scale(policy: str) -> tuple[np.ndarray, np.ndarray]:
-    """``(offset, scale)`` float32 vectors for the observation of sim2d policy ``policy`` (Table 1 subset)."""
+def policy_obs_scale(policy: str, extra: tuple[str, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """``(offset, scale)`` float32 vectors for the observation of sim2d policy ``policy`` (Table 1 subset),
+    followed by the ``extra`` indicators its env observes (``env.unwrapped.extra_indicators``)."""
     from sim2d.tasks import POLICY_INDICATORS
 
     _check_table()
     if policy not in POLICY_INDICATORS:
         raise ValueError(f"unknown policy {policy!r}: allowed {', '.join(POLICY_INDICATORS)}")
-    scale = np.concatenate([np.asarray(INDICATOR_SCALES[n], dtype=np.float32) for n in POLICY_INDICATORS[policy]])
+    names = POLICY_INDICATORS[policy] + tuple(extra)
+    scale = np.concatenate([np.asarray(INDICATOR_SCALES[n], dtype=np.float32) for n in names])
     return np.zeros_like(scale), scale

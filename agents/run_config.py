@@ -41,6 +41,10 @@ class TrainConfig(BaseModel):
         None, description="Learning algorithm; default ddqn for the master, ddpg otherwise.")
     env_id: str | None = Field(
         None, description="Train on this registered Gymnasium id instead of the sim2d env (tests, benchmarks).")
+    interface: Literal["bolt", "paper"] = Field(
+        "bolt", description="Operation-policy interface (sim2d.interface): 'bolt' (bolt-frame errors, tool twist, the socket's own spin: "
+                            "learnable, departures A22, A26) or 'paper' (world-frame errors, joint torques, tightening by axial feed). "
+                            "env_kwargs override it; ignored with env_id.")
     env_kwargs: dict[str, Any] = Field(default_factory=dict, description="Extra keyword arguments of the env.")
     train_env_kwargs: dict[str, Any] = Field(
         default_factory=dict, description="Extra env keyword arguments of the training envs only (evaluation uses env_kwargs alone), e.g. the approach env's start_distance (departure A20).")

@@ -101,8 +101,13 @@ class EnvFactory:
 
     @classmethod
     def from_config(cls, config: TrainConfig) -> EnvFactory:
-        return cls(config.policy, config.damper, config.difficulty, config.env_id, dict(config.env_kwargs),
-                   dict(config.sub_policies))
+        """The run's env: its interface's keyword arguments (:mod:`sim2d.interface`) under its ``env_kwargs``."""
+        kwargs = dict(config.env_kwargs)
+        if config.env_id is None:
+            from sim2d.interface import interface_kwargs
+
+            kwargs = {**interface_kwargs(config.policy, config.interface), **kwargs}
+        return cls(config.policy, config.damper, config.difficulty, config.env_id, kwargs, dict(config.sub_policies))
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
@@ -158,7 +163,7 @@ def build_agent(config: TrainConfig, env: gym.Env) -> OffPolicyAgent:
         if config.ddpg.obs_norm == "indicators":  # Table 1 typical magnitudes of the policy's indicators (A14)
             from agents.obsnorm import policy_obs_scale
 
-            obs_norm = policy_obs_scale(config.policy)
+            obs_norm = policy_obs_scale(config.policy, getattr(env.unwrapped, "extra_indicators", ()))
             if obs_norm[1].shape != env.observation_space.shape:
                 raise ConfigError(f"ddpg.obs_norm 'indicators': policy {config.policy!r} has {obs_norm[1].size} "
                                   f"indicator entries, the env observes {env.observation_space.shape}")

@@ -21,12 +21,39 @@ from gymnasium import spaces
 from sim2d import tasks
 from sim2d.bolt_frame import episode_twist_torques, observe_in_bolt_frame, to_bolt_frame
 from sim2d.curriculum import AdaptiveStartDistance
-from sim2d.episode import Episode
+from sim2d.episode import START_KINDS, Episode
 from sim2d.params import MASTER_PERIOD_STEPS, SceneParams
 
 #: the three operation sub-policies in the order of the master's action values -1, 0, 1 (eq. 9)
 SUB_POLICIES = ("global", "approach", "tighten")
 LOCAL_ACTION_SCALE = 0.5  # Sect. 2.2.2: local policies' outputs are scaled to half the global range
+
+
+def command_space(frame: str, torque_limits: np.ndarray, spins: bool, spin_limit: float) -> spaces.Box:
+    """The action space of a sub-policy: joint torques within ``torque_limits`` (``frame="joint"``) or a
+    tool twist in [-1, 1]^3 (``frame="bolt"``, A22), then the socket's spin torque if it ``spins`` (A26):
+    within ``spin_limit`` N*m in the joint frame, in [-1, 1] (times the limit) in the bolt frame."""
+    if frame == "bolt":
+        return spaces.Box(-1.0, 1.0, (3 + int(spins),), np.float32)
+    high = np.asarray(torque_limits, dtype=np.float32)
+    if spins:
+        high = np.append(high, np.float32(spin_limit))
+    return spaces.Box(-high, high, dtype=np.float32)
+
+
+def sub_policy_command(episode: Episode, action: Any, frame: str, spins: bool,
+                       torque_bounds: np.ndarray) -> tuple[np.ndarray, float]:
+    """Joint torques and spin torque (N*m) for one control step of ``action`` in :func:`command_space`'s
+    layout: a bolt-frame twist is resolved into torques within ``torque_bounds`` (:mod:`sim2d.bolt_frame`)."""
+    a = np.asarray(action, dtype=float)
+    if frame == "bolt":
+        flat = a.reshape(-1)
+        spin = float(flat[3]) * episode.params.socket.spin_torque_limit if spins else 0.0
+        return episode_twist_torques(episode, flat[:3], torque_bounds), spin
+    if spins:
+        flat = a.reshape(-1)
+        return flat[:4], float(flat[4])
+    return a, 0.0
 
 
 class _SceneRendering:
@@ -55,19 +82,36 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
     start: str = "free"
     action_scale: float = 1.0
 
+    #: the interfaces this task offers: ``joint`` (the paper's: Table 1 errors in the world frame, joint
+    #: torques out) and, for the local tasks, ``bolt`` (errors in the bolt's frame, a tool twist out, A22)
+    FRAMES: tuple[str, ...] = ("joint",)
+
     def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
                  wind_angle: float | None = None, render_mode: str | None = None,
-                 params: SceneParams | None = None) -> None:
+                 params: SceneParams | None = None, frame: str = "joint", tightening: str = "feed",
+                 start: str | None = None) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}: allowed None or 'rgb_array'")
-        self.episode = Episode(damper, difficulty, wind, wind_angle, params)
+        if frame not in self.FRAMES:
+            raise ValueError(f"frame {frame!r}: allowed {', '.join(map(repr, self.FRAMES))}")
+        if start is not None:
+            if start not in START_KINDS:
+                raise ValueError(f"start {start!r}: allowed {', '.join(map(repr, START_KINDS))}")
+            self.start = start  #: this env's start-state kind (the class's by default)
+        self.episode = Episode(damper, difficulty, wind, wind_angle, params, tightening)
         self.render_mode = render_mode
         self.damper, self.difficulty_name = damper, difficulty
-        self._index = tasks.policy_index(self.policy)
+        self.frame = frame
+        #: indicators observed beyond the policy's Table 1 subset (A26: the bolt-frame tightening's posture error)
+        self.extra_indicators = tasks.BOLT_FRAME_EXTRA.get(self.policy, ()) if frame == "bolt" else ()
+        self._index = tasks.policy_index(self.policy, self.extra_indicators)
         n = len(self._index)
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(n,), dtype=np.float32)
         limits = np.array(self.episode.params.robot.torque_limits, dtype=np.float32) * self.action_scale
-        self.action_space = spaces.Box(-limits, limits, dtype=np.float32)
+        self.torque_bounds = limits.astype(float)
+        #: the socket's spin torque is a command of its own (A26): of the tightening policy and the single policy
+        self.spins = tightening == "spin" and self.task in ("tighten", "single")
+        self.action_space = command_space(frame, limits, self.spins, self.episode.params.socket.spin_torque_limit)
         self._obs_rng = None
         self.active_policy = self.policy if self.policy in SUB_POLICIES else None
 
@@ -84,7 +128,8 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         return self._obs, self._info(False, False, [])
 
     def step(self, action):
-        report = self.episode.step(np.asarray(action, dtype=float))
+        u, spin = sub_policy_command(self.episode, action, self.frame, self.spins, self.torque_bounds)
+        report = self.episode.step(u, spin)
         if report.physics_fault:
             return self._obs.copy(), 0.0, False, True, self._info(False, False, [], fault=True)
         rew = self.episode.params.rewards
@@ -107,6 +152,8 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         return tasks.dense_reward(self.task, e, m, th, w), False
 
     def _observe(self) -> np.ndarray:
+        if self.frame == "bolt":
+            return observe_in_bolt_frame(self.episode, self.np_random, self._index)
         return self.episode.observation(self.np_random, self._index)
 
     def _info(self, success: bool, collision: bool, contacts: list[str], fault: bool = False) -> dict[str, Any]:
@@ -177,11 +224,8 @@ class LocalApproachEnv(PlanarLineEnv):
     def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
                  wind_angle: float | None = None, render_mode: str | None = None,
                  params: SceneParams | None = None, start_distance: tuple[float, float] | str | None = None,
-                 frame: str = "joint") -> None:
-        if frame not in self.FRAMES:
-            raise ValueError(f"frame {frame!r}: allowed {', '.join(map(repr, self.FRAMES))}")
-        super().__init__(damper, difficulty, wind, wind_angle, render_mode, params)
-        self.frame = frame
+                 frame: str = "joint", tightening: str = "feed", start: str | None = None) -> None:
+        super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start)
         self.curriculum = None
         if start_distance == "adaptive":
             self.curriculum = AdaptiveStartDistance(d_cap=self.episode.params.thresholds.standoff)
@@ -189,9 +233,6 @@ class LocalApproachEnv(PlanarLineEnv):
         else:
             self.start_distance = _checked_start_distance(start_distance)
         self._episode_open = False
-        if frame == "bolt":
-            self.torque_bounds = self.action_space.high.astype(float)
-            self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if self.curriculum is not None and self._episode_open:
@@ -200,8 +241,6 @@ class LocalApproachEnv(PlanarLineEnv):
         return super().reset(seed=seed, options=options)
 
     def step(self, action):
-        if self.frame == "bolt":
-            action = episode_twist_torques(self.episode, action, self.torque_bounds)
         out = super().step(action)
         if out[2]:
             self._episode_open = False
@@ -216,11 +255,6 @@ class LocalApproachEnv(PlanarLineEnv):
             return None
         lo, hi = self.start_distance
         return float(self.np_random.uniform(lo, hi))
-
-    def _observe(self) -> np.ndarray:
-        if self.frame == "joint":
-            return super()._observe()
-        return observe_in_bolt_frame(self.episode, self.np_random, self._index)
 
     def _info(self, success, collision, contacts, fault=False):
         info = super()._info(success, collision, contacts, fault)
@@ -259,6 +293,7 @@ class LocalTightenEnv(PlanarLineEnv):
     task = policy = "tighten"
     start = "engaged"
     action_scale = LOCAL_ACTION_SCALE
+    FRAMES = ("joint", "bolt")
 
 
 class FullTaskEnv(PlanarLineEnv):
@@ -297,8 +332,12 @@ class FullTaskEnv(PlanarLineEnv):
 
 
 def sub_policy_frame(policy: Any) -> str:
-    """The interface a sub-policy was trained with: ``"bolt"`` for a bolt-frame approach policy (A22), whose
-    ``trained_env_kwargs`` (set by ``agents.checkpoint.load_policy`` from its checkpoint) say so; else ``"joint"``."""
+    """The interface a sub-policy was trained with: ``"bolt"`` for a bolt-frame local policy (A22), whose
+    ``trained_env_kwargs`` (set by ``agents.checkpoint.load_policy`` from its checkpoint) say so; else ``"joint"``.
+    A policy may also say so itself with a ``frame`` attribute (the scripted controller's phases do)."""
+    frame = getattr(policy, "frame", None)
+    if isinstance(frame, str):
+        return frame
     return (getattr(policy, "trained_env_kwargs", None) or {}).get("frame", "joint")
 
 
@@ -332,14 +371,16 @@ class MasterEnv(_SceneRendering, gym.Env):
 
     def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
                  wind_angle: float | None = None, sub_policies: dict[str, Any] | None = None,
-                 render_mode: str | None = None, params: SceneParams | None = None) -> None:
-        self._inner = FullTaskEnv(damper, difficulty, wind, wind_angle, render_mode, params)
+                 render_mode: str | None = None, params: SceneParams | None = None,
+                 tightening: str = "feed") -> None:
+        self._inner = FullTaskEnv(damper, difficulty, wind, wind_angle, render_mode, params, tightening=tightening)
         self.episode = self._inner.episode
         self.render_mode = render_mode
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(tasks.FULL_SIZE,), dtype=np.float32)
         self.action_space = spaces.Discrete(3, start=-1)
         self.sub_policies = sub_policies
         self._index = {p: tasks.policy_index(p) for p in SUB_POLICIES}
+        self._bolt_index = {p: tasks.policy_index(p, tasks.BOLT_FRAME_EXTRA.get(p, ())) for p in SUB_POLICIES}
         scale = np.array(self.episode.params.robot.torque_limits)
         #: torque bounds of each sub-policy (the local ones at half scale, Sect. 2.2.2)
         self.sub_policy_limits = {"global": scale, "approach": scale * LOCAL_ACTION_SCALE,
@@ -378,14 +419,22 @@ class MasterEnv(_SceneRendering, gym.Env):
         efforts, trace = [], []
         fault = collision = False
         contacts: list[str] = []
-        bolt_frame = sub_policy_frame(policy) == "bolt"
+        frame = sub_policy_frame(policy)
+        spins = name == "tighten" and ep.tightening == "spin"
+        index = self._bolt_index[name] if frame == "bolt" else self._index[name]
         for _ in range(MASTER_PERIOD_STEPS):
-            if bolt_frame:
-                sub_obs = to_bolt_frame(self._full.astype(float), ep.targets().axis_out)[self._index[name]]
-                u = episode_twist_torques(ep, _predict(policy, sub_obs.astype(np.float32)), limits)
+            if frame == "bolt":
+                sub_obs = to_bolt_frame(self._full.astype(float), ep.targets().axis_out)[index].astype(np.float32)
             else:
-                u = np.clip(_predict(policy, self._full[self._index[name]]), -limits, limits)
-            report = ep.step(u)
+                sub_obs = self._full[index]
+            action = _predict(policy, sub_obs)
+            if spins and action.size != (4 if frame == "bolt" else 5):
+                raise ValueError(f"tighten sub-policy gives {action.size} actions: a master with tightening='spin' "
+                                 "needs one that commands the socket's spin (train it with tightening='spin')")
+            u, spin = sub_policy_command(ep, action, frame, spins, limits)
+            if frame != "bolt":
+                u = np.clip(u, -limits, limits)
+            report = ep.step(u, spin)
             efforts.append(report.effort / 4.0)
             trace.append({"time_s": ep.time, "q": ep.state.q.tolist(), "policy": name})
             if report.physics_fault:

@@ -16,7 +16,13 @@ from sim2d import geometry, tasks
 from sim2d.params import (CONTROL_DT, DamperModel, Difficulty, SceneParams, get_damper, get_difficulty)
 from sim2d.wind import WindField, WindSpec
 
-START_KINDS = ("free", "standoff", "engaged")
+START_KINDS = ("free", "standoff", "engaged", "handover", "seated")
+HANDOVER_TIP_RADIUS = 0.04  # m, tip within the global sub-goal's tolerance of the stand-off point (TaskThresholds)
+HANDOVER_ANGLE = 0.25  # rad, tool angle off the bolt axis at a global hand-over (wrist within ~6 cm)
+SEATED_GAP = 0.008  # m, a "seated" start: tip up to the approach sub-goal's 8 mm in front of the head
+SEATED_LATERAL = 0.0015  # m, lateral std of a "seated" start (engagement needs < 6 mm coaxiality)
+SEATED_ANGLE = 0.03  # rad, posture std of a "seated" start (the approach sub-goal allows 0.08)
+TIGHTENING_MODES = ("feed", "spin")  #: how the bolt advances: by axial feed (the paper's reading) or by spin (A26)
 MAX_WIND = 5.4  # m/s, Beaufort 3: the observation disturbance is scaled to it
 
 
@@ -43,7 +49,13 @@ class Episode:
 
     def __init__(self, damper: str | DamperModel = "FD-5", difficulty: str | Difficulty = "low",
                  wind: float | None = None, wind_angle: float | None = None,
-                 params: SceneParams | None = None) -> None:
+                 params: SceneParams | None = None, tightening: str = "feed") -> None:
+        if tightening not in TIGHTENING_MODES:
+            raise ValueError(f"tightening {tightening!r}: allowed {', '.join(map(repr, TIGHTENING_MODES))}")
+        #: ``feed``: the engaged socket's axial depth is the bolt's progress (the approach can screw the bolt
+        #: down by pushing); ``spin``: only the socket's spin torque turns the bolt in (:class:`SocketParams`, A26)
+        self.tightening = tightening
+        self._seated = tightening == "spin"
         self.params = params or SceneParams()
         self.damper_model = get_damper(damper) if isinstance(damper, str) else damper
         self.difficulty = get_difficulty(difficulty) if isinstance(difficulty, str) else difficulty
@@ -76,7 +88,10 @@ class Episode:
 
         ``start``: ``free`` (any collision-free configuration at rest between the four
         sub-conductors: global, full task, master), ``standoff`` (near the global sub-goal:
-        approach), ``engaged`` (socket on the bolt head: tighten). ``standoff`` (m) moves a
+        approach), ``engaged`` (socket on the bolt head: tighten), ``handover`` (anywhere the global
+        policy may hand over: tip uniform within 4 cm of the stand-off point, tool angle within
+        0.25 rad; approach, A27) and ``seated`` (anywhere the approach policy may hand over: tip up
+        to 8 mm in front of the head, close to the axis; tighten, A27). ``standoff`` (m) moves a
         ``standoff`` start along the bolt axis, to that distance in front of the head, with its
         position spread scaled alike (default: the global sub-goal's ``thresholds.standoff``).
         """
@@ -99,6 +114,7 @@ class Episode:
                            reuse=self.world)
         self.wind_spec = spec
         self.progress = 0.0
+        self.bolt_rate = 0.0  #: rad/s the bolt turned at in the last step (``tightening="spin"``)
         self.path_length = 0.0
         self.time = 0.0
         for attempt in range(50):
@@ -118,6 +134,19 @@ class Episode:
         self._snap = self.world._snapshot()  # the same instant, as floats
         self._last_tip = tuple(self.state.pose.tool_tip.tolist())
 
+    def _turn(self, spin: float, past_head: float, travel: float) -> None:
+        """Advance the bolt by one control step of spin torque ``spin`` with the socket engaged and its tip
+        ``past_head`` m beyond the current head (negative: in front of it); see :class:`SocketParams`."""
+        sp = self.params.socket
+        tau = float(spin)
+        tau = 0.0 if tau != tau else min(sp.spin_torque_limit, max(-sp.spin_torque_limit, tau))
+        rate = 0.0
+        if past_head >= -sp.press_gap:
+            rate = max(0.0, tau - sp.resisting_torque(self.progress)) / sp.spin_damping
+        self.bolt_rate = rate
+        advance = rate * CONTROL_DT * sp.thread_pitch / (2.0 * math.pi)
+        self.progress = min(1.0, self.progress + advance / travel)
+
     def _sample_start(self, rng: np.random.Generator, start: str, state, standoff: float | None = None) -> np.ndarray:
         """Rejection sampling of a collision-free start of kind ``start`` on the platform of ``state``."""
         scene = self.world.scene_geometry(state, 0.0)
@@ -132,9 +161,11 @@ class Episode:
         else:
             t = tasks.targets(scene.target_damper(), 0.0, robot, th)
             centre, spread = t.standoff_tip, 0.015
+            scale = 1.0
             if standoff is not None:  # another distance in front of the head, spread scaled alike
                 centre = t.standoff_tip + (standoff - th.standoff) * t.axis_out
-                spread = 0.015 * standoff / th.standoff
+                scale = standoff / th.standoff
+                spread = 0.015 * scale
         for attempt in range(5000):
             if start == "free":  # tool anywhere between the four cables (Sect. 4.2), any posture
                 tip_x, tip_y, ang, base = [lo + span * u for lo, span, u in zip(lows, spans, rng.random(4).tolist())]
@@ -143,6 +174,14 @@ class Episode:
                 if start == "standoff":
                     tip = centre + rng.normal(0.0, spread, 2)
                     ang = t.tool_angle + rng.normal(0.0, 0.08)
+                elif start == "handover":
+                    r, phi = HANDOVER_TIP_RADIUS * scale * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
+                    tip = centre + r * np.array([math.cos(phi), math.sin(phi)])
+                    ang = t.tool_angle + HANDOVER_ANGLE * scale * rng.uniform(-1.0, 1.0)
+                elif start == "seated":
+                    across = np.array([-t.axis_out[1], t.axis_out[0]])
+                    tip = t.head + t.axis_out * rng.uniform(0.0, SEATED_GAP) + across * rng.normal(0.0, SEATED_LATERAL)
+                    ang = t.tool_angle + rng.normal(0.0, SEATED_ANGLE)
                 else:
                     tip = t.head + t.axis_out * rng.uniform(0.0, 0.004) + rng.normal(0.0, 0.0008, 2)
                     ang = t.tool_angle + rng.normal(0.0, 0.02)
@@ -165,8 +204,9 @@ class Episode:
                                  margin=0.002, coax_tol=th.engage_coax_tol, ang_tol=th.engage_ang_tol)
 
     # ------------------------------------------------------------------ step
-    def step(self, u: np.ndarray) -> StepReport:
-        """One 0.1 s control step with torques ``u`` (clipped to the limits)."""
+    def step(self, u: np.ndarray, spin: float = 0.0) -> StepReport:
+        """One 0.1 s control step with joint torques ``u`` (clipped to the limits) and, with
+        ``tightening="spin"``, the socket's spin torque ``spin`` (N*m, clipped; NaN -> 0)."""
         a = np.asarray(u, dtype=float)
         limits = self._limits_f
         if a.shape == (len(limits),):  # NaN -> 0, clip, and the normalised effort, on floats
@@ -200,10 +240,15 @@ class Episode:
         engaged = geometry.socket_engaged(tlx, tly, tipx, tipy, ang[3], bhx, bhy, ax, ay,
                                           self.progress * dmp.travel, self.params.robot.tool_length,
                                           th.engage_coax_tol, th.engage_ang_tol)
-        if engaged:  # the socket feeds along the axis: the bolt advances (planar stand-in for turning)
+        if engaged:
             damper = world.damper_now(target)
             depth = float((damper.bolt_head - np.array((tipx, tipy))) @ damper.axis_out)
-            self.progress = min(1.0, max(self.progress, depth / damper.travel))
+            if self._seated:  # the pressed socket's spin turns the bolt in (A26)
+                self._turn(spin, depth - self.progress * damper.travel, damper.travel)
+            else:  # the socket feeds along the axis: the bolt advances (planar stand-in for turning)
+                self.progress = min(1.0, max(self.progress, depth / damper.travel))
+        elif self._seated:
+            self.bolt_rate = 0.0
         lx, ly = self._last_tip
         self.path_length += float(math.hypot(tipx - lx, tipy - ly))
         self._last_tip = (tipx, tipy)
@@ -258,7 +303,8 @@ class Episode:
         _, pts, tool_left, tool_angle = self._floats()[:4]
         dmp = w.dampers[w.target]
         out = tasks._evaluate(*pts[0], *pts[3], *pts[4], *tool_left, tool_angle, *w._bolt_head_f(w.target),
-                              dmp.axis_out, dmp.travel, self.progress, self.params.robot, self.params.thresholds)
+                              dmp.axis_out, dmp.travel, self.progress, self.params.robot, self.params.thresholds,
+                              self._seated)
         self._eval_cache = (key, self.progress, w._version, w.target, out)
         return out
 

@@ -155,11 +155,38 @@ class RewardWeights:
 
 
 @dataclass(frozen=True)
+class SocketParams:
+    """The socket wrench's spin actuator of ``tightening="spin"`` (departure A26; representative values).
+
+    The plane cannot show the wrench turning (its axis, the bolt axis, lies in the plane), so the spin is a
+    scalar degree of freedom beside the planar dynamics. While the socket is engaged (coaxial and aligned
+    within eq. 11's engagement tolerance) and pressed (its tip at most ``press_gap`` in front of the head),
+    a spin torque ``tau`` above the bolt's resisting torque turns the bolt at ``(tau - tau_r) / spin_damping``
+    rad/s, and the bolt advances by ``thread_pitch`` per turn. ``tau_r`` rises from ``running_torque`` (loose)
+    to ``seating_torque`` (screwed to the bottom) with the square of the progress: seating needs a rising
+    torque. The socket is a ratchet: a negative torque does not loosen the bolt. The spin's reaction on the
+    arm (about an in-plane axis) is not modelled.
+    """
+
+    spin_torque_limit: float = 2.0  # N*m, |tau| <= this
+    spin_damping: float = 0.02  # N*m*s/rad
+    running_torque: float = 0.2  # N*m, resisting torque of the loose bolt
+    seating_torque: float = 1.5  # N*m, resisting torque at the bottom of travel
+    thread_pitch: float = 0.00175  # m per turn (M12 coarse thread)
+    press_gap: float = 0.001  # m, the tip may be this far in front of the head and still turn it
+
+    def resisting_torque(self, progress: float) -> float:
+        """tau_r(progress) in N*m."""
+        return self.running_torque + (self.seating_torque - self.running_torque) * progress * progress
+
+
+@dataclass(frozen=True)
 class SceneParams:
     bundle: BundleParams = field(default_factory=BundleParams)
     robot: RobotParams = field(default_factory=RobotParams)
     thresholds: TaskThresholds = field(default_factory=TaskThresholds)
     rewards: RewardWeights = field(default_factory=RewardWeights)
+    socket: SocketParams = field(default_factory=SocketParams)
     obs_noise_at_max_wind: float = 0.004  # relative std of the wind-driven observation disturbance at 5.4 m/s
     max_body_speed: float = 20.0  # m/s, beyond this the physics is declared faulty
 

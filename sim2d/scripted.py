@@ -53,7 +53,18 @@ class ScriptedController:
         return self.env.unwrapped.episode
 
     def predict(self, obs: Any = None, deterministic: bool = True) -> np.ndarray:
-        return self._act(self._current_phase())
+        phase = self._current_phase()
+        return self.with_spin(self._act(phase), phase)
+
+    def with_spin(self, u: np.ndarray, phase: str) -> np.ndarray:
+        """``u`` and, in a scene with ``tightening="spin"`` (A26), the socket's spin torque: full torque while
+        tightening, none before (the layout of :func:`sim2d.envs.command_space` in the joint frame)."""
+        ep = self.episode
+        task = getattr(self.env.unwrapped, "policy", "master")
+        if ep.tightening != "spin" or not (task == "single" or phase == "tighten" and task in ("tighten", "master")):
+            return u
+        spin = ep.params.socket.spin_torque_limit if phase == "tighten" else 0.0
+        return np.append(u, np.float32(spin)).astype(np.float32)
 
     def phase_policy(self, phase: str) -> "_PhasePolicy":
         return _PhasePolicy(self, phase)
@@ -314,6 +325,8 @@ class ScriptedController:
         s_now = float((pose.tool_tip - head0) @ d.axis_out)  # axial position of the tip, + outside
         if phase == "approach":
             s_goal, speed = 0.0, APPROACH_SPEED
+        elif ep.tightening == "spin":  # hold the socket pressed on the head while it turns the bolt in
+            s_goal, speed = -ep.progress * d.travel - 0.001, TIGHTEN_SPEED
         else:
             s_goal, speed = -d.travel - 0.002, TIGHTEN_SPEED
         s_des = max(s_goal, s_now - speed * dt * 2.0)
@@ -366,7 +379,7 @@ class _PhasePolicy:
         self.ctrl, self.phase = ctrl, phase
 
     def predict(self, obs: Any = None, deterministic: bool = True) -> np.ndarray:
-        return self.ctrl._act(self.phase)
+        return self.ctrl.with_spin(self.ctrl._act(self.phase), self.phase)
 
 
 class ScriptedMaster:

@@ -141,9 +141,13 @@ def evaluate(pose: ArmPose, damper: DamperGeometry, progress: float, robot: Robo
 
 def _evaluate(bx: float, by: float, wx: float, wy: float, px: float, py: float, lx: float, ly: float,
               pose_angle: float, bhx: float, bhy: float, axis: np.ndarray, travel: float, progress: float,
-              robot: RobotParams, th: TaskThresholds) -> tuple[Targets, Errors, Metrics, list[float]]:
+              robot: RobotParams, th: TaskThresholds, seated: bool = False) -> tuple[Targets, Errors, Metrics, list[float]]:
     """:func:`evaluate` on floats: arm base, wrist, tool tip and tool-left points, tool angle, and the
-    target's bolt head (loose), axis and travel."""
+    target's bolt head (loose), axis and travel.
+
+    ``seated`` (``tightening="spin"``, A26): the socket cannot pass the head it sits on, so eq. 15's tip
+    error to the screwed-down head is measured from the tip moved back onto the current head when it lies
+    beyond it (the scene's shapes are sensors and let it pass): pushing does not look like tightening."""
     ax, ay = _xy(axis)
     advance = progress * travel
     hx, hy = bhx - advance * ax, bhy - advance * ay
@@ -161,6 +165,10 @@ def _evaluate(bx: float, by: float, wx: float, wy: float, px: float, py: float, 
     e_st = (stx - px, sty - py)
     e_hd = (hx - px, hy - py)
     e_bt = (btx - px, bty - py)
+    if seated:
+        past = (hx - px) * ax + (hy - py) * ay  # how far the tip lies beyond the current head
+        if past > 0.0:
+            e_bt = (btx - (px + past * ax), bty - (py + past * ay))
     e_ta = _wrap(tool_angle - pose_angle)
     eps_tc = _coax_err(lx, ly, px, py, alx, aly, hx, hy)
     eps_wp, eps_st, eps_hd, eps_bt = math.hypot(*e_wp), math.hypot(*e_st), math.hypot(*e_hd), math.hypot(*e_bt)
@@ -254,9 +262,14 @@ INDICATOR_SLICES = _slices()
 FULL_SIZE = sum(size for _, size, _ in INDICATORS)
 
 
-def policy_index(policy: str) -> np.ndarray:
-    """Indices into the full state vector for ``policy``'s observation."""
-    names = POLICY_INDICATORS[policy]
+#: indicators a policy observes beyond Table 1 in the bolt-frame interface (A22, A26): the tightening policy
+#: commands a turn rate, so it sees the signed posture error the approach policy sees
+BOLT_FRAME_EXTRA: dict[str, tuple[str, ...]] = {"tighten": ("M_ta",)}
+
+
+def policy_index(policy: str, extra: tuple[str, ...] = ()) -> np.ndarray:
+    """Indices into the full state vector for ``policy``'s observation (Table 1), then ``extra`` indicators."""
+    names = POLICY_INDICATORS[policy] + tuple(extra)
     return np.concatenate([np.arange(INDICATOR_SLICES[n].start, INDICATOR_SLICES[n].stop) for n in names])
 
 
