@@ -1,6 +1,6 @@
-"""Curve and table of the bolt-frame local-approach runs (issue #3's learning check), from this folder's files.
+"""Curve and table of the bolt-frame local-approach runs (issue #3's learning check), from their files.
 
-    python results/learning/bolt_frame/report.py
+    python experiments/bolt_frame_report.py [--dir results/learning/bolt_frame]
 
 reads ``seed*/eval.csv`` (the periodic evaluations: 20 deterministic episodes from the stand-off, seeds
 1,000,000 + i), ``seed*/summary.json`` and ``seed*/heldout_{final,best,target}.json`` (``plmr evaluate
@@ -9,22 +9,23 @@ episode rows dropped), and writes ``curve.png`` and ``results.md`` beside them. 
 """
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
+if TYPE_CHECKING:
+    import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import pandas as pd  # noqa: E402
-
-HERE = Path(__file__).resolve().parent
+RUNS = Path(__file__).resolve().parents[1] / "results" / "learning" / "bolt_frame"
 TARGET = 0.8
 #: held-out evaluations (100 episodes from seed 2,000,000): file suffix -> column title
 HELDOUT = {"final": "agent.pt", "best": "best.pt (its step)", "target": "agent.pt, target actor (A25)"}
 
 
 def load(folder: Path) -> dict:
+    import pandas as pd
+
     seed = int(folder.name.removeprefix("seed"))
     held = {k: json.loads((folder / f"heldout_{k}.json").read_text()) for k in HELDOUT
             if (folder / f"heldout_{k}.json").exists()}
@@ -71,6 +72,11 @@ def table(runs: list[dict]) -> str:
 
 
 def plot(runs: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     for r in runs:
         ev = r["eval"]
@@ -86,16 +92,28 @@ def plot(runs: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def main() -> None:
-    runs = [load(d) for d in sorted(HERE.glob("seed*")) if (d / "eval.csv").exists()]
-    plot(runs, HERE / "curve.png")
-    text = ["# Bolt-frame local approach: results (written by report.py)", "", table(runs), "",
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--dir", type=Path, default=RUNS, help="folder of the seed*/ runs; curve.png and results.md go "
+                                                           "there (default: %(default)s)")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> None:
+    import pandas as pd
+
+    here: Path = parse_args(argv).dir
+    runs = [load(d) for d in sorted(here.glob("seed*")) if (d / "eval.csv").exists()]
+    if not runs:
+        raise SystemExit(f"no seed*/eval.csv under {here}")
+    plot(runs, here / "curve.png")
+    text = ["# Bolt-frame local approach: results (written by experiments/bolt_frame_report.py)", "", table(runs), "",
             "Evaluation success per checkpoint (20 episodes each):", ""]
     wide = pd.concat([r["eval"].set_index("env_steps").success_rate.rename(f"seed {r['seed']}") for r in runs], axis=1)
     text += ["| env steps | " + " | ".join(wide.columns) + " |", "|---" * (len(wide.columns) + 1) + "|"]
     text += [f"| {int(step):,} | " + " | ".join("–" if v != v else pct(v) for v in row) + " |"
              for step, row in wide.iterrows()]
-    (HERE / "results.md").write_text("\n".join(text) + "\n")
+    (here / "results.md").write_text("\n".join(text) + "\n")
     print("\n".join(text))
 
 
