@@ -144,6 +144,27 @@ def _read_payload(path: Path) -> dict[str, Any]:
     return payload
 
 
+def first_non_finite(state: Any, prefix: str = "") -> str | None:
+    """The dotted name of the first floating tensor (or float) in ``state`` holding NaN or inf, else None."""
+    if isinstance(state, torch.Tensor):
+        if state.is_floating_point() or state.is_complex():
+            return None if bool(torch.isfinite(state).all()) else (prefix or "(tensor)")
+        return None
+    if isinstance(state, float):
+        return None if np.isfinite(state) else (prefix or "(value)")
+    if isinstance(state, dict):
+        items = state.items()
+    elif isinstance(state, (list, tuple)):
+        items = enumerate(state)
+    else:
+        return None
+    for key, value in items:
+        found = first_non_finite(value, f"{prefix}.{key}" if prefix else str(key))
+        if found is not None:
+            return found
+    return None
+
+
 def load_meta(path: str | Path) -> dict[str, Any]:
     """The checked checkpoint payload without its ``state`` (cheap provenance look-up for caches)."""
     payload = _read_payload(Path(path))
@@ -178,6 +199,10 @@ def load_agent(path: str | Path, *, expect_policy: str | None = None, expect_env
                 raise CheckpointError(f"{where}: env {key} {space!r} is not Box/Discrete") from exc
             if not _same_space(payload[key], given):
                 raise CheckpointError(f"{where} has {key} {payload[key]}, the env has {given}")
+    bad = first_non_finite(payload["state"])
+    if bad is not None:
+        raise CheckpointError(f"{where} has non-finite weights (NaN or inf in {bad!r}): allowed only finite values "
+                              "(the run diverged; use an earlier checkpoint, e.g. best.pt, or retrain)")
     if config_hash(payload["config"]) != payload["config_hash"]:
         raise CheckpointError(f"{where}: config does not match its config_hash (edited?)")
     try:

@@ -50,6 +50,18 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def finite_or_none(obj: Any) -> Any:
+    """``obj`` with every NaN or infinite float (recursively in dicts, lists, tuples) replaced by None,
+    so that ``json.dumps`` writes strict JSON."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_or_none(v) for v in obj]
+    return obj
+
+
 def atomic_write_json(path: str | Path, obj: Any) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
 
@@ -128,17 +140,69 @@ class OutputLocked(Exception):
     """Another run holds the output folder."""
 
 
+LOCK_FILE = ".plmr.lock"
+
+
+def _flock_acquire(path: Path) -> int | None:
+    """Open and ``flock`` ``path`` without waiting; the fd, or None if another process holds it.
+
+    The lock file is removed on release; a process that opened the old file just before it was removed
+    would lock a deleted inode, so after locking, the path must still name the inode that was locked."""
+    import fcntl
+
+    for _ in range(10):
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()}\n".encode())
+            return fd
+        os.close(fd)  # released and removed meanwhile: lock the new file
+    return None
+
+
 @contextlib.contextmanager
 def output_lock(folder: str | Path) -> Iterator[Path]:
-    """Hold an exclusive lock on ``folder`` for the duration of a run (a second run is refused)."""
+    """Hold an exclusive lock on ``folder`` for the duration of a run (a second run is refused).
+
+    The lock file ``.plmr.lock`` exists only while a run holds it: it is removed on release, whatever
+    ended the run (an error, an interrupt). A killed run leaves it behind, but the kernel releases its
+    lock, so the next run takes it over."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    lock = filelock.FileLock(str(folder / ".plmr.lock"))
+    path = folder / LOCK_FILE
+    busy = OutputLocked(f"output folder {str(folder)!r} is in use by another plmr run")
     try:
-        lock.acquire(timeout=0)
-    except filelock.Timeout as exc:
-        raise OutputLocked(f"output folder {str(folder)!r} is in use by another plmr run") from exc
+        import fcntl  # noqa: F401
+    except ImportError:  # pragma: no cover - not POSIX: filelock, which leaves the file behind
+        lock = filelock.FileLock(str(path))
+        try:
+            lock.acquire(timeout=0)
+        except filelock.Timeout as exc:
+            raise busy from exc
+        try:
+            yield folder
+        finally:
+            lock.release()
+        return
+    fd = _flock_acquire(path)
+    if fd is None:
+        raise busy
     try:
         yield folder
     finally:
-        lock.release()
+        with contextlib.suppress(OSError):
+            os.unlink(path)  # before unlocking: a waiting opener then sees another inode and retries
+        os.close(fd)

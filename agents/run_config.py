@@ -101,6 +101,10 @@ class TrainConfig(BaseModel):
                 raise ValueError("init 'scripted' is for a sim2d operation or single policy (the scripted controller drives those)")
             if self.demos != "none":
                 raise ValueError("init 'scripted' already starts from the scripted demonstrations: leave demos = 'none'")
+        check_sane_hyperparameters(self)
+        if self.sub_policies and self.policy != "master":
+            raise ValueError(f"sub_policies {sorted(self.sub_policies)} given for policy {self.policy!r}: allowed only "
+                             "for the master policy")
         if self.algo in ("dqn", "ddqn"):
             double = self.algo == "ddqn"
             if "double" in self.dqn.model_fields_set and self.dqn.double != double:
@@ -112,6 +116,65 @@ class TrainConfig(BaseModel):
     @property
     def agent_config(self) -> DDPGConfig | DQNConfig:
         return self.ddpg if self.algo == "ddpg" else self.dqn
+
+
+#: sane ranges checked before any work starts (beyond the per-field bounds): finite numbers everywhere, and
+#: sizes that can be allocated and make sense together
+MAX_BUFFER_SIZE = 10**8  #: transitions (already ~20 GB for a 20-dimensional observation)
+MAX_BATCH_SIZE = 65_536
+MAX_HIDDEN = 8192  #: network width
+MAX_UPDATES_PER_STEP = 1000
+_LEARNING_RATES = (("ddpg", "critic_lr"), ("ddpg", "actor_lr"), ("dqn", "lr"), ("imitation", "lr"))
+
+
+def _non_finite(model: BaseModel, prefix: str) -> tuple[str, Any] | None:
+    """The first float field (recursively, sub-models and tuples too) of ``model`` that is NaN or inf."""
+    for name in type(model).model_fields:
+        value = getattr(model, name)
+        key = f"{prefix}{name}"
+        if isinstance(value, BaseModel):
+            found = _non_finite(value, key + ".")
+            if found:
+                return found
+        for v in (value if isinstance(value, (tuple, list)) else (value,)):
+            if isinstance(v, float) and not math.isfinite(v):
+                return key, v
+    return None
+
+
+def check_sane_hyperparameters(config: TrainConfig) -> None:
+    """Refuse (``ValueError``, one line naming the key, the value and what is allowed) hyperparameters that
+    would train to NaN, make no updates or cannot be allocated: non-finite numbers, learning rates outside
+    (0, 1], L2 outside [0, 1], replay buffers above :data:`MAX_BUFFER_SIZE`, batches above the buffer or
+    :data:`MAX_BATCH_SIZE`, networks wider than :data:`MAX_HIDDEN`."""
+    def bad(key: str, value: Any, allowed: str) -> ValueError:
+        return ValueError(f"invalid value {value!r} for {key!r}: allowed {allowed}")
+
+    for section in ("ddpg", "dqn", "imitation"):
+        found = _non_finite(getattr(config, section), section + ".")
+        if found:
+            raise bad(found[0], found[1], "a finite number")
+    for section, name in _LEARNING_RATES:
+        value = getattr(getattr(config, section), name)
+        if not 0.0 < value <= 1.0:
+            raise bad(f"{section}.{name}", value, "a learning rate in (0, 1]")
+    for section in ("ddpg", "dqn"):
+        cfg = getattr(config, section)
+        if not 0.0 <= cfg.l2 <= 1.0:
+            raise bad(f"{section}.l2", cfg.l2, "an L2 factor in [0, 1]")
+        if cfg.buffer_size > MAX_BUFFER_SIZE:
+            raise bad(f"{section}.buffer_size", cfg.buffer_size, f"1..{MAX_BUFFER_SIZE} transitions")
+        if cfg.batch_size > min(cfg.buffer_size, MAX_BATCH_SIZE):
+            raise bad(f"{section}.batch_size", cfg.batch_size,
+                      f"1..{MAX_BATCH_SIZE} and at most {section}.buffer_size ({cfg.buffer_size})")
+        if max(cfg.hidden) > MAX_HIDDEN:
+            raise bad(f"{section}.hidden", list(cfg.hidden), f"widths 1..{MAX_HIDDEN}")
+        if section == "ddpg" and cfg.action_hidden > MAX_HIDDEN:
+            raise bad("ddpg.action_hidden", cfg.action_hidden, f"1..{MAX_HIDDEN}")
+        if cfg.updates_per_step > MAX_UPDATES_PER_STEP:
+            raise bad(f"{section}.updates_per_step", cfg.updates_per_step, f"1..{MAX_UPDATES_PER_STEP}")
+    if config.imitation.batch_size > MAX_BATCH_SIZE:
+        raise bad("imitation.batch_size", config.imitation.batch_size, f"1..{MAX_BATCH_SIZE}")
 
 
 def _fmt_loc(loc: tuple[Any, ...]) -> str:
@@ -163,6 +226,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a text file (byte {exc.start} is not UTF-8): allowed a UTF-8 TOML config") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -38,7 +38,10 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -58,6 +61,7 @@ from agents.io import (
     atomic_write_json,
     atomic_write_text,
     config_hash,
+    finite_or_none,
     manifest,
     output_lock,
 )
@@ -79,6 +83,62 @@ RESUMABLE_KEYS = frozenset({"steps", "episodes", "eval_every", "eval_episodes", 
 
 class ResumeError(RuntimeError):
     """``--resume`` cannot continue from the given folder (one line)."""
+
+
+class TrainingInterrupted(Exception):
+    """SIGINT or SIGTERM stopped :meth:`Trainer.run`; ``saved`` is the resume file written then, or None.
+
+    ``exit_code`` is the shell's 128 + signal number (130 for SIGINT, 143 for SIGTERM)."""
+
+    def __init__(self, signum: int, saved: Path | None, done: int, total: int, unit: str, note: str = "") -> None:
+        self.signum, self.saved, self.done, self.total, self.unit = signum, saved, done, total, unit
+        self.exit_code = 128 + int(signum)
+        what = f"{signal.Signals(signum).name} at {done}/{total} {unit}"
+        if saved is not None:
+            text = f"{what}: saved a resumable checkpoint {str(saved)!r} (continue with --resume)"
+        else:
+            text = f"{what}: {note or 'nothing to save yet (stopped before the first training step)'}"
+        super().__init__(text)
+
+
+class _Interrupt(BaseException):
+    """Raised by the signal handler of :class:`_StopSignals` outside the training loop."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+class _StopSignals:
+    """SIGINT and SIGTERM during :meth:`Trainer.run` (main thread only; the old handlers come back after).
+
+    While ``deferred`` (the training loop, whose state is consistent only between iterations) a signal
+    only sets ``signum`` and the loop stops at its next iteration, to save a checkpoint there; a second
+    signal, or one outside the loop, raises :class:`_Interrupt` at once.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.deferred = False
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old = signal.signal(sig, self._handle)
+                self._old[sig] = signal.SIG_DFL if old is None else old
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    def _handle(self, signum: int, frame: object) -> None:
+        first = self.signum is None
+        self.signum = signum
+        if not (self.deferred and first):
+            raise _Interrupt(signum)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -199,11 +259,33 @@ def _csv_text(fields: tuple[str, ...], rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-class _Progress:
-    """A rich progress bar on stderr, or nothing when quiet / not a terminal."""
+def progress_log_interval() -> float:
+    """Seconds between the one-line progress reports off a terminal: ``$PLMR_PROGRESS_EVERY`` or 30."""
+    try:
+        value = float(os.environ.get("PLMR_PROGRESS_EVERY", "30"))
+    except ValueError:
+        return 30.0
+    return value if math.isfinite(value) and value > 0 else 30.0
 
-    def __init__(self, enabled: bool, total: int, unit: str) -> None:
+
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    h, rest = divmod(seconds, 3600)
+    m, s = divmod(rest, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s" if m else f"{s}s"
+
+
+class _Progress:
+    """A rich progress bar on stderr, or nothing when quiet / not a terminal.
+
+    With ``log_every_s`` (stdout not a terminal: CI, ``nohup``, a log file) it also prints one line
+    to stdout about every that many seconds: done/total, rate and ETA, and the recent episode stats."""
+
+    def __init__(self, enabled: bool, total: int, unit: str, log_every_s: float | None = None,
+                 start: int = 0) -> None:
         self.bar = None
+        self.total, self.unit, self.log_every_s, self.start = total, unit, log_every_s, start
+        self._t0 = self._last_log = time.perf_counter()
         if not enabled:
             return
         from rich.console import Console
@@ -217,9 +299,21 @@ class _Progress:
         self.task = self.bar.add_task("train", total=total, stats="")
         self.bar.start()
 
+    @property
+    def active(self) -> bool:
+        return self.bar is not None or self.log_every_s is not None
+
     def update(self, completed: int, stats: str) -> None:
         if self.bar is not None:
             self.bar.update(self.task, completed=completed, stats=stats)
+        now = time.perf_counter()
+        if self.log_every_s is not None and now - self._last_log >= self.log_every_s:
+            self._last_log = now
+            rate = (completed - self.start) / (now - self._t0)
+            eta = _duration((self.total - completed) / rate) if rate > 0 else "unknown"
+            pct = 100.0 * completed / self.total if self.total else 0.0
+            print(f"train: {completed}/{self.total} {self.unit} ({pct:.0f}%), {rate:,.1f} {self.unit}/s, "
+                  f"ETA {eta}; {stats}", flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -260,6 +354,9 @@ class Trainer:
         self.resume = resume
         self.quiet = quiet
         self.show_progress = (not quiet and sys.stderr.isatty()) if progress is None else progress
+        #: one line every ~30 s on stdout when it is not a terminal (a log), unless quiet or progress is given
+        self.log_progress = not quiet and progress is None and not sys.stdout.isatty()
+        self._stop: _StopSignals | None = None
         self.log_flush_s = log_flush_s
         # counters (all restored on resume)
         self.env_steps = 0
@@ -285,28 +382,47 @@ class Trainer:
     # ---- top level ------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         """Train to the budget; returns the summary (also written to ``summary.json``)."""
-        with output_lock(self.out_dir):
-            self._seed()
-            self._build()
-            self._write_config()
-            self._t0 = time.perf_counter()
-            self._last_flush = self._last_progress = self._t0
-            self._steps0 = self.env_steps
-            progress = _Progress(self.show_progress, self._budget_total(), self._budget_unit())
-            try:
-                if self.env_steps == 0 and self.config.eval_every > 0:
-                    self._evaluate()  # the initial policy (e.g. the cloned actor of init = "imitation") at step 0
-                self.source.start(self.agent.actor_state())
-                self._loop(progress)
-                if self._loop_t0 is not None:  # the learning loop alone, from the first data (benchmarks)
-                    self.loop_wall_s = time.perf_counter() - self._loop_t0
-                    self.loop_steps = self.env_steps - self._loop_steps0
+        self._stop = stop = _StopSignals()
+        try:
+            with output_lock(self.out_dir), stop:
+                return self._run(stop)
+        except _Interrupt as exc:  # outside the loop, or a second signal: the state may be half-built
+            note = ("interrupted again while saving or evaluating: stopped without saving" if stop.deferred else "")
+            if (self.out_dir / RESUME_FILE).is_file():
+                note = (note or "nothing new to save") + f"; the last checkpoint {str(self.out_dir / RESUME_FILE)!r} is kept"
+            raise TrainingInterrupted(exc.signum, None, self._budget_done(), self._budget_total(),
+                                      self._budget_unit(), note) from None
+
+    def _run(self, stop: _StopSignals) -> dict[str, Any]:
+        self._seed()
+        self._build()
+        self._write_config()
+        self._t0 = time.perf_counter()
+        self._last_flush = self._last_progress = self._t0
+        self._steps0 = self.env_steps
+        log_every = progress_log_interval() if self.log_progress else None
+        progress = _Progress(self.show_progress, self._budget_total(), self._budget_unit(), log_every,
+                             self._budget_done())
+        try:
+            stop.deferred = True  # from here on a signal stops the loop at its next iteration, which saves
+            if self.env_steps == 0 and self.config.eval_every > 0 and not self.eval_rows:
+                self._evaluate()  # the initial policy (e.g. the cloned actor of init = "imitation") at step 0
+            self.source.start(self.agent.actor_state())
+            self._loop(progress)
+            if stop.signum is not None:
                 progress.close()
-                final_eval = self._final_checkpoint()  # while the source still holds its state
-            finally:
-                progress.close()
-                self.source.close()
-            return self._finish(final_eval)
+                self._checkpoint()
+                raise TrainingInterrupted(stop.signum, self.out_dir / RESUME_FILE, self._budget_done(),
+                                          self._budget_total(), self._budget_unit())
+            if self._loop_t0 is not None:  # the learning loop alone, from the first data (benchmarks)
+                self.loop_wall_s = time.perf_counter() - self._loop_t0
+                self.loop_steps = self.env_steps - self._loop_steps0
+            progress.close()
+            final_eval = self._final_checkpoint()  # while the source still holds its state
+        finally:
+            progress.close()
+            self.source.close()
+        return self._finish(final_eval)
 
     # ---- seed -----------------------------------------------------------------------------------
     def _seed(self) -> None:
@@ -362,7 +478,8 @@ class Trainer:
         max_items = 1 if inline else c.chunk_size * self.source.num_workers
         timeout = 0.0 if inline else 0.05
         learn_after = max(cfg.learning_starts, cfg.batch_size - 1)
-        while not self._done():
+        stop = self._stop
+        while not self._done() and (stop is None or stop.signum is None):
             k = max_items if c.steps is None else min(max_items, c.steps - self.env_steps)
             polled = self.source.poll(k, timeout)
             n = len(polled.transitions)
@@ -395,7 +512,7 @@ class Trainer:
             now = time.perf_counter()
             if now - self._last_flush >= self.log_flush_s:
                 self._flush_logs()
-            if progress.bar is not None and now - self._last_progress >= 0.25:
+            if progress.active and now - self._last_progress >= 0.25:
                 progress.update(self._budget_done(), self._stats_text())
                 self._last_progress = now
         progress.update(self._budget_done(), self._stats_text())
@@ -537,7 +654,7 @@ class Trainer:
             last = self.episode_rows[-100:]
             summary["train_return_last100"] = float(np.mean([r["return"] for r in last]))
             summary["train_success_last100"] = float(np.mean([r["success"] for r in last]))
-        atomic_write_json(self.out_dir / "summary.json", summary)
+        atomic_write_json(self.out_dir / "summary.json", finite_or_none(summary))  # strict JSON: no NaN
         self._write_manifest(wall_time_s=wall, env_steps=self.env_steps)
         return summary
 

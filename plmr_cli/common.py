@@ -47,3 +47,60 @@ def check_writable(folder: Path, what: str = "output folder") -> None:
         raise UserError(f"cannot create {what} {str(folder)!r}: {exc.strerror or exc}") from None
     if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
         raise UserError(f"{what} {str(folder)!r} is not writable")
+
+
+def remove_if_empty(folder: Path) -> None:
+    """Remove ``folder`` if it exists and is empty (a run that failed before writing anything)."""
+    try:
+        folder.rmdir()
+    except OSError:
+        pass
+
+
+def _first_existing(path: Path) -> Path:
+    path = Path(os.path.abspath(path))
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def check_creatable(folder: Path, what: str) -> None:
+    """A one-line :class:`UserError` unless ``folder`` is a writable folder or could be created as one
+    (its nearest existing ancestor a writable folder). Creates nothing."""
+    if folder.exists():
+        if not folder.is_dir():
+            raise UserError(f"{what} {str(folder)!r} is a file, not a folder: allowed a folder path")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise UserError(f"{what} {str(folder)!r} is not writable")
+        return
+    base = _first_existing(folder)
+    if not base.is_dir():
+        raise UserError(f"{what} {str(folder)!r} cannot be created: {str(base)!r} is a file, not a folder "
+                        "(allowed a folder path)")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise UserError(f"{what} {str(folder)!r} cannot be created: {str(base)!r} is not writable")
+
+
+def check_cache_env() -> None:
+    """``$PLMR_CACHE_DIR``, if set, must name a usable folder (the expert's datasets and forests go there)."""
+    value = os.environ.get("PLMR_CACHE_DIR")
+    if value is None:
+        return
+    if not value.strip():
+        raise UserError("PLMR_CACHE_DIR is set but empty: allowed a folder path (or unset it for ./cache)")
+    check_creatable(Path(value), "PLMR_CACHE_DIR")
+
+
+def check_mpl_backend() -> None:
+    """``$MPLBACKEND``, if set, must be a backend matplotlib knows (it refuses others with a traceback on import)."""
+    value = os.environ.get("MPLBACKEND")
+    if value is None:
+        return
+    try:
+        import matplotlib
+    except ValueError as exc:  # matplotlib validates MPLBACKEND while it imports
+        if "backend" not in str(exc).lower():
+            raise
+        raise UserError(f"invalid MPLBACKEND {value!r}: allowed a matplotlib backend such as 'Agg' (or unset "
+                        "MPLBACKEND)") from None
+    del matplotlib

@@ -17,7 +17,7 @@ import typer
 
 from plmr_cli.errors import UserError
 from plmr_cli.main import app
-from plmr_cli.common import DamperName, DifficultyName, strict_json
+from plmr_cli.common import DamperName, DifficultyName, check_cache_env, check_creatable, strict_json
 
 expert_app = typer.Typer(help="Imitation expert of the global policy: planner dataset, random forest, evaluation.",
                          no_args_is_help=True)
@@ -42,6 +42,14 @@ def _out_file(out: Path | None, suffix: str) -> Path | None:
     except OSError as exc:
         raise UserError(f"cannot create folder {str(out.parent)!r}: {exc.strerror or exc}") from None
     return out
+
+
+def _check_cache(cache: Path | None) -> None:
+    """--cache, or else $PLMR_CACHE_DIR, must name a usable folder (checked before any work starts)."""
+    if cache is None:
+        check_cache_env()
+    else:
+        check_creatable(cache, "--cache")
 
 
 def _fmt(x: float, pct: bool = False) -> str:
@@ -75,6 +83,7 @@ def collect(
 
     The defaults build the D of ``plmr train --policy global --init imitation``, so one reuses the other.
     """
+    _check_cache(cache)
     out = _out_file(out, ".npz")
     ds = _dataset(damper, difficulty, episodes, seed, action_noise, cache, out)
     info = {"path": str(ds.path), "samples": len(ds), "episodes": int(len(ds.episodes["success"])),
@@ -99,6 +108,7 @@ def fit(
     cache: Path | None = CACHE, as_json: bool = JSON,
 ) -> None:
     """Fit the random-forest learnable expert on D and report its held-out R^2 and MSE."""
+    _check_cache(cache)
     import sim2d
     from agents.expert.dataset import Dataset, default_cache_dir
     from agents.expert.forest import ForestConfig, fit_or_load_forest
@@ -149,6 +159,7 @@ def evaluate(
     With several --policy values every policy runs the same seeded episodes, and the result gives each
     one's success rate relative to the planner's (issue target: the cloned actor >= 70% of the planner).
     """
+    _check_cache(cache)
     import sim2d
     from agents.evaluate import evaluate_policy
 

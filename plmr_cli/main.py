@@ -5,7 +5,9 @@ values, bad config files, unwritable folders) into one line on stderr and exit c
 """
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 
 import typer
 
@@ -14,7 +16,7 @@ try:  # typer >= 0.2x vendors click; older releases raise click's own exceptions
 except ImportError:  # pragma: no cover
     from click.exceptions import ClickException as _CliError
 
-from plmr_cli.errors import UserError
+from plmr_cli.errors import Interrupted, Stopped, UserError
 
 app = typer.Typer(
     name="plmr",
@@ -42,14 +44,65 @@ def _register() -> None:
 _register()
 
 
+def _raise_stopped(signum: int, frame: object) -> None:
+    raise Stopped(signum)
+
+
+def _given_value(exc: Exception, args: list[str]) -> str | None:
+    """The value the user gave for the option a click ``BadParameter`` is about (the last one), if any."""
+    param = getattr(exc, "param", None)
+    opts = [*getattr(param, "opts", ()), *getattr(param, "secondary_opts", ())] if param is not None else []
+    if not opts or getattr(param, "param_type_name", "option") != "option":
+        return None
+    value = None
+    for i, arg in enumerate(args):
+        for opt in opts:
+            if arg == opt and i + 1 < len(args):
+                value = args[i + 1]
+            elif opt.startswith("--") and arg.startswith(opt + "="):
+                value = arg[len(opt) + 1:]
+    return value
+
+
+def _with_value(message: str, exc: Exception, args: list[str]) -> str:
+    """Name the value given in a range error ("Invalid value for '--x': ..." -> "Invalid value '65' for ...")."""
+    value = _given_value(exc, args)
+    if value is None or repr(value) in message or f"'{value}'" in message:
+        return message
+    head = "Invalid value for "
+    if message.startswith(head):
+        return f"Invalid value {value!r} for " + message[len(head):]
+    return f"{message} (given: {value!r})"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point: run the Typer app, reporting user errors as one line on stderr."""
+    """Console entry point: run the Typer app, reporting user errors as one line on stderr.
+
+    SIGINT and SIGTERM raise :class:`~plmr_cli.errors.Stopped` anywhere in a command (also when the shell
+    started plmr with SIGINT ignored, as it does for ``cmd &`` in a script): one line, exit 130 / 143.
+    A command that saves something on the way out (``plmr train``) reports what as
+    :class:`~plmr_cli.errors.Interrupted`.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    old: dict[int, object] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            prev = signal.signal(sig, _raise_stopped)
+            old[sig] = signal.SIG_DFL if prev is None else prev
     try:
-        app(args=argv, standalone_mode=False, prog_name="plmr")
+        return _run(args)
+    finally:
+        for sig, prev in old.items():
+            signal.signal(sig, prev)
+
+
+def _run(args: list[str]) -> int:
+    try:
+        app(args=args, standalone_mode=False, prog_name="plmr")
     except typer.Exit as exc:
         return int(getattr(exc, "exit_code", 0) or 0)
     except typer.Abort:
-        print("plmr: aborted", file=sys.stderr)
+        print("plmr: interrupted: nothing to save", file=sys.stderr)
         return 130
     except _CliError as exc:
         ctx = getattr(exc, "ctx", None)
@@ -57,15 +110,22 @@ def main(argv: list[str] | None = None) -> int:
             print(ctx.get_help())
             return 0
         text = exc.format_message() if hasattr(exc, "format_message") else str(exc)
-        message = " ".join(text.split())  # one line, whatever the library wrapped
+        message = _with_value(" ".join(text.split()), exc, args)  # one line, whatever the library wrapped
         cmd = ctx.command_path if ctx is not None else "plmr"
         print(f"{cmd}: error: {message}", file=sys.stderr)
         return int(getattr(exc, "exit_code", 2) or 2)
+    except Interrupted as exc:
+        print(f"plmr: interrupted: {' '.join(str(exc).split())}", file=sys.stderr)
+        return exc.exit_code
     except UserError as exc:
         print(f"plmr: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return exc.exit_code
+    except Stopped as exc:
+        print(f"plmr: interrupted: {exc.name}: stopped; nothing to save (every file is written whole or not at all)",
+              file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
-        print("plmr: interrupted", file=sys.stderr)
+        print("plmr: interrupted: nothing to save", file=sys.stderr)
         return 130
     return 0
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from plmr_cli.common import DamperName, DifficultyName, PolicyName
+from plmr_cli.common import DamperName, DifficultyName, PolicyName, check_mpl_backend
 from plmr_cli.errors import UserError, bad_value
 from plmr_cli.main import app
 
@@ -51,6 +51,7 @@ def render(
     """Run one episode with a controller and draw it (matplotlib, no display needed)."""
     if wind is not None and not (math.isfinite(wind) and wind >= 0.0):
         raise bad_value("--wind", wind, "a finite speed >= 0 m/s")
+    check_mpl_backend()
     try:
         import sim2d
         from sim2d.render import record_episode, save_gif, save_png

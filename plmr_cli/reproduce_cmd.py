@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from plmr_cli.common import check_writable
+from plmr_cli.common import check_cache_env, check_mpl_backend, check_writable
 from plmr_cli.errors import UserError
 from plmr_cli.main import app
 
@@ -46,6 +46,8 @@ def reproduce(
         chosen = load_preset(preset.value).with_overrides(seeds=seeds, workers=workers)
     except (PresetError, ValueError) as exc:
         raise UserError(str(exc).splitlines()[0]) from None
+    check_mpl_backend()  # the figures
+    check_cache_env()  # the imitation expert's cache, when set (it wins over --cache for the expert)
     check_writable(out, "output folder")
     if cache_dir is not None:
         check_writable(cache_dir, "cache folder")

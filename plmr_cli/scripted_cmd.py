@@ -9,6 +9,7 @@ from plmr_cli.common import DamperName as Damper
 from plmr_cli.common import DifficultyName as Difficulty
 from plmr_cli.common import PolicyName as ScriptedTask
 from plmr_cli.common import strict_json
+from plmr_cli.errors import Interrupted, Stopped
 
 
 @app.command("scripted")
@@ -27,7 +28,11 @@ def scripted(
 
     env = sim2d.make_env(policy.value, damper=damper.value, difficulty=difficulty.value)
     ctrl = ScriptedMaster(env) if policy is ScriptedTask.master else ScriptedController(env)
-    result = evaluate_policy(ctrl, lambda: env, episodes, seed)
+    try:
+        result = evaluate_policy(ctrl, lambda: env, episodes, seed)
+    except Stopped as exc:
+        raise Interrupted(f"{exc.name} during the scripted evaluation: nothing to save (plmr scripted writes no "
+                          "files; seeded episodes, so running it again gives the same result)", exc.signum) from None
     result = {"controller": "scripted", "policy": policy.value, "damper": damper.value,
               "difficulty": difficulty.value, **result}
     if as_json:

@@ -9,8 +9,16 @@ from typing import Any
 
 import typer
 
-from plmr_cli.common import DamperName, DifficultyName, PolicyName, check_writable, strict_json
-from plmr_cli.errors import UserError, bad_value
+from plmr_cli.common import (
+    DamperName,
+    DifficultyName,
+    PolicyName,
+    check_cache_env,
+    check_writable,
+    remove_if_empty,
+    strict_json,
+)
+from plmr_cli.errors import Interrupted, Stopped, UserError, bad_value
 from plmr_cli.main import app
 
 
@@ -47,6 +55,18 @@ def _parse_sub_policies(items: list[str] | None) -> dict[str, str] | None:
     return out
 
 
+def _check_sub_policy_for(config: Path | None, overrides: dict[str, Any], base: Any, sub_policy: list[str]) -> None:
+    """--sub-policy with a policy other than the master: one line naming the option."""
+    from agents.run_config import ConfigError, make_config
+
+    try:
+        policy = make_config(config, overrides, base=base).policy
+    except ConfigError:
+        return
+    if policy != "master":
+        raise bad_value("--sub-policy", sub_policy[0], f"only with --policy master (this run trains {policy!r})")
+
+
 def _fmt(x: Any, pct: bool = False) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
@@ -74,7 +94,7 @@ def train(
     from agents.checkpoint import CheckpointError
     from agents.io import OutputLocked
     from agents.run_config import ConfigError, make_config
-    from agents.trainer import ResumeError, build_trainer
+    from agents.trainer import ResumeError, TrainingInterrupted, build_trainer
 
     overrides: dict[str, Any] = {
         "policy": _value(policy), "damper": _value(damper), "difficulty": _value(difficulty), "algo": _value(algo),
@@ -84,14 +104,23 @@ def train(
     try:
         base = None
         if resume and config is None and out is not None and (out / "config.json").is_file():
-            base = json.loads((out / "config.json").read_text())  # the run's own config
+            try:
+                base = json.loads((out / "config.json").read_text(encoding="utf-8"))  # the run's own config
+            except (OSError, ValueError) as exc:
+                raise UserError(f"cannot resume {str(out)!r}: its config.json is unreadable ({type(exc).__name__}): "
+                                "allowed the config.json a plmr run wrote") from None
         cfg = make_config(config, overrides, base=base)
     except ConfigError as exc:
+        if sub_policy:  # the config refuses sub_policies for another policy: name the option instead
+            _check_sub_policy_for(config, {**overrides, "sub_policies": None}, base, sub_policy)
         raise UserError(str(exc)) from None
+    if cfg.init == "imitation":
+        check_cache_env()  # the expert's dataset and forest are cached under $PLMR_CACHE_DIR
     if out is None:
         if resume:
             raise UserError("--resume needs --out FOLDER (the run to continue)")
         out = Path("runs") / f"{cfg.policy}-{cfg.damper}-{cfg.difficulty}-s{cfg.seed}"
+    created = not out.exists()
     check_writable(out)
     try:
         trainer = build_trainer(cfg, out, resume=resume, quiet=quiet)
@@ -100,12 +129,23 @@ def train(
         raise UserError(str(exc)) from None
     except PermissionError as exc:
         raise UserError(f"cannot write to {exc.filename or str(out)!r}: {exc.strerror}") from None
+    except MemoryError:
+        sizes = f"ddpg.buffer_size {cfg.ddpg.buffer_size}" if cfg.algo == "ddpg" else f"dqn.buffer_size {cfg.dqn.buffer_size}"
+        raise UserError(f"not enough memory for this run ({sizes}): allowed a smaller replay buffer") from None
+    except TrainingInterrupted as exc:
+        raise Interrupted(str(exc), exc.signum) from None
+    except Stopped as exc:  # while preparing the run (imitation, cloning, the first env)
+        raise Interrupted(f"{exc.name} while preparing the run: nothing to save yet (no training step ran)",
+                          exc.signum) from None
+    finally:
+        if created:
+            remove_if_empty(out)  # a run that failed before writing anything leaves no folder behind
     if not quiet:
         last = summary.get("last_eval") or {}
         typer.echo(
             f"trained {summary['policy']} ({summary['algo']}, {summary['workers']} worker(s)) on {summary['env_id']}: "
             f"{summary['env_steps']} env steps, {summary['episodes']} episodes, {summary['updates']} updates in "
-            f"{summary['wall_time_s']:.1f} s ({summary['steps_per_s']:.0f} steps/s); last eval return "
+            f"{summary['wall_time_s']:.1f} s ({_fmt(summary['steps_per_s'])} steps/s); last eval return "
             f"{_fmt(last.get('return_mean'))}, success {_fmt(last.get('success_rate'), pct=True)}; "
             f"agent: {summary['agent_checkpoint']}"
             + (f"; best eval return {_fmt(summary['best_eval_return'])}: {summary['best_checkpoint']}"
