@@ -94,6 +94,10 @@ class TrainConfig(BaseModel):
             raise ValueError("ddpg.obs_norm 'indicators' needs a sim2d policy env (the Table 1 layout), not env_id")
         if self.demos != "none" and (self.env_id is not None or self.policy == "master" or self.init == "imitation"):
             raise ValueError("demos 'scripted' is for a sim2d operation or single policy without init 'imitation'")
+        if (self.init == "scripted" or self.demos == "scripted") and self.interface == "bolt" \
+                and self.policy in ("approach", "tighten") and self.env_kwargs.get("frame", "bolt") == "bolt":
+            raise ValueError(f"init/demos 'scripted' on {self.policy!r}: the scripted controller acts in joint torques, "
+                             "set interface = 'paper' (or env_kwargs frame = 'joint')")
         if self.init == "imitation" and self.policy != "global":
             raise ValueError(f"init 'imitation' is for the global policy only, not {self.policy!r}")
         if self.init == "scripted":

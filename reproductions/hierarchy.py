@@ -62,12 +62,19 @@ def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed
     from agents.run_config import TrainConfig
 
     t = preset.train
-    data: dict[str, Any] = {
-        "policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "steps": int(steps),
-        "workers": t.apce_workers, "eval_every": t.eval_every, "eval_episodes": t.eval_episodes,
-        "checkpoint_every": t.checkpoint_every, "save_buffer": t.save_buffer, "init": init,
-        "sub_policies": dict(sub_policies or {}),
-    }
+    run = {"policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "steps": int(steps),
+           "workers": t.apce_workers, "checkpoint_every": t.checkpoint_every, "interface": t.interface,
+           "sub_policies": dict(sub_policies or {})}
+    if policy in t.recipes:  # the recipe's settings, with the preset's setting, seed, budget and interface
+        from reproductions.recipes import load_recipe
+
+        data = {k: v for k, v in load_recipe(t.recipes[policy]).items() if k not in ("episodes", "seed")}
+        data.update(run)
+        if policy == "master" and algo:
+            data["algo"] = algo
+        return TrainConfig.model_validate(data).model_dump(mode="json")
+    data: dict[str, Any] = {**run, "eval_every": t.eval_every, "eval_episodes": t.eval_episodes,
+                            "save_buffer": t.save_buffer, "init": init}
     if policy == "master":
         data["algo"] = algo or "ddqn"
         data["dqn"] = dict(t.dqn)
@@ -242,8 +249,11 @@ class HierarchicalAgent:
         return int(np.asarray(predict_action(self.master, obs, deterministic)).item())
 
     def make_env(self, damper: str, difficulty: str, **kwargs: Any):
+        """The master env the master was trained in (its checkpoint's env keyword arguments, e.g. the interface's
+        ``tightening``), with ``kwargs`` on top."""
         import sim2d
 
+        kwargs = {**(getattr(self.master, "trained_env_kwargs", None) or {}), **kwargs}
         return sim2d.make_env("master", damper=damper, difficulty=difficulty, sub_policies=self.sub_policies, **kwargs)
 
 

@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-PRESET_NAMES = ("smoke", "quick", "paper", "assisted")
+PRESET_NAMES = ("smoke", "quick", "paper", "assisted", "paper-interface")
 MASTER_STEP_WEIGHT = 10  #: env steps one master decision stands for (1 s at 10 Hz, Sect. 4)
 
 
@@ -61,8 +61,19 @@ def _int_at_least(value: dict[str, Any], key: str, minimum: int, where: str) -> 
         raise ValueError(f"{where}.{key} must be an integer >= {minimum}, got {value[key]!r}")
 
 
+RECIPE_POLICIES = ("global", "approach", "tighten", "single", "master")
+
+
 class TrainSettings(_Strict):
     """How every training run is configured (passed to :class:`agents.run_config.TrainConfig`)."""
+
+    interface: Literal["bolt", "paper"] = Field(
+        "bolt", description="Operation-policy interface of every run (sim2d.interface): 'bolt' (learnable, A22, A26) "
+                            "or 'paper' (the paper's letter: world-frame errors, joint torques, tightening by feed).")
+    recipes: dict[str, str] = Field(
+        default_factory=dict,
+        description="Per policy, a recipe of reproductions/recipes/<name>.toml (a run config) that its runs start "
+                    "from; the preset then sets damper, difficulty, seed, budget, interface and APCE workers.")
 
     apce_workers: int = Field(1, ge=1, le=64, description="APCE workers inside one training run (paper: 16).")
     global_init: Literal["imitation", "none"] = Field(
@@ -93,6 +104,24 @@ class TrainSettings(_Strict):
         default_factory=dict,
         description="Settings of the operation_init = 'scripted' runs: demo_episodes, imitation = {...} "
                     "(cloning and DAgger) and ddpg = {...} (applied after global_policy's for the single policy).")
+
+    @model_validator(mode="after")
+    def _scripted_needs_paper_interface(self) -> TrainSettings:
+        if self.operation_init == "scripted" and self.interface != "paper":
+            raise ValueError("train.operation_init 'scripted' clones the scripted controller's joint torques: "
+                             "it needs train.interface = 'paper'")
+        return self
+
+    @field_validator("recipes")
+    @classmethod
+    def _check_recipes(cls, value: dict[str, str]) -> dict[str, str]:
+        from reproductions.recipes import recipe_names
+
+        _known_keys(value, set(RECIPE_POLICIES), "train.recipes")
+        bad = {k: v for k, v in value.items() if v not in recipe_names()}
+        if bad:
+            raise ValueError(f"train.recipes {bad}: allowed recipes {', '.join(recipe_names())}")
+        return value
 
     @field_validator("operation_policy")
     @classmethod

@@ -314,12 +314,14 @@ def make_plan(req: Request) -> Planned:
                     jobs.append(job)
                     planned.eval_jobs.append((damper, diff0, arch, seed, job))
             if t2.scripted_episodes > 0:
-                spec = eval_spec("scripted", damper, diff0, t2.scripted_episodes, t2.eval_seed, t2.max_time_s, {})
+                spec = eval_spec("scripted", damper, diff0, t2.scripted_episodes, t2.eval_seed, t2.max_time_s, {},
+                                 preset.train.interface)
                 path = cache.eval_path(req.cache_dir, "scripted", cache.eval_key(spec))
                 job = Job(f"eval:{path.name}", f"eval scripted reference {damper}/{diff0}", "eval",
                           "reproductions.table2:eval_job",
                           {"kind": "scripted", "damper": damper, "difficulty": diff0, "episodes": t2.scripted_episodes,
-                           "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": {}, "out_csv": str(path)},
+                           "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": {}, "out_csv": str(path),
+                           "interface": preset.train.interface},
                           (), t2.scripted_episodes * COST_PER_EPISODE["scripted"], path.is_file(),
                           units=t2.scripted_episodes, unit_kind="eval scripted episodes")
                 jobs.append(job)

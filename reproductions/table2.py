@@ -41,14 +41,20 @@ TABLE_FIELDS = ("damper", "difficulty", "architecture", "n_seeds", "episodes_per
 # Evaluation jobs (run in worker processes; results cached as per-episode CSVs)
 # --------------------------------------------------------------------------------------------------
 def eval_spec(kind: str, damper: str, difficulty: str, episodes: int, eval_seed: int, max_time_s: float,
-              policy_keys: dict[str, str]) -> dict[str, Any]:
-    return {"kind": kind, "damper": damper, "difficulty": difficulty, "episodes": episodes,
+              policy_keys: dict[str, str], interface: str = "paper") -> dict[str, Any]:
+    spec = {"kind": kind, "damper": damper, "difficulty": difficulty, "episodes": episodes,
             "eval_seed": eval_seed, "max_time_s": max_time_s, "policies": dict(sorted(policy_keys.items()))}
+    if kind == "scripted" and interface != "paper":
+        spec["interface"] = interface
+    return spec
 
 
 def eval_job(kind: str, damper: str, difficulty: str, episodes: int, eval_seed: int, max_time_s: float,
-             paths: dict[str, str], out_csv: str) -> dict[str, Any]:
-    """Evaluate one trained architecture (or the scripted reference) into ``out_csv`` unless it exists."""
+             paths: dict[str, str], out_csv: str, interface: str = "paper") -> dict[str, Any]:
+    """Evaluate one trained architecture (or the scripted reference) into ``out_csv`` unless it exists.
+
+    A trained architecture runs in the env it was trained on (its checkpoint's env keyword arguments, so
+    its interface, :mod:`sim2d.interface`); the scripted reference in ``interface``'s master env."""
     from agents.evaluate import EVAL_ROW_FIELDS, evaluate_policy, run_episode, summarize
 
     out = Path(out_csv)
@@ -61,9 +67,10 @@ def eval_job(kind: str, damper: str, difficulty: str, episodes: int, eval_seed: 
         max_steps = max_steps_for(kind, max_time_s)
         if kind == "scripted":
             import sim2d
+            from sim2d.interface import interface_kwargs
             from sim2d.scripted import ScriptedMaster
 
-            env = sim2d.make_env("master", damper=damper, difficulty=difficulty)
+            env = sim2d.make_env("master", damper=damper, difficulty=difficulty, **interface_kwargs("master", interface))
             policy = ScriptedMaster(env)
             rows = []
             try:
@@ -77,11 +84,13 @@ def eval_job(kind: str, damper: str, difficulty: str, episodes: int, eval_seed: 
 
             if kind == "hierarchical":
                 subs = {n: paths[n] for n in ("global", "approach", "tighten")}
-                factory = EnvFactory(policy="master", damper=damper, difficulty=difficulty, sub_policies=subs)
                 policy = load_policy(paths["master"], expect_policy="master")
+                factory = EnvFactory(policy="master", damper=damper, difficulty=difficulty,
+                                     env_kwargs=policy.trained_env_kwargs, sub_policies=subs)
             elif kind == "single":
-                factory = EnvFactory(policy="single", damper=damper, difficulty=difficulty)
                 policy = load_policy(paths["single"], expect_policy="single")
+                factory = EnvFactory(policy="single", damper=damper, difficulty=difficulty,
+                                     env_kwargs=policy.trained_env_kwargs)
             else:
                 raise ValueError(f"unknown evaluation kind {kind!r}: allowed hierarchical, single, scripted")
             rows = evaluate_policy(policy, factory, episodes, eval_seed, max_steps=max_steps)["rows"]

@@ -32,13 +32,15 @@ LOCAL_ACTION_SCALE = 0.5  # Sect. 2.2.2: local policies' outputs are scaled to h
 def command_space(frame: str, torque_limits: np.ndarray, spins: bool, spin_limit: float) -> spaces.Box:
     """The action space of a sub-policy: joint torques within ``torque_limits`` (``frame="joint"``) or a
     tool twist in [-1, 1]^3 (``frame="bolt"``, A22), then the socket's spin torque if it ``spins`` (A26):
-    within ``spin_limit`` N*m in the joint frame, in [-1, 1] (times the limit) in the bolt frame."""
+    within [0, ``spin_limit``] N*m in the joint frame (the socket is a ratchet), and in the bolt frame as
+    [-1, 1] mapped onto that range (-1: no torque, 0: half of it, 1: all of it)."""
     if frame == "bolt":
         return spaces.Box(-1.0, 1.0, (3 + int(spins),), np.float32)
     high = np.asarray(torque_limits, dtype=np.float32)
+    low = -high
     if spins:
-        high = np.append(high, np.float32(spin_limit))
-    return spaces.Box(-high, high, dtype=np.float32)
+        high, low = np.append(high, np.float32(spin_limit)), np.append(low, np.float32(0.0))
+    return spaces.Box(low, high, dtype=np.float32)
 
 
 def sub_policy_command(episode: Episode, action: Any, frame: str, spins: bool,
@@ -48,7 +50,7 @@ def sub_policy_command(episode: Episode, action: Any, frame: str, spins: bool,
     a = np.asarray(action, dtype=float)
     if frame == "bolt":
         flat = a.reshape(-1)
-        spin = float(flat[3]) * episode.params.socket.spin_torque_limit if spins else 0.0
+        spin = 0.5 * (float(flat[3]) + 1.0) * episode.params.socket.spin_torque_limit if spins else 0.0
         return episode_twist_torques(episode, flat[:3], torque_bounds), spin
     if spins:
         flat = a.reshape(-1)

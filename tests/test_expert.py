@@ -352,14 +352,16 @@ def test_scripted_demonstrations_fill_the_replay_of_a_local_policy(tmp_path):
     assert np.all(actions <= env.action_space.high + 1e-6) and np.all(actions >= env.action_space.low - 1e-6)
     env.close()
     assert any(t.reward > 50 for t in transitions)  # the scripted approach succeeds (+100 on completion)
-    cfg = make_config(overrides={"policy": "approach", "steps": 5, "demos": "scripted", "demo_episodes": 2,
-                                 "eval_every": 0, "eval_episodes": 0, "ddpg": {"bc_alpha": 1.0}})
+    cfg = make_config(overrides={"policy": "approach", "interface": "paper", "steps": 5, "demos": "scripted",
+                                 "demo_episodes": 2, "eval_every": 0, "eval_episodes": 0, "ddpg": {"bc_alpha": 1.0}})
     trainer = build_trainer(cfg, tmp_path / "run", quiet=True)
     assert len(trainer.initial_transitions) == len(transitions) and trainer.agent.bc_data is not None
     trainer.run()
     assert len(trainer.buffer) == len(transitions) + 5
     with pytest.raises(ConfigError, match="demos"):
         make_config(overrides={"policy": "global", "init": "imitation", "demos": "scripted"})
+    with pytest.raises(ConfigError, match="interface = 'paper'"):  # the clone acts in joint torques
+        make_config(overrides={"policy": "approach", "demos": "scripted"})
 
 
 def test_dagger_keep_best_loads_the_iterate_with_the_highest_rollout_success():

@@ -37,7 +37,7 @@ def test_init_scripted_clones_the_controller_keeps_its_data_and_resumes(tmp_path
     from agents.run_config import ConfigError, make_config
     from agents.trainer import build_trainer
 
-    overrides = {"policy": "approach", "steps": 6, "init": "scripted", "demo_episodes": 4, "eval_every": 0,
+    overrides = {"policy": "approach", "interface": "paper", "steps": 6, "init": "scripted", "demo_episodes": 4, "eval_every": 0,
                  "eval_episodes": 0, "checkpoint_every": 3, "ddpg": {"bc_alpha": 1.0},
                  "imitation": {"epochs": 30, "dagger_rounds": 1, "dagger_episodes": 2, "dagger_epochs": 5}}
     cfg = make_config(overrides=overrides)

@@ -189,7 +189,7 @@ def test_two_worker_run_resumes_and_continues_counters(tmp_path):
 
 def test_train_env_kwargs_reach_the_training_envs_only(tmp_path):
     """A training start distribution (departure A20) must not move the evaluation episodes."""
-    cfg = make_config(overrides={"policy": "approach", "steps": 5, "eval_every": 0, "eval_episodes": 1,
+    cfg = make_config(overrides={"policy": "approach", "interface": "paper", "steps": 5, "eval_every": 0, "eval_episodes": 1,
                                  "train_env_kwargs": {"start_distance": [0.01, 0.02]}})
     trainer = build_trainer(cfg, tmp_path / "run", quiet=True)
     assert trainer.source.env_factory.env_kwargs == {"start_distance": [0.01, 0.02]}

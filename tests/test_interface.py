@@ -1,0 +1,114 @@
+"""The bolt interface (sim2d.interface): the socket's own spin (A26), the hand-over starts (A27), the mapping."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import sim2d
+from sim2d.envs import LocalTightenEnv
+from sim2d.interface import interface_kwargs
+from sim2d.params import SocketParams
+from sim2d.scripted import ScriptedController
+
+
+def _bolt_frame_servo(obs: np.ndarray, spin: float) -> np.ndarray:
+    """A P-controller on the bolt-frame tightening observation: hold the socket 1.5 mm onto the head, on the axis."""
+    along, across, posture = obs[27], obs[28] / 5.0, obs[33] / 5.0
+    return np.array([np.clip((0.0015 - along) * 30, -1, 1), np.clip(-across * 30, -1, 1),
+                     np.clip(posture * 4, -1, 1), spin], dtype=np.float32)
+
+
+def _run(env, policy, seed: int, steps: int = 100):
+    obs, _ = env.reset(seed=seed)
+    info = {}
+    for _ in range(steps):
+        obs, _, term, trunc, info = env.step(policy(obs))
+        if term or trunc:
+            break
+    return info, env.unwrapped.episode.progress
+
+
+def test_interface_kwargs_per_policy():
+    assert interface_kwargs("approach", "paper") == {}
+    assert interface_kwargs("tighten", "bolt") == {"frame": "bolt", "tightening": "spin"}
+    assert interface_kwargs("single", "bolt") == {"tightening": "spin"}
+    with pytest.raises(ValueError, match="interface 'x'"):
+        interface_kwargs("global", "x")
+
+
+def test_train_config_defaults_to_the_bolt_interface():
+    from agents.run_config import make_config
+    from agents.trainer import EnvFactory
+
+    assert EnvFactory.from_config(make_config(overrides={"policy": "tighten"})).env_kwargs == \
+        {"frame": "bolt", "tightening": "spin"}
+    assert EnvFactory.from_config(make_config(overrides={"policy": "tighten", "interface": "paper"})).env_kwargs == {}
+    cfg = make_config(overrides={"policy": "approach", "env_kwargs": {"frame": "joint"}})
+    assert EnvFactory.from_config(cfg).env_kwargs == {"frame": "joint", "tightening": "spin"}
+
+
+def test_bolt_frame_tightening_needs_a_rising_spin_torque():
+    """Full spin seats the bolt; half of it (1 N*m) stalls where the resisting torque reaches it; none never turns it."""
+    env = LocalTightenEnv(frame="bolt", tightening="spin", start="seated")
+    assert env.observation_space.shape == (34,) and env.action_space.shape == (4,)
+    info, progress = _run(env, lambda o: _bolt_frame_servo(o, 1.0), seed=3)
+    assert info["success"] and progress == 1.0
+    sp = SocketParams()
+    stall = math.sqrt((0.5 * sp.spin_torque_limit - sp.running_torque) / (sp.seating_torque - sp.running_torque))
+    info, progress = _run(env, lambda o: _bolt_frame_servo(o, 0.0), seed=3)
+    assert not info["success"] and not info["collision"] and progress == pytest.approx(stall, abs=0.02)
+    info, progress = _run(env, lambda o: _bolt_frame_servo(o, -1.0), seed=3, steps=30)
+    assert progress == 0.0
+
+
+def test_pushing_does_not_tighten_with_the_spin_mechanic():
+    """With tightening='spin' the approach's axial push no longer screws the bolt down (it does with 'feed'),
+    and eq. 15's tip error is measured from the seated socket, so pushing past the head earns nothing."""
+    results = {}
+    for mode in ("feed", "spin"):
+        env = LocalTightenEnv(tightening=mode, start="engaged")
+        ctrl = ScriptedController(env)
+        obs, _ = env.reset(seed=5)
+        for _ in range(15):  # the scripted servo's torques only: no spin torque
+            obs, _, term, trunc, info = env.step(np.asarray(ctrl.predict(obs))[:4].tolist() + ([0.0] if mode == "spin" else []))
+            if term or trunc:
+                break
+        results[mode] = env.episode.progress
+    assert results["feed"] > 0.5 and results["spin"] == 0.0
+    env = LocalTightenEnv(tightening="spin", start="engaged")
+    env.reset(seed=5)
+    _, e, _ = env.episode.errors()
+    assert e.eps_tp_bottom >= 0.9 * env.episode.world.dampers[env.episode.world.target].travel
+
+
+@pytest.mark.parametrize("policy", ["tighten", "master"])
+def test_scripted_controller_completes_with_the_spin_mechanic(policy):
+    env = sim2d.make_env(policy, tightening="spin")
+    if policy == "master":
+        from sim2d.scripted import ScriptedMaster
+
+        master = ScriptedMaster(env)
+        info, progress = _run(env, master.predict, seed=1)
+    else:
+        ctrl = ScriptedController(env)
+        assert env.action_space.shape == (5,) and env.action_space.low[4] == 0.0
+        info, progress = _run(env, ctrl.predict, seed=1)
+    assert info["success"] and progress == 1.0
+
+
+def test_handover_and_seated_starts_cover_the_sub_goal_regions():
+    app = sim2d.make_env("approach", start="handover")
+    th = app.unwrapped.episode.params.thresholds
+    for seed in range(8):
+        app.reset(seed=seed)
+        _, e, _ = app.unwrapped.episode.errors()
+        assert e.eps_tp_standoff < 0.04 + 0.005 and e.eps_ta < 0.25 + 0.05
+    tig = sim2d.make_env("tighten", start="seated", frame="bolt", tightening="spin")
+    for seed in range(8):
+        tig.reset(seed=seed)
+        _, e, _ = tig.unwrapped.episode.errors()
+        assert e.eps_tp_head < th.approach_pos_tol + 0.004
+    with pytest.raises(ValueError, match="start 'nowhere'"):
+        sim2d.make_env("approach", start="nowhere")
