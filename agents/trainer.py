@@ -35,6 +35,7 @@ folders you wrote yourself. Agent checkpoints (``agent.pt``) are tensors-only.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -43,7 +44,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -96,6 +97,7 @@ class TrainingInterrupted(Exception):
         what = f"{signal.Signals(signum).name} at {done}/{total} {unit}"
         if saved is not None:
             text = f"{what}: saved a resumable checkpoint {str(saved)!r} (continue with --resume)"
+            text += f"; {note}" if note else ""
         else:
             text = f"{what}: {note or 'nothing to save yet (stopped before the first training step)'}"
         super().__init__(text)
@@ -139,6 +141,21 @@ class _StopSignals:
         self.signum = signum
         if not (self.deferred and first):
             raise _Interrupt(signum)
+
+    @staticmethod
+    @contextlib.contextmanager
+    def children_without_sigint() -> Iterator[None]:
+        """Worker processes started inside inherit SIGINT blocked (the mask survives fork and exec): a
+        terminal's Ctrl-C, sent to the whole process group, then reaches the learner alone, which saves
+        and stops its workers itself. A SIGINT meanwhile waits for the block to end; it is not lost."""
+        if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+            yield
+            return
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -407,13 +424,20 @@ class Trainer:
             stop.deferred = True  # from here on a signal stops the loop at its next iteration, which saves
             if self.env_steps == 0 and self.config.eval_every > 0 and not self.eval_rows:
                 self._evaluate()  # the initial policy (e.g. the cloned actor of init = "imitation") at step 0
-            self.source.start(self.agent.actor_state())
-            self._loop(progress)
+            with stop.children_without_sigint():
+                self.source.start(self.agent.actor_state())
+            try:
+                self._loop(progress)
+            except Exception:
+                if stop.signum is None:
+                    raise  # else the signal stopped the workers too (SIGTERM to the process group): save
             if stop.signum is not None:
                 progress.close()
                 self._checkpoint()
+                approx = (f"with {self.config.workers} workers the resume is approximate (their episodes in flight "
+                          "are lost)") if self.config.workers > 1 else ""
                 raise TrainingInterrupted(stop.signum, self.out_dir / RESUME_FILE, self._budget_done(),
-                                          self._budget_total(), self._budget_unit())
+                                          self._budget_total(), self._budget_unit(), approx)
             if self._loop_t0 is not None:  # the learning loop alone, from the first data (benchmarks)
                 self.loop_wall_s = time.perf_counter() - self._loop_t0
                 self.loop_steps = self.env_steps - self._loop_steps0

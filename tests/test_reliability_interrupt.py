@@ -180,14 +180,19 @@ def _plmr(*args: str) -> list[str]:
     return [sys.executable, "-c", "from plmr_cli.main import entry; entry()", *args]
 
 
-def _interrupt_subprocess(cfg: Path, out: Path, signum: int, *extra: str) -> subprocess.CompletedProcess:
-    """Start ``plmr train``, send ``signum`` once it reports progress (the loop runs), wait for it."""
+def _interrupt_subprocess(cfg: Path, out: Path, signum: int, *extra: str, group: bool = False
+                          ) -> subprocess.CompletedProcess:
+    """Start ``plmr train``, send ``signum`` once it reports progress (the loop runs), wait for it.
+    ``group``: to its whole process group, as a terminal's Ctrl-C does (workers included)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PLMR_PROGRESS_EVERY": "0.1"}
     proc = subprocess.Popen(_plmr("train", "--config", str(cfg), "--out", str(out), *extra), env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=group)
     first = proc.stdout.readline()  # the first progress line: the training loop is running
     assert first.startswith("train: "), first
-    proc.send_signal(signum)
+    if group:
+        os.killpg(proc.pid, signum)
+    else:
+        proc.send_signal(signum)
     stdout, stderr = proc.communicate(timeout=120)
     return subprocess.CompletedProcess(proc.args, proc.returncode, first + stdout, stderr)
 
@@ -220,3 +225,19 @@ def test_subprocess_sigterm_then_resume_to_the_end(tmp_path):
                              capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     assert (out / "summary.json").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_subprocess_signal_to_the_process_group_with_workers(tmp_path, signum, code):
+    """Ctrl-C reaches the workers too: they must not die first with tracebacks; the learner saves."""
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(CONFIG.replace("steps = 300", "steps = 100000\nworkers = 2").replace("eval_every = 100", "eval_every = 0"))
+    out = tmp_path / "run"
+    done = _interrupt_subprocess(cfg, out, signum, group=True)
+    assert done.returncode == code, done.stderr
+    err = done.stderr.strip()
+    assert len(err.splitlines()) == 1 and "saved a resumable checkpoint" in err and "approximate" in err, err
+    resumed = subprocess.run(_plmr("train", "--out", str(out), "--resume", "--steps", "400", "-q"),
+                             capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
