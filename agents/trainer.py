@@ -307,11 +307,17 @@ class _Progress:
             return
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+        from rich.table import Column
 
+        # Fixed widths for "done/total" and the time, so a narrow terminal shortens the stats and the bar
+        # instead of the total ("2973/3000" must not become "2…").
+        fixed = lambda width: Column(no_wrap=True, min_width=width)  # noqa: E731
         self.bar = Progress(
-            TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TextColumn(unit),
-            TextColumn("{task.fields[stats]}"), TimeElapsedColumn(),
-            console=Console(stderr=True), transient=False, refresh_per_second=4,
+            TextColumn("[bold]train", table_column=fixed(5)), BarColumn(bar_width=None, table_column=Column(ratio=1, min_width=5)),
+            MofNCompleteColumn(table_column=fixed(2 * len(str(total)) + 1)), TextColumn(unit, table_column=fixed(len(unit))),
+            TextColumn("{task.fields[stats]}", table_column=Column(no_wrap=True, overflow="ellipsis", ratio=2)),
+            TimeElapsedColumn(table_column=fixed(7)),
+            console=Console(stderr=True), transient=False, refresh_per_second=4, expand=True,
         )
         self.task = self.bar.add_task("train", total=total, stats="")
         self.bar.start()

@@ -104,3 +104,24 @@ def check_mpl_backend() -> None:
         raise UserError(f"invalid MPLBACKEND {value!r}: allowed a matplotlib backend such as 'Agg' (or unset "
                         "MPLBACKEND)") from None
     del matplotlib
+
+
+def check_file_writable(path: Path, what: str) -> None:
+    """A one-line :class:`UserError` unless a file can be written at ``path`` (probed with a temporary file
+    in its folder, removed again; a folder still to be created must have a writable ancestor)."""
+    import tempfile
+
+    if path.is_dir():
+        raise UserError(f"{what} {str(path)!r} is a folder: allowed a file path")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.exists():
+        check_creatable(folder, f"folder of {what}")
+        return
+    if not folder.is_dir():
+        raise UserError(f"{what} {str(path)!r}: {str(folder)!r} is a file, not a folder (allowed a path in a folder)")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".probe")
+    except OSError as exc:
+        raise UserError(f"cannot write {what} {str(path)!r}: {exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(tmp)

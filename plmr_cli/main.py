@@ -127,6 +127,11 @@ def _run(args: list[str]) -> int:
     except KeyboardInterrupt:
         print("plmr: interrupted: nothing to save", file=sys.stderr)
         return 130
+    except Exception as exc:
+        if type(exc).__name__ != "TrainingInterrupted":  # agents.trainer's, from a command's training run
+            raise
+        print(f"plmr: interrupted: {' '.join(str(exc).split())}", file=sys.stderr)
+        return int(getattr(exc, "exit_code", 130))
     return 0
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from plmr_cli.common import DamperName, DifficultyName, PolicyName, check_mpl_backend
+from plmr_cli.common import DamperName, DifficultyName, PolicyName, check_file_writable, check_mpl_backend
 from plmr_cli.errors import UserError, bad_value
 from plmr_cli.main import app
 
@@ -52,6 +52,8 @@ def render(
     if wind is not None and not (math.isfinite(wind) and wind >= 0.0):
         raise bad_value("--wind", wind, "a finite speed >= 0 m/s")
     check_mpl_backend()
+    check_file_writable(png, "--png")  # both before the episode: a bad --gif must not leave a new PNG behind
+    check_file_writable(gif, "--gif")
     try:
         import sim2d
         from sim2d.render import record_episode, save_gif, save_png

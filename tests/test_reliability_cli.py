@@ -274,3 +274,25 @@ def test_resuming_a_finished_run_writes_strict_json(tmp_path, capsys):
     assert summary["env_steps"] == 120 and summary["loop_steps_per_s"] is None
     assert not (out / ".plmr.lock").exists()
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_render_checks_both_outputs_before_writing_either(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    png = tmp_path / "scene.png"
+    assert main(["render", "--max-steps", "2", "--png", str(png), "--gif", str(blocker / "ep.gif")]) == 2
+    err = _one_line(capsys)
+    assert "--gif" in err and "a_file" in err
+    assert not png.exists()
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs /proc")
+def test_unwritable_output_error_names_the_file_not_a_temp_file(tmp_path, capsys):
+    from agents.io import atomic_write_bytes
+
+    assert main(["render", "--max-steps", "2", "--png", "/proc/x.png", "--gif", str(tmp_path / "a.gif")]) == 2
+    err = _one_line(capsys)
+    assert "/proc/x.png" in err and ".tmp" not in err and ".probe" not in err
+    with pytest.raises(OSError) as info:
+        atomic_write_bytes("/proc/x.json", b"{}")
+    assert info.value.filename == "/proc/x.json"

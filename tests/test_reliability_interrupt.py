@@ -241,3 +241,21 @@ def test_subprocess_signal_to_the_process_group_with_workers(tmp_path, signum, c
     resumed = subprocess.run(_plmr("train", "--out", str(out), "--resume", "--steps", "400", "-q"),
                              capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
+
+
+@pytest.mark.parametrize("width", [50, 80])
+def test_terminal_bar_keeps_its_total_on_a_narrow_terminal(width):
+    import io
+
+    from rich.console import Console
+
+    from agents.trainer import _Progress
+
+    progress = _Progress(True, 3000, "steps")
+    try:
+        progress.update(2973, "ep 476  return -1,234.5  success 10%  264 steps/s")
+        console = Console(width=width, record=True, file=io.StringIO(), color_system=None)
+        console.print(progress.bar.make_tasks_table(progress.bar.tasks))
+        assert "2973/3000 steps" in console.export_text()
+    finally:
+        progress.close()
