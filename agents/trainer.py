@@ -32,6 +32,15 @@ With ``workers > 1`` resume is *not* exact (worker timing never is): episodes in
 counters, buffer and agent are restored, and each worker's explorer continues from its state at its
 last finished episode (OU noise state, RNG, decayed std; see ``ProcessSource.state_dict``). ``resume.pt`` contains pickled Python objects (the explorer): only resume from
 folders you wrote yourself. Agent checkpoints (``agent.pt``) are tensors-only.
+
+**Interrupts** (:class:`TrainingInterrupted`): SIGINT or SIGTERM during the loop stops it at its next
+iteration (after an evaluation in progress), writes ``resume.pt``, ``agent.pt`` and the logs as a periodic
+checkpoint does, and raises :class:`TrainingInterrupted` (``exit_code`` 130 / 143) naming the file, so that
+``--resume`` continues as from any checkpoint. Before the loop (building, resuming) there is nothing to
+save yet and it says so; a second signal stops at once without saving. Workers start with SIGINT blocked,
+so a terminal's Ctrl-C reaches the learner alone. **Progress**: a rich bar on stderr when it is a terminal;
+when stdout is not one (CI, ``nohup``, a log file) a line every ``$PLMR_PROGRESS_EVERY`` (30) seconds with
+done/total, rate and ETA.
 """
 from __future__ import annotations
 
