@@ -17,7 +17,7 @@ import typer
 
 from plmr_cli.errors import UserError
 from plmr_cli.main import app
-from plmr_cli.common import DamperName, DifficultyName, check_cache_env, check_creatable, strict_json
+from plmr_cli.common import DamperName, DifficultyName, LineProgress, check_cache_env, check_creatable, strict_json
 
 expert_app = typer.Typer(help="Imitation expert of the global policy: planner dataset, random forest, evaluation.",
                          no_args_is_help=True)
@@ -201,7 +201,8 @@ def _dataset(damper: DamperName, difficulty: DifficultyName, episodes: int, seed
     from agents.imitation import ImitationConfig
 
     return collect_dataset(damper.value, difficulty.value, episodes, seed, planner=ImitationConfig().planner,
-                           action_noise=action_noise, cache_dir=cache, out=out)
+                           action_noise=action_noise, cache_dir=cache, out=out,
+                           progress=LineProgress("expert dataset (planner roll-outs)", "episodes"))
 
 
 def _check_forest_file(forest_file: Path | None) -> None:

@@ -296,3 +296,23 @@ def test_unwritable_output_error_names_the_file_not_a_temp_file(tmp_path, capsys
     with pytest.raises(OSError) as info:
         atomic_write_bytes("/proc/x.json", b"{}")
     assert info.value.filename == "/proc/x.json"
+
+
+def test_expert_collect_reports_progress(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("PLMR_PROGRESS_EVERY", "0.000001")
+    assert main(["expert", "collect", "--episodes", "2", "--cache", str(tmp_path / "cache")]) == 0
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines and lines[-1].startswith("expert dataset") and "2/2 episodes (100%)" in lines[-1], lines
+    assert all("ETA" in ln for ln in lines)
+
+
+def test_line_progress_is_rate_limited(monkeypatch, capsys):
+    from plmr_cli.common import LineProgress
+
+    monkeypatch.setenv("PLMR_PROGRESS_EVERY", "1000")
+    progress = LineProgress("work", "items")
+    for i in range(1, 10):
+        progress(i, 10)
+    assert capsys.readouterr().err == ""
+    progress(10, 10)  # the last one always reports
+    assert "10/10 items (100%)" in capsys.readouterr().err
