@@ -68,5 +68,6 @@ def info(as_json: bool = typer.Option(False, "--json", help="Print one JSON obje
     lines += ["", "damper models:"] + [f"  {k:<8} {v}" for k, v in data["dampers"].items()]
     lines += ["", "difficulty levels:"] + [f"  {k:<8} {v}" for k, v in data["difficulties"].items()]
     lines += ["", "presets (plmr reproduce --preset NAME):"]
-    lines += [f"  {k:<8} {v}" for k, v in data["preset_descriptions"].items()] or ["  (none)"]
+    width = max((len(k) for k in data["preset_descriptions"]), default=0)
+    lines += [f"  {k:<{width}}  {v}" for k, v in data["preset_descriptions"].items()] or ["  (none)"]
     typer.echo("\n".join(lines))

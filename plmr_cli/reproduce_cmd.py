@@ -23,6 +23,7 @@ class PresetName(str, Enum):
     quick = "quick"
     paper = "paper"
     assisted = "assisted"
+    paper_interface = "paper-interface"
 
 
 @app.command("reproduce")
