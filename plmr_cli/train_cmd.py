@@ -67,6 +67,10 @@ def _check_sub_policy_for(config: Path | None, overrides: dict[str, Any], base: 
         raise bad_value("--sub-policy", sub_policy[0], f"only with --policy master (this run trains {policy!r})")
 
 
+def _rate(x: Any) -> str:
+    return f"{x:.0f}" if isinstance(x, (int, float)) and math.isfinite(x) else "n/a"
+
+
 def _fmt(x: Any, pct: bool = False) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
@@ -145,7 +149,7 @@ def train(
         typer.echo(
             f"trained {summary['policy']} ({summary['algo']}, {summary['workers']} worker(s)) on {summary['env_id']}: "
             f"{summary['env_steps']} env steps, {summary['episodes']} episodes, {summary['updates']} updates in "
-            f"{summary['wall_time_s']:.1f} s ({_fmt(summary['steps_per_s'])} steps/s); last eval return "
+            f"{summary['wall_time_s']:.1f} s ({_rate(summary['steps_per_s'])} steps/s); last eval return "
             f"{_fmt(last.get('return_mean'))}, success {_fmt(last.get('success_rate'), pct=True)}; "
             f"agent: {summary['agent_checkpoint']}"
             + (f"; best eval return {_fmt(summary['best_eval_return'])}: {summary['best_checkpoint']}"
