@@ -433,6 +433,15 @@ class DDPG(OffPolicyAgent):
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        if "critic" not in state:  # a policy checkpoint (agents.export): the actor alone, for evaluation
+            self.actor.load_state_dict(state["actor"])
+            self.actor_target.load_state_dict(state["actor"])
+            self.n_updates = int(state.get("n_updates", 0))
+            if all(is_flat_in(getattr(self, name), flat) for name, flat in self._flat.items()):
+                self._refresh_constants()
+            else:
+                self._build_fast_path()
+            return
         self.actor.load_state_dict(state["actor"])
         self.critic.load_state_dict(state["critic"])
         self.actor_target.load_state_dict(state["actor_target"])

@@ -219,6 +219,13 @@ class DQN(OffPolicyAgent):
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        if "opt" not in state:  # a policy checkpoint (agents.export): the Q-network alone, for evaluation
+            self.qnet.load_state_dict(state["qnet"])
+            self.qnet_target.load_state_dict(state["qnet"])
+            self.n_updates = int(state.get("n_updates", 0))
+            if not all(is_flat_in(getattr(self, name), flat) for name, flat in self._flat.items()):
+                self._build_fast_path()
+            return
         self.qnet.load_state_dict(state["qnet"])
         self.qnet_target.load_state_dict(state["qnet_target"])
         self.opt.load_state_dict(state["opt"])

@@ -34,6 +34,7 @@ def _register() -> None:
         bench_cmd,
         expert_cmd,
         info_cmd,
+        policies_cmd,
         render_cmd,
         reproduce_cmd,
         scripted_cmd,

@@ -116,20 +116,39 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         self.action_space = command_space(frame, limits, self.spins, self.episode.params.socket.spin_torque_limit)
         self._obs_rng = None
         self.active_policy = self.policy if self.policy in SUB_POLICIES else None
+        #: an adaptive reverse curriculum of the start (A23, A28) that this env's outcomes drive, or None
+        self.curriculum: AdaptiveStartDistance | None = None
+        self._episode_open = False
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if self.curriculum is not None and self._episode_open:
+            self.curriculum.record(False)  # the last episode ended without a termination
+        self._episode_open = True
         super().reset(seed=seed)
         options = options or {}
         standoff = options["standoff"] if "standoff" in options else self._draw_standoff()
         self._standoff = standoff
+        progress = options["progress"] if "progress" in options else self._draw_progress()
         self.episode.reset(self.np_random, options.get("start", self.start), options.get("target"),
-                           options.get("heads"), standoff)
+                           options.get("heads"), standoff, progress)
         self._phase = 0
         self._obs = self._observe()
         return self._obs, self._info(False, False, [])
 
     def step(self, action):
+        out = self._step(action)
+        if out[2]:
+            self._episode_open = False
+            if self.curriculum is not None:
+                self.curriculum.record(out[4]["success"])
+        return out
+
+    def _draw_progress(self) -> float:
+        """The bolt's progress at the start of an episode (0: loose)."""
+        return 0.0
+
+    def _step(self, action):
         u, spin = sub_policy_command(self.episode, action, self.frame, self.spins, self.torque_bounds)
         report = self.episode.step(u, spin)
         if report.physics_fault:
@@ -228,27 +247,11 @@ class LocalApproachEnv(PlanarLineEnv):
                  params: SceneParams | None = None, start_distance: tuple[float, float] | str | None = None,
                  frame: str = "joint", tightening: str = "feed", start: str | None = None) -> None:
         super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start)
-        self.curriculum = None
         if start_distance == "adaptive":
             self.curriculum = AdaptiveStartDistance(d_cap=self.episode.params.thresholds.standoff)
             self.start_distance = None
         else:
             self.start_distance = _checked_start_distance(start_distance)
-        self._episode_open = False
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        if self.curriculum is not None and self._episode_open:
-            self.curriculum.record(False)  # the last episode ended without a termination
-        self._episode_open = True
-        return super().reset(seed=seed, options=options)
-
-    def step(self, action):
-        out = super().step(action)
-        if out[2]:
-            self._episode_open = False
-            if self.curriculum is not None:
-                self.curriculum.record(out[4]["success"])
-        return out
 
     def _draw_standoff(self) -> float | None:
         if self.curriculum is not None:
@@ -296,6 +299,21 @@ class LocalTightenEnv(PlanarLineEnv):
     start = "engaged"
     action_scale = LOCAL_ACTION_SCALE
     FRAMES = ("joint", "bolt")
+
+    def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
+                 wind_angle: float | None = None, render_mode: str | None = None,
+                 params: SceneParams | None = None, frame: str = "joint", tightening: str = "feed",
+                 start: str | None = None, start_progress: str | None = None) -> None:
+        super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start)
+        if start_progress not in (None, "adaptive"):
+            raise ValueError(f"start_progress {start_progress!r}: allowed None or 'adaptive'")
+        if start_progress == "adaptive":  # the remaining travel, from nearly seated out to loose (A28)
+            self.curriculum = AdaptiveStartDistance(lo=0.02, d_start=0.1, d_cap=1.0)
+
+    def _draw_progress(self) -> float:
+        if self.curriculum is None:
+            return 0.0
+        return 1.0 - self.curriculum.draw(self.np_random)
 
 
 class FullTaskEnv(PlanarLineEnv):

@@ -83,7 +83,7 @@ class Episode:
                         gust_start=gust)
 
     def reset(self, rng: np.random.Generator, start: str = "free", target: int | None = None,
-              heads: list[str] | None = None, standoff: float | None = None) -> None:
+              heads: list[str] | None = None, standoff: float | None = None, progress: float = 0.0) -> None:
         """New scene: damper orientations, target, wind, and a collision-free start configuration.
 
         ``start``: ``free`` (any collision-free configuration at rest between the four
@@ -94,6 +94,7 @@ class Episode:
         to 8 mm in front of the head, close to the axis; tighten, A27). ``standoff`` (m) moves a
         ``standoff`` start along the bolt axis, to that distance in front of the head, with its
         position spread scaled alike (default: the global sub-goal's ``thresholds.standoff``).
+        ``progress`` (0..1): the bolt is already turned in this far (a tightening curriculum's start, A28).
         """
         if start not in START_KINDS:
             raise ValueError(f"start {start!r}: allowed {START_KINDS}")
@@ -113,7 +114,9 @@ class Episode:
         self.world = World(self.params, self.damper_model, heads, target, q_home, WindField(spec, rng),
                            reuse=self.world)
         self.wind_spec = spec
-        self.progress = 0.0
+        if not 0.0 <= progress < 1.0:
+            raise ValueError(f"progress {progress!r}: allowed 0 <= progress < 1")
+        self.progress = float(progress)
         self.bolt_rate = 0.0  #: rad/s the bolt turned at in the last step (``tightening="spin"``)
         self.path_length = 0.0
         self.time = 0.0
@@ -149,7 +152,7 @@ class Episode:
 
     def _sample_start(self, rng: np.random.Generator, start: str, state, standoff: float | None = None) -> np.ndarray:
         """Rejection sampling of a collision-free start of kind ``start`` on the platform of ``state``."""
-        scene = self.world.scene_geometry(state, 0.0)
+        scene = self.world.scene_geometry(state, self.progress)
         robot = self.params.robot
         th = self.params.thresholds
         lo0, hi0 = float(robot.joint_lower[0]), float(robot.joint_upper[0])
@@ -159,7 +162,7 @@ class Episode:
             lows = (-half, -half, -math.pi, lo0)
             spans = (half - -half, half - -half, math.pi - -math.pi, hi0 - lo0)
         else:
-            t = tasks.targets(scene.target_damper(), 0.0, robot, th)
+            t = tasks.targets(scene.target_damper(), self.progress, robot, th)
             centre, spread = t.standoff_tip, 0.015
             scale = 1.0
             if standoff is not None:  # another distance in front of the head, spread scaled alike
@@ -200,7 +203,7 @@ class Episode:
 
     def _start_collides(self, state) -> bool:
         th = self.params.thresholds
-        return geometry.collides(state.pose, self.world.scene_geometry(state, 0.0), self.params.robot,
+        return geometry.collides(state.pose, self.world.scene_geometry(state, self.progress), self.params.robot,
                                  margin=0.002, coax_tol=th.engage_coax_tol, ang_tol=th.engage_ang_tol)
 
     # ------------------------------------------------------------------ step

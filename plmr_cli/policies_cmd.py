@@ -1,0 +1,107 @@
+"""``plmr policies ship|evaluate``: the shipped trained policies (results/policies/) and their report."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import typer
+
+from plmr_cli.common import DamperName as Damper
+from plmr_cli.common import DifficultyName as Difficulty
+from plmr_cli.common import PolicyName
+from plmr_cli.errors import UserError
+from plmr_cli.main import app
+
+policies_app = typer.Typer(help="Ship trained policies as small checkpoints and evaluate the shipped ones.",
+                           no_args_is_help=True)
+app.add_typer(policies_app, name="policies")
+
+
+def _say(text: str) -> None:
+    typer.echo(f"{time.strftime('%H:%M:%S')} {text}", err=True)
+
+
+@policies_app.command("ship")
+def ship(
+    run: Path = typer.Argument(..., help="A finished training run's folder (with agent.pt)."),
+    policy: PolicyName = typer.Option(..., "--policy", help="The run's policy."),
+    damper: Damper = typer.Option(..., "--damper", help="The run's damper model."),
+    difficulty: Difficulty = typer.Option(..., "--difficulty", help="The run's difficulty."),
+    seed: int = typer.Option(..., "--seed", min=0, help="The run's training seed."),
+    to: Path = typer.Option(Path("results/policies"), "--to", help="The shipped policies' folder (with index.csv)."),
+    sub_policy: list[str] = typer.Option([], "--sub-policy", metavar="NAME=PATH",
+                                         help="Master only: the shipped sub-policy each NAME now points to."),
+) -> None:
+    """Export RUN/agent.pt as a small policy checkpoint (the actor that validates best) and index it."""
+    from agents.checkpoint import CheckpointError
+    from reproductions.subpolicies import INDEX_FIELDS, csv_text, read_index, ship_policy
+
+    if not (run / "agent.pt").is_file():
+        raise UserError(f"invalid run {str(run)!r}: allowed a training run folder with agent.pt")
+    subs = None
+    if sub_policy:
+        if policy is not PolicyName.master:
+            raise UserError(f"invalid --sub-policy for policy {policy.value!r}: allowed only with --policy master")
+        try:
+            subs = dict(item.split("=", 1) for item in sub_policy)
+        except ValueError:
+            raise UserError(f"invalid --sub-policy {sub_policy!r}: allowed NAME=PATH") from None
+    try:
+        entry = ship_policy(run, to, policy=policy.value, damper=damper.value, difficulty=difficulty.value,
+                            seed=seed, sub_policies=subs)
+    except CheckpointError as exc:
+        raise UserError(str(exc)) from None
+    index_path = to / "index.csv"
+    rows = read_index(index_path) if index_path.is_file() else []
+    key = (entry["policy"], entry["damper"], entry["difficulty"], str(entry["seed"]))
+    rows = [r for r in rows if (r["policy"], r["damper"], r["difficulty"], r["seed"]) != key]
+    rows.append({**entry, "path": str(entry["path"]), "heldout_episodes": "", "heldout_success": "",
+                 "heldout_collision": ""})
+    rows.sort(key=lambda r: (r["policy"], r["damper"], r["difficulty"], int(r["seed"])))
+    from agents.io import atomic_write_text
+
+    atomic_write_text(index_path, csv_text(INDEX_FIELDS, rows))
+    typer.echo(f"shipped {entry['path']} ({entry['actor']} actor, validation success {entry['validation_success']})")
+
+
+@policies_app.command("evaluate")
+def evaluate(
+    folder: Path = typer.Option(Path("results/policies"), "--dir", help="The shipped policies' folder (index.csv)."),
+    out: Path = typer.Option(Path("results/subpolicies"), "--out", help="Where heldout.csv and wind_sweep.* go."),
+    episodes: int = typer.Option(100, "--episodes", min=1, max=100_000, help="Held-out episodes per policy."),
+    sweep_episodes: int = typer.Option(50, "--sweep-episodes", min=0, max=100_000,
+                                       help="Episodes per policy and Beaufort level of the wind sweep (0: none)."),
+    policy: list[PolicyName] = typer.Option([], "--policy", help="Only these policies (default: all indexed)."),
+) -> None:
+    """Held-out success and collision of every shipped policy, and its wind sweep (Beaufort 0-5)."""
+    from agents.io import atomic_write_json, atomic_write_text, manifest
+    from reproductions.subpolicies import (HELDOUT_FIELDS, HELDOUT_SEED, INDEX_FIELDS, SWEEP_FIELDS, csv_text,
+                                           heldout_rows, plot_wind_sweep, read_index, wind_sweep_rows)
+
+    index_path = folder / "index.csv"
+    if not index_path.is_file():
+        raise UserError(f"invalid --dir {str(folder)!r}: allowed a folder with index.csv (plmr policies ship)")
+    index = read_index(index_path)
+    wanted = {p.value for p in policy}
+    chosen = [r for r in index if not wanted or r["policy"] in wanted]
+    chosen = [r for r in chosen if r["policy"] != "master"]  # a master is evaluated by Table 2
+    repo_root = Path(".")
+    t0 = time.perf_counter()
+    held = heldout_rows(chosen, repo_root, episodes, progress=_say)
+    by_path = {r["path"]: r for r in held}
+    for r in index:
+        if r["path"] in by_path:
+            h = by_path[r["path"]]
+            r.update(heldout_episodes=h["episodes"], heldout_success=h["success"], heldout_collision=h["collision"])
+    atomic_write_text(index_path, csv_text(INDEX_FIELDS, index))
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "heldout.csv", csv_text(HELDOUT_FIELDS, held))
+    sweep = wind_sweep_rows(chosen, repo_root, sweep_episodes, progress=_say) if sweep_episodes else []
+    if sweep:
+        atomic_write_text(out / "wind_sweep.csv", csv_text(SWEEP_FIELDS, sweep))
+        plot_wind_sweep(sweep, out / "wind_sweep.png")
+    atomic_write_json(out / "manifest.json", manifest(
+        {"dir": str(folder), "episodes": episodes, "sweep_episodes": sweep_episodes, "policies": sorted(wanted)},
+        seeds=[HELDOUT_SEED], wall_clock_s=time.perf_counter() - t0))
+    typer.echo(json.dumps({"heldout": len(held), "sweep_rows": len(sweep), "out": str(out)}))

@@ -1,0 +1,178 @@
+"""Shipped policies (``results/policies/``) and the sub-policy report (``results/subpolicies/``).
+
+Issue-level protocol (DESIGN.md section 7, "every stage measured from what the stage before hands over"):
+
+* **shipping** (:func:`ship_policy`): a trainer's ``agent.pt`` becomes a small policy checkpoint
+  (:func:`agents.export.export_policy`). Which actor ships, the online one or the Polyak-averaged target
+  (A25), is chosen on :data:`VALIDATION_SEED` episodes, never on the held-out ones;
+* **held-out evaluation** (:func:`heldout_rows`): every shipped policy on ``episodes`` episodes from
+  :data:`HELDOUT_SEED` (seeds no training, selection or Table 2 run uses), in the env it was trained on,
+  from its own start distribution (the approach from anywhere the global policy may hand over, the
+  tightening from anywhere the approach may hand over, A27);
+* **wind sweep** (:func:`wind_sweep_rows`): the same at fixed mean wind speeds of Beaufort 0-3 (the
+  training range) and 4-5 (beyond it, labelled so).
+
+Paths in ``index.csv`` are relative to the repository root, so that ``plmr evaluate PATH`` runs from it.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+VALIDATION_SEED = 1_000_000  #: episodes that choose the shipped actor
+HELDOUT_SEED = 3_000_000  #: episodes of the published held-out numbers
+INDEX_FIELDS = ("policy", "damper", "difficulty", "seed", "path", "heldout_episodes", "heldout_success",
+                "heldout_collision", "actor", "validation_success", "train_env_steps", "train_wall_s")
+HELDOUT_FIELDS = ("policy", "damper", "difficulty", "seed", "episodes", "success", "collision", "physics_fault",
+                  "ci_low", "ci_high", "path")
+SWEEP_FIELDS = ("policy", "damper", "difficulty", "seed", "beaufort", "wind_speed_ms", "in_training_range",
+                "episodes", "success", "collision")
+#: representative mean speeds (m/s, mid-band) of Beaufort 0-5; 4 and 5 lie beyond the training range (<= 5.4 m/s)
+BEAUFORT_SWEEP = {0: 0.0, 1: 0.85, 2: 2.4, 3: 4.35, 4: 6.7, 5: 9.35}
+
+
+def policy_file(root: Path, policy: str, damper: str, difficulty: str, seed: int) -> Path:
+    """Where a shipped policy lives: ``<root>/<policy>/<damper>-<difficulty>-s<seed>.pt``."""
+    return root / policy / f"{damper}-{difficulty}-s{seed}.pt"
+
+
+def _factory(policy_obj: Any, policy: str, damper: str, difficulty: str, **extra: Any):
+    from agents.trainer import EnvFactory
+
+    kwargs = {**(getattr(policy_obj, "trained_env_kwargs", None) or {}), **extra}
+    return EnvFactory(policy=policy, damper=damper, difficulty=difficulty, env_kwargs=kwargs)
+
+
+def evaluate_file(path: str | Path, episodes: int, seed: int, **env_extra: Any) -> dict[str, Any]:
+    """Evaluate the policy checkpoint ``path`` in the env it was trained on (``env_extra`` on top)."""
+    from agents.checkpoint import load_meta, load_policy
+    from agents.evaluate import evaluate_policy
+
+    meta = load_meta(path)
+    policy_obj = load_policy(path)
+    factory = _factory(policy_obj, meta["policy"], *_setting(meta), **env_extra)
+    return evaluate_policy(policy_obj, factory, episodes, seed)
+
+
+def _setting(meta: dict[str, Any]) -> tuple[str, str]:
+    cfg = (meta.get("env_kwargs") or {})
+    return str(cfg.get("damper", meta.get("extra", {}).get("damper", "FD-5"))), \
+        str(cfg.get("difficulty", meta.get("extra", {}).get("difficulty", "low")))
+
+
+def ship_policy(run_dir: str | Path, root: str | Path, *, policy: str, damper: str, difficulty: str, seed: int,
+                validation_episodes: int = 50, sub_policies: dict[str, str] | None = None,
+                actor: str | None = None) -> dict[str, Any]:
+    """Export ``run_dir/agent.pt`` into ``root`` (the actor that validates best unless ``actor`` is given)."""
+    import json
+
+    from agents.export import export_policy
+
+    run_dir, root = Path(run_dir), Path(root)
+    src = run_dir / "agent.pt"
+    dst = policy_file(root, policy, damper, difficulty, seed)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    choices = [actor] if actor else (["online", "target"] if policy != "master" else ["online"])
+    scores = {}
+    for choice in choices:
+        export_policy(src, dst, actor=choice, sub_policies=sub_policies)
+        scores[choice] = evaluate_file(dst, validation_episodes, VALIDATION_SEED)["success_rate"] \
+            if len(choices) > 1 else math.nan
+    best = max(choices, key=lambda c: (scores[c] if not math.isnan(scores[c]) else -1, c == "target"))
+    if best != choices[-1]:
+        export_policy(src, dst, actor=best, sub_policies=sub_policies)
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").is_file() else {}
+    return {"policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "path": dst,
+            "actor": best, "validation_success": scores[best],
+            "train_env_steps": summary.get("env_steps", ""), "train_wall_s": summary.get("wall_time_s", "")}
+
+
+def bootstrap_ci(successes: list[bool], resamples: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """95 % percentile bootstrap interval of a success rate (in %)."""
+    import numpy as np
+
+    x = np.asarray(successes, dtype=float)
+    if x.size == 0:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, (resamples, x.size))].mean(axis=1)
+    return float(100 * np.percentile(means, 2.5)), float(100 * np.percentile(means, 97.5))
+
+
+def heldout_rows(index: Iterable[dict[str, Any]], repo_root: Path, episodes: int,
+                 progress: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
+    """Held-out evaluation of every policy of ``index`` (rows of ``index.csv``)."""
+    rows = []
+    for entry in index:
+        progress(f"held-out {entry['path']}")
+        result = evaluate_file(repo_root / entry["path"], episodes, HELDOUT_SEED)
+        lo, hi = bootstrap_ci([r["success"] for r in result["rows"]])
+        rows.append({"policy": entry["policy"], "damper": entry["damper"], "difficulty": entry["difficulty"],
+                     "seed": entry["seed"], "episodes": episodes, "success": 100 * result["success_rate"],
+                     "collision": 100 * result["collision_rate"],
+                     "physics_fault": 100 * result.get("physics_fault_rate", 0.0), "ci_low": lo, "ci_high": hi,
+                     "path": entry["path"]})
+    return rows
+
+
+def wind_sweep_rows(index: Iterable[dict[str, Any]], repo_root: Path, episodes: int,
+                    levels: Iterable[int] = tuple(BEAUFORT_SWEEP),
+                    progress: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
+    """Every policy of ``index`` at each Beaufort level's mean wind speed (direction and gusts random)."""
+    rows = []
+    for entry in index:
+        for level in levels:
+            progress(f"wind sweep {entry['path']} Beaufort {level}")
+            speed = BEAUFORT_SWEEP[level]
+            result = evaluate_file(repo_root / entry["path"], episodes, HELDOUT_SEED, wind=speed)
+            rows.append({"policy": entry["policy"], "damper": entry["damper"], "difficulty": entry["difficulty"],
+                         "seed": entry["seed"], "beaufort": level, "wind_speed_ms": speed,
+                         "in_training_range": level <= 3, "episodes": episodes,
+                         "success": 100 * result["success_rate"], "collision": 100 * result["collision_rate"]})
+    return rows
+
+
+def csv_text(fields: tuple[str, ...], rows: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in row.items()})
+    return buf.getvalue()
+
+
+def read_index(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def plot_wind_sweep(rows: list[dict[str, Any]], out_png: Path) -> None:
+    """Success against Beaufort level, one line per policy and setting (mean over seeds, seeds as dots)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for (policy, damper, difficulty), g in df.groupby(["policy", "damper", "difficulty"]):
+        mean = g.groupby("beaufort")["success"].mean()
+        ax.plot(mean.index, mean.values, marker="o", label=f"{policy} {damper} {difficulty}")
+        ax.scatter(g["beaufort"], g["success"], s=8, alpha=0.4)
+    ax.axvspan(3.5, 5.5, color="0.9", zorder=0)
+    ax.text(4.5, 5, "beyond training", ha="center", fontsize=8)
+    ax.set_xlabel("Beaufort level (mean wind speed at mid-band)")
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 102)
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title("Sub-policies under wind: held-out episodes")
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=120)
+    fig.savefig(out_png.with_suffix(".svg"))
+    plt.close(fig)

@@ -1,0 +1,71 @@
+"""Every shipped policy (results/policies/index.csv) loads, fits its env's spaces and acts within them.
+
+A change to an env that silently breaks a published policy (its observation layout, its action space)
+fails here. Also: policy checkpoints (agents.export) act exactly like the trainer checkpoint they came from.
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sim2d
+
+ROOT = Path(__file__).resolve().parents[1]
+INDEX = ROOT / "results" / "policies" / "index.csv"
+ROWS = list(csv.DictReader(INDEX.open())) if INDEX.is_file() else []
+
+
+def test_index_has_the_published_columns_and_small_files():
+    if not ROWS:
+        pytest.skip("no shipped policies yet")
+    from reproductions.subpolicies import INDEX_FIELDS
+
+    assert tuple(ROWS[0]) == INDEX_FIELDS
+    total = sum((ROOT / r["path"]).stat().st_size for r in ROWS)
+    assert total <= 10 * 2**20, f"shipped policies take {total / 2**20:.1f} MB (allowed 10 MB)"
+    assert all(not Path(r["path"]).is_absolute() for r in ROWS)
+
+
+@pytest.mark.parametrize("row", ROWS, ids=[r["path"] for r in ROWS])
+def test_shipped_policy_fits_its_env(row):
+    from agents.checkpoint import load_agent, load_policy, trainer_env_factory
+
+    path = ROOT / row["path"]
+    policy = load_policy(path, expect_policy=row["policy"])
+    _, meta = load_agent(path)
+    factory = trainer_env_factory(meta)
+    assert factory["damper"] == row["damper"] and factory["difficulty"] == row["difficulty"]
+    if row["policy"] == "master":
+        for sub in factory["sub_policies"].values():
+            assert not Path(sub).is_absolute() and (ROOT / sub).is_file()
+        return
+    env = sim2d.make_env(row["policy"], damper=row["damper"], difficulty=row["difficulty"], **policy.trained_env_kwargs)
+    load_agent(path, env=env)  # raises if the env's spaces differ from the checkpoint's
+    obs, _ = env.reset(seed=0)
+    action = np.asarray(policy.predict(obs, deterministic=True))
+    assert env.action_space.contains(action.astype(np.float32))
+    env.close()
+
+
+def test_policy_checkpoint_acts_like_its_trainer_checkpoint(tmp_path):
+    from agents.checkpoint import load_policy
+    from agents.export import export_policy
+    from agents.run_config import make_config
+    from agents.trainer import build_trainer
+
+    cfg = make_config(overrides={"policy": "tighten", "steps": 40, "eval_every": 0, "eval_episodes": 0,
+                                 "ddpg": {"learning_starts": 10, "batch_size": 8}})
+    build_trainer(cfg, tmp_path / "run", quiet=True).run()
+    full = load_policy(tmp_path / "run" / "agent.pt")
+    for actor in ("online", "target"):
+        small = export_policy(tmp_path / "run" / "agent.pt", tmp_path / f"{actor}.pt", actor=actor)
+        assert small.stat().st_size < (tmp_path / "run" / "agent.pt").stat().st_size / 4
+        policy = load_policy(small)
+        assert policy.trained_env_kwargs == full.trained_env_kwargs
+        obs = np.random.default_rng(0).normal(size=(5, 34)).astype(np.float32)
+        ref = full if actor == "online" else full.target_policy()
+        for o in obs:
+            np.testing.assert_array_equal(policy.predict(o, deterministic=True), ref.predict(o, deterministic=True))
