@@ -128,6 +128,9 @@ MAX_BUFFER_SIZE = 10**8  #: transitions (already ~20 GB for a 20-dimensional obs
 MAX_BATCH_SIZE = 65_536
 MAX_HIDDEN = 8192  #: network width
 MAX_UPDATES_PER_STEP = 1000
+MAX_FLOAT32 = 3.4e38  #: the networks compute in float32: a larger number becomes inf there
+MAX_SCALE = 1e6  #: reward_scale, bc_alpha
+MAX_NOISE_STD = 10.0  #: OU std in normalised action units ([-1, 1]): beyond this the actions only saturate
 _LEARNING_RATES = (("ddpg", "critic_lr"), ("ddpg", "actor_lr"), ("dqn", "lr"), ("imitation", "lr"))
 
 
@@ -141,7 +144,7 @@ def _non_finite(model: BaseModel, prefix: str) -> tuple[str, Any] | None:
             if found:
                 return found
         for v in (value if isinstance(value, (tuple, list)) else (value,)):
-            if isinstance(v, float) and not math.isfinite(v):
+            if isinstance(v, float) and not (math.isfinite(v) and abs(v) <= MAX_FLOAT32):
                 return key, v
     return None
 
@@ -154,14 +157,14 @@ def check_sane_hyperparameters(config: TrainConfig) -> None:
     def bad(key: str, value: Any, allowed: str) -> ValueError:
         return ValueError(f"invalid value {value!r} for {key!r}: allowed {allowed}")
 
-    for section in ("ddpg", "dqn", "imitation"):
-        found = _non_finite(getattr(config, section), section + ".")
-        if found:
-            raise bad(found[0], found[1], "a finite number")
     for section, name in _LEARNING_RATES:
         value = getattr(getattr(config, section), name)
         if not 0.0 < value <= 1.0:
             raise bad(f"{section}.{name}", value, "a learning rate in (0, 1]")
+    for section in ("ddpg", "dqn", "imitation"):
+        found = _non_finite(getattr(config, section), section + ".")
+        if found:
+            raise bad(found[0], found[1], f"a finite number (float32: at most {MAX_FLOAT32:g} in size)")
     for section in ("ddpg", "dqn"):
         cfg = getattr(config, section)
         if not 0.0 <= cfg.l2 <= 1.0:
@@ -177,6 +180,20 @@ def check_sane_hyperparameters(config: TrainConfig) -> None:
             raise bad("ddpg.action_hidden", cfg.action_hidden, f"1..{MAX_HIDDEN}")
         if cfg.updates_per_step > MAX_UPDATES_PER_STEP:
             raise bad(f"{section}.updates_per_step", cfg.updates_per_step, f"1..{MAX_UPDATES_PER_STEP}")
+    d = config.ddpg
+    for name in ("reward_scale", "bc_alpha"):
+        if getattr(d, name) > MAX_SCALE:
+            raise bad(f"ddpg.{name}", getattr(d, name), f"at most {MAX_SCALE:g}")
+    for name in ("ou_std", "ou_std_min"):
+        if getattr(d, name) > MAX_NOISE_STD:
+            raise bad(f"ddpg.{name}", getattr(d, name), f"0..{MAX_NOISE_STD:g} (normalised action units)")
+    if d.sample_time > 10.0:
+        raise bad("ddpg.sample_time", d.sample_time, "(0, 10] seconds")
+    if d.ou_mean_attraction * d.sample_time > 1.0:  # x += theta*(mu - x)*Ts diverges for theta*Ts > 2
+        raise bad("ddpg.ou_mean_attraction", d.ou_mean_attraction,
+                  f"at most 1/sample_time = {1.0 / d.sample_time:g} (a stable OU process)")
+    if not 0.0 <= config.imitation.weight_decay <= 1.0:
+        raise bad("imitation.weight_decay", config.imitation.weight_decay, "[0, 1]")
     if config.imitation.batch_size > MAX_BATCH_SIZE:
         raise bad("imitation.batch_size", config.imitation.batch_size, f"1..{MAX_BATCH_SIZE}")
 

@@ -67,6 +67,18 @@ def _check_sub_policy_for(config: Path | None, overrides: dict[str, Any], base: 
         raise bad_value("--sub-policy", sub_policy[0], f"only with --policy master (this run trains {policy!r})")
 
 
+def _warn_no_updates(cfg: Any, summary: dict[str, Any]) -> None:
+    """One warning line on stderr when a run ended without a gradient update (budget <= learning_starts)."""
+    import sys
+
+    if summary.get("updates") or not summary.get("env_steps"):
+        return
+    agent = cfg.agent_config
+    section = "ddpg" if cfg.algo == "ddpg" else "dqn"
+    print(f"plmr: warning: this run made no gradient updates: {summary['env_steps']} env steps, updates start after "
+          f"{section}.learning_starts {agent.learning_starts} (and batch_size {agent.batch_size})", file=sys.stderr)
+
+
 def _rate(x: Any) -> str:
     return f"{x:.0f}" if isinstance(x, (int, float)) and math.isfinite(x) else "n/a"
 
@@ -126,6 +138,7 @@ def train(
         out = Path("runs") / f"{cfg.policy}-{cfg.damper}-{cfg.difficulty}-s{cfg.seed}"
     created = not out.exists()
     check_writable(out)
+
     try:
         trainer = build_trainer(cfg, out, resume=resume, quiet=quiet)
         summary = trainer.run()
@@ -145,6 +158,7 @@ def train(
         if created:
             remove_if_empty(out)  # a run that failed before writing anything leaves no folder behind
     if not quiet:
+        _warn_no_updates(cfg, summary)
         last = summary.get("last_eval") or {}
         typer.echo(
             f"trained {summary['policy']} ({summary['algo']}, {summary['workers']} worker(s)) on {summary['env_id']}: "

@@ -64,7 +64,7 @@ def test_unreadable_config_json_on_resume_is_one_line(tmp_path, capsys):
 # ---- 2. sizes that cannot be allocated and absurd hyperparameters -------------------------------------
 @pytest.mark.parametrize(("line", "needles"), [
     ("buffer_size = 1000000000000", ("ddpg.buffer_size", "1000000000000", "100000000")),
-    ("critic_lr = inf", ("ddpg.critic_lr", "inf", "finite")),
+    ("critic_lr = inf", ("ddpg.critic_lr", "inf", "(0, 1]")),
     ("actor_lr = 1e300", ("ddpg.actor_lr", "1e+300", "(0, 1]")),
     ("critic_lr = 2.0", ("ddpg.critic_lr", "2.0", "(0, 1]")),
     ("batch_size = 1000000000", ("ddpg.batch_size", "1000000000", "65536")),
@@ -76,6 +76,11 @@ def test_unreadable_config_json_on_resume_is_one_line(tmp_path, capsys):
     ("l2 = 5.0", ("ddpg.l2", "5.0", "[0, 1]")),
     ("hidden = [16, 1000000]", ("ddpg.hidden", "1000000", "8192")),
     ("updates_per_step = 100000", ("ddpg.updates_per_step", "100000", "1000")),
+    ("reward_scale = 1e300", ("ddpg.reward_scale", "1e+300", "float32")),
+    ("reward_scale = 1e9", ("ddpg.reward_scale", "1000000000.0", "1e+06")),
+    ("ou_std = 1000.0", ("ddpg.ou_std", "1000.0", "0..10")),
+    ("ou_mean_attraction = 50.0", ("ddpg.ou_mean_attraction", "50.0", "1/sample_time")),
+    ("sample_time = 100.0", ("ddpg.sample_time", "100.0", "(0, 10]")),
 ])
 def test_absurd_hyperparameters_refused_before_any_work(tmp_path, capsys, line, needles):
     cfg = tmp_path / "run.toml"
@@ -316,3 +321,13 @@ def test_line_progress_is_rate_limited(monkeypatch, capsys):
     assert capsys.readouterr().err == ""
     progress(10, 10)  # the last one always reports
     assert "10/10 items (100%)" in capsys.readouterr().err
+
+
+def test_a_budget_below_learning_starts_warns_that_nothing_is_learned(tmp_path, capsys):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(PENDULUM)
+    assert main(["train", "--config", str(cfg), "--steps", "30", "--out", str(tmp_path / "run")]) == 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "learning_starts 50" in err and "no gradient updates" in err
+    assert main(["train", "--config", str(cfg), "--steps", "60", "--out", str(tmp_path / "run2")]) == 0
+    assert "warning" not in capsys.readouterr().err
