@@ -95,13 +95,15 @@ class ResumeError(RuntimeError):
     """``--resume`` cannot continue from the given folder (one line)."""
 
 
-class TrainingInterrupted(Exception):
+class TrainingInterrupted(BaseException):
     """SIGINT or SIGTERM stopped :meth:`Trainer.run`; ``saved`` is the resume file written then, or None.
 
-    ``exit_code`` is the shell's 128 + signal number (130 for SIGINT, 143 for SIGTERM)."""
+    ``exit_code`` is the shell's 128 + signal number (130 for SIGINT, 143 for SIGTERM). A BaseException,
+    like KeyboardInterrupt, so that a caller's ``except Exception`` (a job runner recording failures and
+    going on with the next job) does not swallow the user's request to stop; it pickles (process pools)."""
 
     def __init__(self, signum: int, saved: Path | None, done: int, total: int, unit: str, note: str = "") -> None:
-        self.signum, self.saved, self.done, self.total, self.unit = signum, saved, done, total, unit
+        self.signum, self.saved, self.done, self.total, self.unit, self.note = signum, saved, done, total, unit, note
         self.exit_code = 128 + int(signum)
         what = f"{signal.Signals(signum).name} at {done}/{total} {unit}"
         if saved is not None:
@@ -110,6 +112,9 @@ class TrainingInterrupted(Exception):
         else:
             text = f"{what}: {note or 'nothing to save yet (stopped before the first training step)'}"
         super().__init__(text)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.signum, self.saved, self.done, self.total, self.unit, self.note))
 
 
 class _Interrupt(BaseException):

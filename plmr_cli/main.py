@@ -128,7 +128,7 @@ def _run(args: list[str]) -> int:
     except KeyboardInterrupt:
         print("plmr: interrupted: nothing to save", file=sys.stderr)
         return 130
-    except Exception as exc:
+    except BaseException as exc:
         if type(exc).__name__ != "TrainingInterrupted":  # agents.trainer's, from a command's training run
             raise
         print(f"plmr: interrupted: {' '.join(str(exc).split())}", file=sys.stderr)

@@ -259,3 +259,29 @@ def test_terminal_bar_keeps_its_total_on_a_narrow_terminal(width):
         assert "2973/3000 steps" in console.export_text()
     finally:
         progress.close()
+
+
+def test_training_interrupted_passes_except_exception_and_pickles(tmp_path):
+    import pickle
+
+    from agents.trainer import TrainingInterrupted
+
+    exc = TrainingInterrupted(signal.SIGTERM, tmp_path / "resume.pt", 10, 100, "steps", "a note")
+    assert not isinstance(exc, Exception) and exc.exit_code == 143  # a job runner's except Exception passes it on
+    back = pickle.loads(pickle.dumps(exc))  # from a process pool's worker
+    assert str(back) == str(exc) and back.exit_code == 143 and "a note" in str(back)
+
+
+def test_a_training_interrupt_from_another_command_is_one_line(tmp_path, capsys, monkeypatch):
+    """``plmr reproduce`` trains through the trainer too: its interrupt is one line with the trainer's exit code."""
+    import reproductions.runner
+
+    from agents.trainer import TrainingInterrupted
+
+    def interrupted(*args, **kwargs):
+        raise TrainingInterrupted(signal.SIGTERM, tmp_path / "cache" / "resume.pt", 5, 50, "steps")
+
+    monkeypatch.setattr(reproductions.runner, "reproduce", interrupted)
+    assert main(["reproduce", "fig4", "--preset", "smoke", "--out", str(tmp_path / "results")]) == 143
+    err = _one_line(capsys)
+    assert "SIGTERM at 5/50 steps" in err and "resume.pt" in err
