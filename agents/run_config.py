@@ -151,9 +151,11 @@ def _non_finite(model: BaseModel, prefix: str) -> tuple[str, Any] | None:
 
 def check_sane_hyperparameters(config: TrainConfig) -> None:
     """Refuse (``ValueError``, one line naming the key, the value and what is allowed) hyperparameters that
-    would train to NaN, make no updates or cannot be allocated: non-finite numbers, learning rates outside
-    (0, 1], L2 outside [0, 1], replay buffers above :data:`MAX_BUFFER_SIZE`, batches above the buffer or
-    :data:`MAX_BATCH_SIZE`, networks wider than :data:`MAX_HIDDEN`."""
+    would train to NaN, make no updates or cannot be allocated: learning rates outside (0, 1], numbers that
+    are not finite in float32, L2 outside [0, 1], replay buffers above :data:`MAX_BUFFER_SIZE`, batches above
+    the buffer or :data:`MAX_BATCH_SIZE`, networks wider than :data:`MAX_HIDDEN`, more than
+    :data:`MAX_UPDATES_PER_STEP` updates per step, reward scales above :data:`MAX_SCALE`, OU noise above
+    :data:`MAX_NOISE_STD` or unstable (mean attraction times sample time above 1)."""
     def bad(key: str, value: Any, allowed: str) -> ValueError:
         return ValueError(f"invalid value {value!r} for {key!r}: allowed {allowed}")
 
