@@ -36,6 +36,8 @@ def reproduce(
     cache_dir: Path | None = typer.Option(None, "--cache", help="Policy cache folder (default OUT/cache)."),
     resume: bool = typer.Option(False, "--resume", help="Continue interrupted training runs; skip artefacts already written by the same plan."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress lines."),
+    policies: Path | None = typer.Option(None, "--policies", help="Evaluate the shipped policies of this folder "
+                                         "(its index.csv, e.g. results/policies) instead of training: table2, fig5."),
 ) -> None:
     """Reproduce Fig. 4, Fig. 5 and/or Table 2 (and the claims report) with trained, cached policies."""
     from agents.io import OutputLocked
@@ -53,7 +55,7 @@ def reproduce(
     if cache_dir is not None:
         check_writable(cache_dir, "cache folder")
     try:
-        summary = run(artefact.value, chosen, out, cache_dir=cache_dir, resume=resume, quiet=quiet)
+        summary = run(artefact.value, chosen, out, cache_dir=cache_dir, resume=resume, quiet=quiet, policies=policies)
     except OutputLocked as exc:
         raise UserError(str(exc)) from None
     except ReproduceError as exc:

@@ -198,6 +198,7 @@ class Request:
     cache_dir: Path
     resume: bool = False
     quiet: bool = False
+    policies: Path | None = None  #: evaluate these shipped policies (reproductions.shipped) instead of training
 
 
 @dataclass
@@ -255,7 +256,44 @@ def _hier_paths(plan: Plan, damper: str, diff: str, seed: int) -> tuple[dict[str
     return paths, keys
 
 
+def _plan_shipped(req: Request) -> Planned:
+    """Table 2 / Fig. 5 jobs over the shipped policies of ``req.policies``: evaluation only."""
+    from reproductions import shipped
+
+    planned = Planned(Plan(), [], {})
+    if "table2" in req.artefacts:
+        shipped.table2_jobs(req, planned, Job, COST_PER_EPISODE)
+        _plan_scripted_reference(req, planned)
+    if "fig5" in req.artefacts:
+        paths = shipped.fig5_paths(req)
+        _plan_fig5(req, planned, paths, shipped.key_of_paths(paths), ())
+    return planned
+
+
+def _plan_scripted_reference(req: Request, planned: Planned) -> None:
+    from reproductions.table2 import eval_spec
+
+    preset, t2 = req.preset, req.preset.table2
+    if t2.scripted_episodes <= 0:
+        return
+    for damper, diff0 in table2_settings(preset):
+        spec = eval_spec("scripted", damper, diff0, t2.scripted_episodes, t2.eval_seed, t2.max_time_s, {},
+                         preset.train.interface)
+        path = cache.eval_path(req.cache_dir, "scripted", cache.eval_key(spec))
+        job = Job(f"eval:{path.name}", f"eval scripted reference {damper}/{diff0}", "eval",
+                  "reproductions.table2:eval_job",
+                  {"kind": "scripted", "damper": damper, "difficulty": diff0, "episodes": t2.scripted_episodes,
+                   "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": {}, "out_csv": str(path),
+                   "interface": preset.train.interface},
+                  (), t2.scripted_episodes * COST_PER_EPISODE["scripted"], path.is_file(),
+                  units=t2.scripted_episodes, unit_kind="eval scripted episodes")
+        planned.jobs.append(job)
+        planned.eval_jobs.append((damper, diff0, "scripted reference", 0, job))
+
+
 def make_plan(req: Request) -> Planned:
+    if req.policies is not None:
+        return _plan_shipped(req)
     preset = req.preset
     settings = sorted(set(table2_settings(preset)) | {(preset.fig5.damper, preset.fig5.difficulty)})
     plan = plan_policies(preset, req.cache_dir, settings, fig4=True)
@@ -313,29 +351,22 @@ def make_plan(req: Request) -> Planned:
                               path.is_file(), units=t2.episodes, unit_kind=f"eval {kind} episodes")
                     jobs.append(job)
                     planned.eval_jobs.append((damper, diff0, arch, seed, job))
-            if t2.scripted_episodes > 0:
-                spec = eval_spec("scripted", damper, diff0, t2.scripted_episodes, t2.eval_seed, t2.max_time_s, {},
-                                 preset.train.interface)
-                path = cache.eval_path(req.cache_dir, "scripted", cache.eval_key(spec))
-                job = Job(f"eval:{path.name}", f"eval scripted reference {damper}/{diff0}", "eval",
-                          "reproductions.table2:eval_job",
-                          {"kind": "scripted", "damper": damper, "difficulty": diff0, "episodes": t2.scripted_episodes,
-                           "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": {}, "out_csv": str(path),
-                           "interface": preset.train.interface},
-                          (), t2.scripted_episodes * COST_PER_EPISODE["scripted"], path.is_file(),
-                          units=t2.scripted_episodes, unit_kind="eval scripted episodes")
-                jobs.append(job)
-                planned.eval_jobs.append((damper, diff0, "scripted reference", 0, job))
+        _plan_scripted_reference(req, planned)
     if "fig5" in req.artefacts:
-        _plan_fig5(req, planned, key_of)
+        f5 = preset.fig5
+        diff = train_difficulty(preset, f5.difficulty)
+        paths, keys = _hier_paths(plan, f5.damper, diff, f5.training_seed)
+        deps = tuple(key_of[f"{r}/{f5.damper}/{diff}/s{f5.training_seed}"] for r in ("master-ddqn", *SUB_POLICIES))
+        _plan_fig5(req, planned, paths, keys, deps)
     return planned
 
 
-def _plan_fig5(req: Request, planned: Planned, key_of: dict[str, str]) -> None:
+def _plan_fig5(req: Request, planned: Planned, paths: dict[str, str], keys: dict[str, str],
+               deps_hier: tuple[str, ...]) -> None:
+    """Fig. 5's trace jobs for the hierarchy at ``paths`` (cache ``keys``, after jobs ``deps_hier``)."""
     from reproductions.fig5 import common_task_seed
 
     f5 = req.preset.fig5
-    diff = train_difficulty(req.preset, f5.difficulty)
     angle = math.radians(f5.wind_angle_deg)
     spec = {"damper": f5.damper, "difficulty": f5.difficulty, "levels": f5.beaufort, "angle": angle,
             "seed0": f5.episode_seed}
@@ -346,15 +377,13 @@ def _plan_fig5(req: Request, planned: Planned, key_of: dict[str, str]) -> None:
         task_seed = common_task_seed(f5.damper, f5.difficulty, list(f5.beaufort), angle, f5.episode_seed)
         atomic_write_json(seed_file, {"episode_seed": task_seed, **spec})
     planned.fig5_seed = task_seed
-    paths, keys = _hier_paths(planned.plan, f5.damper, diff, f5.training_seed)
     agents = ["hierarchical"] + (["scripted reference"] if f5.scripted_reference else [])
     for agent in agents:
         for level in f5.beaufort:
             tspec = {"agent": agent, "damper": f5.damper, "difficulty": f5.difficulty, "level": level, "angle": angle,
                      "seed": task_seed, "policies": keys if agent == "hierarchical" else {}}
             path = req.cache_dir / "fig5" / f"{agent.split()[0]}-{cache.eval_key(tspec)}.csv"
-            deps = tuple(key_of[f"{r}/{f5.damper}/{diff}/s{f5.training_seed}"] for r in ("master-ddqn", *SUB_POLICIES)) \
-                if agent == "hierarchical" else ()
+            deps = deps_hier if agent == "hierarchical" else ()
             job = Job(f"trace:{path.name}", f"fig5 {agent} Beaufort {level}", "trace", "reproductions.fig5:trace_job",
                       {"agent": agent, "damper": f5.damper, "difficulty": f5.difficulty, "beaufort": level,
                        "wind_angle": angle, "episode_seed": task_seed,
@@ -574,14 +603,21 @@ def write_timings(req: Request, planned: Planned, results: dict[str, Any], total
 
 # --------------------------------------------------------------------------------------------------
 def reproduce(artefact: str, preset: Preset, out: str | Path, *, cache_dir: str | Path | None = None,
-              resume: bool = False, quiet: bool = False) -> dict[str, Any]:
-    """``plmr reproduce <artefact>``: run what is needed and write the artefacts under ``out``."""
+              resume: bool = False, quiet: bool = False, policies: str | Path | None = None) -> dict[str, Any]:
+    """``plmr reproduce <artefact>``: run what is needed and write the artefacts under ``out``.
+
+    ``policies``: evaluate the shipped policies of that folder (its ``index.csv``) instead of training
+    (Table 2 and Fig. 5 only; ``all`` then means those two)."""
     artefacts = ARTEFACTS if artefact == "all" else (artefact,)
     if any(a not in ARTEFACTS for a in artefacts):
         raise ReproduceError(f"unknown artefact {artefact!r}: allowed fig4, fig5, table2, all")
+    if policies is not None:
+        if artefact == "fig4":
+            raise ReproduceError("fig4 with --policies: allowed fig5, table2 or all (Fig. 4's curves need training)")
+        artefacts = tuple(a for a in artefacts if a != "fig4")
     out = Path(out)
     cache_dir = Path(cache_dir) if cache_dir is not None else out / "cache"
-    req = Request(artefacts, preset, out, cache_dir, resume, quiet)
+    req = Request(artefacts, preset, out, cache_dir, resume, quiet, Path(policies) if policies is not None else None)
     t_start = time.perf_counter()
     # the imitation expert (agents.expert) caches its datasets under $PLMR_CACHE_DIR: keep them with ours
     # (set before any worker process starts, so the workers inherit it)
@@ -599,7 +635,10 @@ def _reproduce(req: Request, artefacts: tuple[str, ...], t_start: float) -> dict
     with output_lock(out):
         cache.ensure_cache_dir(cache_dir)
         t = time.perf_counter()
-        planned = make_plan(req)
+        try:
+            planned = make_plan(req)
+        except ValueError as exc:  # reproductions.shipped.ShippedError: the shipped policies do not serve the request
+            raise ReproduceError(str(exc)) from None
         stage_wall = {"plan": time.perf_counter() - t}
         stage_of = {"fig5": ("trace",), "table2": ("eval",)}
 

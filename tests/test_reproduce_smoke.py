@@ -137,3 +137,32 @@ def test_bad_values_one_line_exit_2(argv, needle, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err
+
+
+def test_table2_from_shipped_policies_without_training(smoke, tmp_path, monkeypatch):
+    """`plmr policies ship` the smoke run's FD-5 hierarchy and single policy (paths relative to the folder the
+    commands run in), then `plmr reproduce table2 --policies` evaluates them without training anything."""
+    cache = smoke / "cache" / "train"
+    runs = {}
+    for folder in cache.iterdir():
+        cfg = json.loads((folder / "config.json").read_text())
+        if cfg["damper"] == "FD-5" and cfg.get("algo") != "dqn":
+            runs[cfg["policy"]] = folder
+    monkeypatch.chdir(tmp_path)
+    for name in ("global", "approach", "tighten", "single"):
+        assert main(["policies", "ship", str(runs[name]), "--policy", name, "--damper", "FD-5", "--difficulty", "high",
+                     "--seed", "0", "--to", "pol"]) == 0
+    subs = [f"--sub-policy={n}=pol/{n}/FD-5-high-s0.pt" for n in ("global", "approach", "tighten")]
+    assert main(["policies", "ship", str(runs["master"]), "--policy", "master", "--damper", "FD-5", "--difficulty",
+                 "high", "--seed", "0", "--to", "pol", *subs]) == 0
+    index = _rows(tmp_path / "pol" / "index.csv")
+    assert {r["policy"] for r in index} == {"global", "approach", "tighten", "single", "master"}
+    assert all(not Path(r["path"]).is_absolute() for r in index)
+    assert main(["reproduce", "table2", "--preset", "smoke", "--policies", "pol", "--out", "res", "--quiet"]) == 0
+    rows = _rows(tmp_path / "res" / "table2" / "table2.csv")
+    assert {(r["damper"], r["difficulty"], r["architecture"]) for r in rows} >= {
+        ("FD-5", "low", "hierarchical"), ("FD-5", "high", "single-policy")}
+    assert not list((tmp_path / "res").glob("cache/train/*"))  # nothing was trained
+    manifest = json.loads((tmp_path / "res" / "table2" / "manifest.json").read_text())
+    assert any("no shipped master" in n for n in manifest["notes"])
+    assert main(["reproduce", "fig4", "--preset", "smoke", "--policies", "pol", "--out", "res2", "--quiet"]) == 2

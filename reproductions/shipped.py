@@ -1,0 +1,109 @@
+"""``plmr reproduce table2|fig5 --policies DIR``: the evaluation jobs over shipped policies, no training.
+
+``DIR/index.csv`` (:mod:`reproductions.subpolicies`) lists the shipped checkpoints; a master's checkpoint
+names its three sub-policies by paths relative to the repository root. For a Table 2 setting (damper,
+difficulty) the masters and single policies trained on that setting are used, else those trained on the
+same damper's ``high`` difficulty (its targets and winds include the low ones). Cache keys are the files'
+SHA-256, so a re-shipped policy is evaluated again.
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+from reproductions import cache
+from reproductions.subpolicies import read_index
+
+SUB_POLICIES = ("global", "approach", "tighten")
+
+
+class ShippedError(ValueError):
+    """The shipped policies cannot serve the request (one line)."""
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def load_index(folder: Path) -> list[dict[str, str]]:
+    index = folder / "index.csv"
+    if not index.is_file():
+        raise ShippedError(f"--policies {str(folder)!r}: allowed a folder with index.csv (plmr policies ship)")
+    return read_index(index)
+
+
+def rows_for(index: list[dict[str, str]], policy: str, damper: str, difficulty: str) -> list[dict[str, str]]:
+    """The shipped ``policy`` rows for a setting: trained on it, else on the damper's high difficulty."""
+    exact = [r for r in index if (r["policy"], r["damper"], r["difficulty"]) == (policy, damper, difficulty)]
+    if exact:
+        return sorted(exact, key=lambda r: int(r["seed"]))
+    return sorted([r for r in index if (r["policy"], r["damper"], r["difficulty"]) == (policy, damper, "high")],
+                  key=lambda r: int(r["seed"]))
+
+
+def master_paths(repo_root: Path, row: dict[str, str]) -> dict[str, str]:
+    """``{"master": path, "global": ..., "approach": ..., "tighten": ...}`` of a shipped master."""
+    from agents.checkpoint import load_meta, trainer_env_factory
+
+    path = repo_root / row["path"]
+    factory = trainer_env_factory(load_meta(path)) or {}
+    subs = factory.get("sub_policies") or {}
+    missing = [n for n in SUB_POLICIES if n not in subs]
+    if missing:
+        raise ShippedError(f"shipped master {row['path']!r} names no sub-policy for {', '.join(missing)}")
+    return {"master": str(path), **{n: str(repo_root / subs[n]) for n in SUB_POLICIES}}
+
+
+def table2_jobs(req: Any, planned: Any, job_cls: Any, cost_per_episode: dict[str, float]) -> None:
+    """Append Table 2's evaluation jobs over the shipped policies to ``planned`` (runner's Planned)."""
+    from reproductions.table2 import eval_spec
+
+    preset, t2 = req.preset, req.preset.table2
+    index = load_index(req.policies)
+    repo_root = Path(".")
+    for damper in t2.dampers:
+        for diff0 in t2.difficulties:
+            masters = rows_for(index, "master", damper, diff0)
+            singles = {int(r["seed"]): r for r in rows_for(index, "single", damper, diff0)}
+            if not masters:
+                planned.plan.notes.append(f"{damper}/{diff0}: no shipped master (nor one for its high difficulty); "
+                                          "row not evaluated")
+                continue
+            for row in masters[: preset.seeds]:
+                seed = int(row["seed"])
+                archs = [("hierarchical", "hierarchical", master_paths(repo_root, row))]
+                if seed in singles:
+                    archs.append(("single-policy", "single", {"single": str(repo_root / singles[seed]["path"])}))
+                for arch, kind, paths in archs:
+                    keys = {name: _sha(Path(p)) for name, p in paths.items()}
+                    spec = eval_spec(kind, damper, diff0, t2.episodes, t2.eval_seed, t2.max_time_s, keys)
+                    out = cache.eval_path(req.cache_dir, kind, cache.eval_key(spec))
+                    job = job_cls(f"eval:{out.name}", f"eval {arch} {damper}/{diff0} seed {seed}", "eval",
+                                  "reproductions.table2:eval_job",
+                                  {"kind": kind, "damper": damper, "difficulty": diff0, "episodes": t2.episodes,
+                                   "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": paths,
+                                   "out_csv": str(out)},
+                                  (), t2.episodes * cost_per_episode[kind] * min(1.0, t2.max_time_s / 100.0),
+                                  out.is_file(), units=t2.episodes, unit_kind=f"eval {kind} episodes")
+                    planned.jobs.append(job)
+                    planned.eval_jobs.append((damper, diff0, arch, seed, job))
+    if not planned.eval_jobs:
+        raise ShippedError(f"--policies {str(req.policies)!r} ships no master for any Table 2 setting")
+    planned.plan.notes.append(f"evaluated the shipped policies of {req.policies}/index.csv (no training)")
+
+
+def fig5_paths(req: Any) -> dict[str, str]:
+    """The shipped hierarchy of Fig. 5's setting and training seed."""
+    f5 = req.preset.fig5
+    index = load_index(req.policies)
+    rows = [r for r in rows_for(index, "master", f5.damper, f5.difficulty) if int(r["seed"]) == f5.training_seed]
+    if not rows:
+        raise ShippedError(f"--policies {str(req.policies)!r} ships no master of seed {f5.training_seed} for "
+                           f"{f5.damper}/{f5.difficulty}")
+    return master_paths(Path("."), rows[0])
+
+
+def key_of_paths(paths: dict[str, str]) -> dict[str, str]:
+    return {name: _sha(Path(p)) for name, p in paths.items()}
+
