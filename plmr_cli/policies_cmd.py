@@ -77,7 +77,8 @@ def evaluate(
     """Held-out success and collision of every shipped policy, and its wind sweep (Beaufort 0-5)."""
     from agents.io import atomic_write_json, atomic_write_text, manifest
     from reproductions.subpolicies import (HELDOUT_FIELDS, HELDOUT_SEED, INDEX_FIELDS, SWEEP_FIELDS, csv_text,
-                                           heldout_rows, plot_wind_sweep, read_index, wind_sweep_rows)
+                                           heldout_rows, plot_wind_sweep, read_index, readme_text,
+                                           wind_sweep_rows)
 
     index_path = folder / "index.csv"
     if not index_path.is_file():
@@ -95,6 +96,9 @@ def evaluate(
             h = by_path[r["path"]]
             r.update(heldout_episodes=h["episodes"], heldout_success=h["success"], heldout_collision=h["collision"])
     atomic_write_text(index_path, csv_text(INDEX_FIELDS, index))
+    from agents.io import git_commit
+
+    atomic_write_text(folder / "README.md", readme_text(index, git_commit() or "unknown"))
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "heldout.csv", csv_text(HELDOUT_FIELDS, held))
     sweep = wind_sweep_rows(chosen, repo_root, sweep_episodes, progress=_say) if sweep_episodes else []

@@ -261,4 +261,4 @@ def max_steps_for(kind: str, max_time_s: float) -> int | None:
     """Env-step cap of an evaluation episode of ``kind`` for a cap in simulated seconds (None: the env's)."""
     if max_time_s >= 100.0:
         return None
-    return max(1, math.ceil(max_time_s)) if kind in ("hierarchical", "scripted") else max(1, round(10 * max_time_s))
+    return max(1, math.ceil(max_time_s)) if kind in ("hierarchical", "oracle", "scripted") else max(1, round(10 * max_time_s))

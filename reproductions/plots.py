@@ -22,7 +22,8 @@ POLICY_LEVEL = {"global": -1, "approach": 0, "tighten": 1}
 JOINTS = (("q_base", "base"), ("q_shoulder", "shoulder"), ("q_elbow", "elbow"), ("q_wrist", "wrist"))
 METHOD_LABEL = {"ddqn": "DDQN master", "dqn": "DQN master", "imitation": "imitation + DDPG", "ddpg": "DDPG (no imitation)",
                 "approach": "local approach", "tighten": "local tightening"}
-ARCH_COLOR = {"hierarchical": "tab:blue", "single-policy": "tab:orange", "scripted reference": "tab:gray"}
+ARCH_COLOR = {"hierarchical": "tab:blue", "oracle master": "tab:cyan", "single-policy": "tab:orange",
+              "scripted reference": "tab:gray"}
 
 
 def _plt():
@@ -192,7 +193,8 @@ def plot_table2(table2_csv: str | Path, paper_csv: str | Path | None = None, tit
         s = (r["damper"], r["difficulty"])
         if s not in settings:
             settings.append(s)
-    archs = [a for a in ("hierarchical", "single-policy", "scripted reference") if any(r["architecture"] == a for r in ours)]
+    archs = [a for a in ("hierarchical", "oracle master", "single-policy", "scripted reference")
+             if any(r["architecture"] == a for r in ours)]
     metrics = (("success_pct", "success rate (%)"), ("collision_pct", "collision rate (%)"),
                ("path_length", "end-tool path length (m)"), ("completion_time_s", "completion time (s)"))
     series = [("ours", a) for a in archs] + [("paper (reference)", a) for a in ("hierarchical", "single-policy") if paper]

@@ -39,7 +39,7 @@ from reproductions.preset import Preset
 ARTEFACTS = ("fig4", "fig5", "table2")
 #: initial cost guesses (CPU seconds per unit) for the ETA, replaced by measurements as jobs finish
 COST_PER_STEP = {"global": 0.009, "approach": 0.009, "tighten": 0.009, "single": 0.009, "master": 0.03}
-COST_PER_EPISODE = {"hierarchical": 0.6, "single": 0.6, "scripted": 4.0}
+COST_PER_EPISODE = {"hierarchical": 0.6, "oracle": 0.6, "single": 0.6, "scripted": 4.0}
 COST_TRACE = {"hierarchical": 1.5, "scripted reference": 6.0}
 IMITATION_EXTRA_S = 240.0  # expert dataset (once per damper), cloning and DAgger (per seed)
 
@@ -336,9 +336,10 @@ def make_plan(req: Request) -> Planned:
             for seed in range(preset.seeds):
                 paths, keys = _hier_paths(plan, damper, diff, seed)
                 single = plan.runs[f"single/{damper}/{diff}/s{seed}"]
+                hier_deps = tuple(key_of[f"{r}/{damper}/{diff}/s{seed}"] for r in ("master-ddqn", *SUB_POLICIES))
                 for arch, kind, p, k, deps in (
-                        ("hierarchical", "hierarchical", paths, keys,
-                         tuple(key_of[f"{r}/{damper}/{diff}/s{seed}"] for r in ("master-ddqn", *SUB_POLICIES))),
+                        ("hierarchical", "hierarchical", paths, keys, hier_deps),
+                        ("oracle master", "oracle", paths, keys, hier_deps),
                         ("single-policy", "single", {"single": str(single.agent_path)}, {"single": single.key},
                          (key_of[f"single/{damper}/{diff}/s{seed}"],))):
                     spec = eval_spec(kind, damper, diff0, t2.episodes, t2.eval_seed, t2.max_time_s, k)

@@ -72,7 +72,8 @@ def table2_jobs(req: Any, planned: Any, job_cls: Any, cost_per_episode: dict[str
                 continue
             for row in masters[: preset.seeds]:
                 seed = int(row["seed"])
-                archs = [("hierarchical", "hierarchical", master_paths(repo_root, row))]
+                hier = master_paths(repo_root, row)
+                archs = [("hierarchical", "hierarchical", hier), ("oracle master", "oracle", hier)]
                 if seed in singles:
                     archs.append(("single-policy", "single", {"single": str(repo_root / singles[seed]["path"])}))
                 for arch, kind, paths in archs:

@@ -150,6 +150,32 @@ def read_index(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+def readme_text(index: list[dict[str, Any]], commit: str) -> str:
+    """``results/policies/README.md``: what is shipped, how it was made and checked, and the table of ``index``."""
+    lines = [
+        "# Shipped policies",
+        "",
+        "Small policy checkpoints (the acting network alone, `agents/export.py`) of the published training runs,",
+        "each evaluable as `plmr evaluate PATH --episodes N --seed S --json` from the repository root; a master",
+        "names its three sub-policies by paths relative to the root, so `plmr reproduce table2|fig5 --policies",
+        "results/policies` re-evaluates the hierarchy without training. Which actor ships (online, or the",
+        f"Polyak-averaged target actor, A25) was chosen on validation episodes (seeds from {VALIDATION_SEED:,});",
+        f"the held-out columns come from `plmr policies evaluate` on episodes from seed {HELDOUT_SEED:,}, which no",
+        "training, selection or Table 2 run uses. Every policy starts from its own hand-over distribution (A27).",
+        f"Table written by `plmr policies evaluate` at commit {commit}.",
+        "",
+        "| policy | damper | difficulty | seed | actor | held-out episodes | success % | collision % | train env steps | train wall-clock (min) | path |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in index:
+        wall = r.get("train_wall_s")
+        wall_min = f"{float(wall) / 60:.1f}" if wall not in (None, "") else ""
+        lines.append(f"| {r['policy']} | {r['damper']} | {r['difficulty']} | {r['seed']} | {r.get('actor', '')} | "
+                     f"{r.get('heldout_episodes', '')} | {r.get('heldout_success', '')} | {r.get('heldout_collision', '')} | "
+                     f"{r.get('train_env_steps', '')} | {wall_min} | `{r['path']}` |")
+    return "\n".join(lines) + "\n"
+
+
 def plot_wind_sweep(rows: list[dict[str, Any]], out_png: Path) -> None:
     """Success against Beaufort level, one line per policy and setting (mean over seeds, seeds as dots)."""
     import matplotlib

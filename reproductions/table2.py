@@ -26,8 +26,9 @@ import numpy as np
 from reproductions import cache, stats
 from reproductions.hierarchy import max_steps_for
 
-ARCHITECTURES = ("hierarchical", "single-policy", "scripted reference")
-ARCH_KIND = {"hierarchical": "hierarchical", "single-policy": "single", "scripted reference": "scripted"}
+ARCHITECTURES = ("hierarchical", "oracle master", "single-policy", "scripted reference")
+ARCH_KIND = {"hierarchical": "hierarchical", "oracle master": "oracle", "single-policy": "single",
+             "scripted reference": "scripted"}
 EPISODE_FIELDS = ("damper", "difficulty", "architecture", "training_seed", "episode", "seed", "return", "length",
                   "success", "collision", "physics_fault", "tool_path_length", "time_s", "terminated")
 PER_SEED_FIELDS = ("damper", "difficulty", "architecture", "training_seed", "episodes", "success_pct",
@@ -82,18 +83,29 @@ def eval_job(kind: str, damper: str, difficulty: str, episodes: int, eval_seed: 
             from agents.checkpoint import load_policy
             from agents.trainer import EnvFactory
 
-            if kind == "hierarchical":
+            if kind in ("hierarchical", "oracle"):
                 subs = {n: paths[n] for n in ("global", "approach", "tighten")}
                 policy = load_policy(paths["master"], expect_policy="master")
                 factory = EnvFactory(policy="master", damper=damper, difficulty=difficulty,
                                      env_kwargs=policy.trained_env_kwargs, sub_policies=subs)
+                if kind == "oracle":  # the same learned sub-policies, switched by their true sub-goals
+                    from sim2d.scripted import ScriptedMaster
+
+                    env = factory()
+                    policy, rows = ScriptedMaster(env), []
+                    try:
+                        for i in range(episodes):
+                            rows.append({"episode": i, **run_episode(policy, env, eval_seed + i, max_steps=max_steps)})
+                    finally:
+                        env.close()
             elif kind == "single":
                 policy = load_policy(paths["single"], expect_policy="single")
                 factory = EnvFactory(policy="single", damper=damper, difficulty=difficulty,
                                      env_kwargs=policy.trained_env_kwargs)
             else:
-                raise ValueError(f"unknown evaluation kind {kind!r}: allowed hierarchical, single, scripted")
-            rows = evaluate_policy(policy, factory, episodes, eval_seed, max_steps=max_steps)["rows"]
+                raise ValueError(f"unknown evaluation kind {kind!r}: allowed hierarchical, oracle, single, scripted")
+            if kind != "oracle":
+                rows = evaluate_policy(policy, factory, episodes, eval_seed, max_steps=max_steps)["rows"]
         cache.write_rows(out, EVAL_ROW_FIELDS, rows)
     rows = read_episode_rows(out)
     summary = summarize(rows)
