@@ -100,11 +100,23 @@ def evaluate(
 
     atomic_write_text(folder / "README.md", readme_text(index, git_commit() or "unknown"))
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "heldout.csv", csv_text(HELDOUT_FIELDS, held))
+    evaluated = {r["path"] for r in chosen}
+
+    def merged(name: str, new: list[dict]) -> list[dict]:  # rows of policies not evaluated now are kept
+        old = read_index(out / name) if (out / name).is_file() else []
+        return [r for r in old if r["path"] not in evaluated and any(r["path"] == i["path"] for i in index)] + new
+
+    held_all = merged("heldout.csv", held)
+    atomic_write_text(out / "heldout.csv", csv_text(HELDOUT_FIELDS, held_all))
     sweep = wind_sweep_rows(chosen, repo_root, sweep_episodes, progress=_say) if sweep_episodes else []
     if sweep:
-        atomic_write_text(out / "wind_sweep.csv", csv_text(SWEEP_FIELDS, sweep))
-        plot_wind_sweep(sweep, out / "wind_sweep.png")
+        for r in sweep:
+            r["path"] = next(c["path"] for c in chosen if (c["policy"], c["damper"], c["difficulty"], str(c["seed"])) ==
+                             (r["policy"], r["damper"], r["difficulty"], str(r["seed"])))
+        sweep_all = merged("wind_sweep.csv", sweep)
+        atomic_write_text(out / "wind_sweep.csv", csv_text(SWEEP_FIELDS, sweep_all))
+        plot_wind_sweep([{**r, "beaufort": int(r["beaufort"]), "success": float(r["success"])} for r in sweep_all],
+                        out / "wind_sweep.png")
     atomic_write_json(out / "manifest.json", manifest(
         {"dir": str(folder), "episodes": episodes, "sweep_episodes": sweep_episodes, "policies": sorted(wanted)},
         seeds=[HELDOUT_SEED], wall_clock_s=time.perf_counter() - t0))

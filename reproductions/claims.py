@@ -282,6 +282,12 @@ def claim_c4(fig5_dir: Path) -> Claim:
         if r["agent"] != "hierarchical":
             nums.append(f"({r['agent']}, Beaufort {r['beaufort']}: {r['sequence']} at {r['switch_times_s']} s, "
                         f"success {r['success']})")
+    tasks = fig5_dir / "tasks_summary.csv"
+    if tasks.is_file():  # the many-task panel, reported beside the rule (the rule judges the Fig. 5 task)
+        for r in _read_csv(tasks):
+            nums.append(f"(many tasks, Beaufort {r['beaufort']}: {_fmt(float(r['success_pct']), 0)} % of {r['tasks']} "
+                        f"completed, {_fmt(float(r['right_order_pct']), 0)} % completed in the order global > "
+                        f"approach > tighten)")
     cause = "" if ok else ("the learned master does not complete the global → approach → tightening sequence: "
                            "with sub-policies that rarely reach their sub-goals at this budget, it either stays "
                            "in one sub-policy until a collision / the time limit, or switches back and forth")

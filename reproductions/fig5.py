@@ -21,6 +21,7 @@ sequence of sub-policies with switch times.
 from __future__ import annotations
 
 import csv
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -167,3 +168,76 @@ def read_trace(path: Path) -> list[dict[str, Any]]:
 def wind_label(level: int) -> str:
     return "no wind" if level == 0 else f"Beaufort {level} ({wind_speed(level):.2f} m/s)"
 
+
+
+TASK_FIELDS = ("beaufort", "wind_speed_ms", "task", "episode_seed", "success", "collision", "time_s", "decisions",
+               "sequence", "switch_times_s", "right_order")
+TASK_SEED_OFFSET = 10_000  #: Fig. 5's many-task panel resets task i with fig5.episode_seed + this + i
+
+
+def right_order(seq: list[str]) -> bool:
+    """The run-length compressed sequence is exactly global > approach > tightening (C4's order)."""
+    return seq == ["global", "approach", "tighten"]
+
+
+def tasks_job(damper: str, difficulty: str, beaufort: int, wind_angle: float, seed0: int, tasks: int,
+              paths: dict[str, str], out_csv: str) -> dict[str, Any]:
+    """Fig. 5's many-task panel: the learned hierarchy on ``tasks`` random tasks (random start, random target
+    bolt) at one wind load; one row per task with its sequence of sub-policies and their switch times."""
+    out = Path(out_csv)
+    t0 = time.perf_counter()
+    cached = out.is_file()
+    if not cached:
+        import torch
+
+        from reproductions.hierarchy import HierarchicalAgent
+
+        torch.set_num_threads(1)
+        speed = wind_speed(beaufort)
+        hier = HierarchicalAgent.load(paths["master"], {n: paths[n] for n in ("global", "approach", "tighten")})
+        env = hier.make_env(damper, difficulty, wind=speed, wind_angle=None)
+        rows = []
+        try:
+            for i in range(tasks):
+                seed = seed0 + TASK_SEED_OFFSET + i
+                obs, _ = env.reset(seed=seed)
+                steps, done, decisions = [], False, 0
+                while not done:
+                    obs, _, terminated, truncated, info = env.step(int(np.asarray(hier.predict(obs)).item()))
+                    decisions += 1
+                    steps += [{"active_policy": s["policy"], "time_s": s["time_s"]} for s in info["trace"]]
+                    done = terminated or truncated
+                seq, times = sequence(steps)
+                rows.append({"beaufort": beaufort, "wind_speed_ms": speed, "task": i, "episode_seed": seed,
+                             "success": bool(info["success"]), "collision": bool(info["collision"]),
+                             "time_s": float(info["time_s"]), "decisions": decisions, "sequence": ">".join(seq),
+                             "switch_times_s": ";".join(f"{t:.1f}" for t in times), "right_order": right_order(seq)})
+        finally:
+            env.close()
+        cache.write_rows(out, TASK_FIELDS, rows)
+    return {"path": str(out), "cached": cached, "wall_s": time.perf_counter() - t0}
+
+
+def write_tasks(out_dir: Path, task_csvs: list[Path]) -> Path | None:
+    """``tasks.csv`` (every task of every wind) and ``tasks_summary.csv`` (per wind: success, right order,
+    mean switch times of the successful right-order tasks)."""
+    rows = []
+    for path in task_csvs:
+        with open(path, newline="") as fh:
+            rows.extend(csv.DictReader(fh))
+    if not rows:
+        return None
+    cache.write_rows(out_dir / "tasks.csv", TASK_FIELDS, rows)
+    summary = []
+    for level in sorted({int(r["beaufort"]) for r in rows}):
+        mine = [r for r in rows if int(r["beaufort"]) == level]
+        ok = [r for r in mine if r["success"] in ("True", "1")]
+        ordered = [r for r in ok if r["right_order"] in ("True", "1")]
+        switch = [[float(t) for t in r["switch_times_s"].split(";")] for r in ordered]
+        summary.append({"beaufort": level, "tasks": len(mine), "success_pct": 100 * len(ok) / len(mine),
+                        "right_order_pct": 100 * len(ordered) / len(mine),
+                        "right_order_of_successes_pct": 100 * len(ordered) / len(ok) if ok else math.nan,
+                        "approach_starts_s_mean": float(np.mean([s[1] for s in switch])) if switch else math.nan,
+                        "tighten_starts_s_mean": float(np.mean([s[2] for s in switch])) if switch else math.nan,
+                        "end_s_mean": float(np.mean([float(r["time_s"]) for r in ordered])) if ordered else math.nan})
+    return cache.write_rows(out_dir / "tasks_summary.csv", tuple(summary[0]), summary)

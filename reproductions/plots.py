@@ -130,6 +130,39 @@ def plot_fig4b_eval(fig4_dir: str | Path, title: str = "") -> Any | None:
 # --------------------------------------------------------------------------------------------------
 # Fig. 5
 # --------------------------------------------------------------------------------------------------
+def plot_fig5_tasks(tasks_csv: str | Path, title: str = "") -> Any:
+    """Fig. 5's many-task panel from ``fig5/tasks.csv``: (a) per wind, the share of tasks completed and of
+    tasks run in the order global > approach > tightening; (b) when approach and tightening start in those."""
+    plt = _plt()
+    with open(tasks_csv, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    levels = sorted({int(r["beaufort"]) for r in rows})
+    fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    succ, order, starts = [], [], []
+    for b in levels:
+        mine = [r for r in rows if int(r["beaufort"]) == b]
+        succ.append(100 * sum(r["success"] in ("True", "1") for r in mine) / len(mine))
+        good = [r for r in mine if r["success"] in ("True", "1") and r["right_order"] in ("True", "1")]
+        order.append(100 * len(good) / len(mine))
+        starts.append([[float(t) for t in r["switch_times_s"].split(";")][1:] for r in good])
+    x = np.arange(len(levels))
+    ax_a.bar(x - 0.2, succ, 0.4, label="task completed")
+    ax_a.bar(x + 0.2, order, 0.4, label="completed in the order G > A > T")
+    ax_a.set_xticks(x, [f"Beaufort {b}" for b in levels])
+    ax_a.set_ylabel("share of tasks (%)")
+    ax_a.set_ylim(0, 100)
+    ax_a.legend(fontsize=8)
+    for k, name in ((0, "approach starts"), (1, "tightening starts")):
+        data = [[s[k] for s in st] or [np.nan] for st in starts]
+        ax_b.boxplot(data, positions=x + (k - 0.5) * 0.35, widths=0.3, manage_ticks=False)
+        ax_b.plot([], [], label=f"{name} (box {'left' if k == 0 else 'right'})")
+    ax_b.set_xticks(x, [f"Beaufort {b}" for b in levels])
+    ax_b.set_ylabel("time (s) in completed, ordered tasks")
+    ax_b.legend(fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    return fig
+
+
 def plot_fig5(trace_csv: str | Path, title: str = "") -> Any:
     """Fig. 5 from ``fig5/trace.csv``: (a) active sub-policy vs time, (b) joint positions vs time, per wind."""
     from reproductions.fig5 import read_trace, wind_label

@@ -193,6 +193,8 @@ class Fig5Settings(_Strict):
     beaufort: list[int] = Field([0, 2, 3], min_length=3, description="Wind loads (Beaufort levels 0-3), at least three.")
     wind_angle_deg: float = Field(0.0, ge=-180.0, le=180.0, description="Mean wind direction (deg from +x).")
     scripted_reference: bool = Field(True, description="Also trace the scripted reference under the same winds.")
+    tasks: int = Field(20, ge=0, le=10_000, description="Many-task panel: random tasks per wind load run by the learned "
+                                                        "hierarchy (order of sub-policies, switch times; 0: none).")
 
     @field_validator("beaufort")
     @classmethod

@@ -208,6 +208,7 @@ class Planned:
     needed_runs: dict[str, PolicyRun]
     eval_jobs: list[tuple[str, str, str, int, Job]] = field(default_factory=list)  # damper, diff, arch, seed, job
     trace_jobs: list[Job] = field(default_factory=list)
+    task_jobs: list[Job] = field(default_factory=list)  #: Fig. 5's many-task panel
     fig5_seed: int = 0
 
 
@@ -392,6 +393,18 @@ def _plan_fig5(req: Request, planned: Planned, paths: dict[str, str], keys: dict
                       deps, COST_TRACE[agent], path.is_file())
             planned.jobs.append(job)
             planned.trace_jobs.append(job)
+    if f5.tasks > 0:  # the many-task panel (random start, random target) of the learned hierarchy
+        for level in f5.beaufort:
+            tspec = {"tasks": f5.tasks, "damper": f5.damper, "difficulty": f5.difficulty, "level": level,
+                     "seed0": f5.episode_seed, "policies": keys}
+            path = req.cache_dir / "fig5" / f"tasks-{cache.eval_key(tspec)}.csv"
+            job = Job(f"tasks:{path.name}", f"fig5 {f5.tasks} tasks Beaufort {level}", "trace",
+                      "reproductions.fig5:tasks_job",
+                      {"damper": f5.damper, "difficulty": f5.difficulty, "beaufort": level, "wind_angle": angle,
+                       "seed0": f5.episode_seed, "tasks": f5.tasks, "paths": paths, "out_csv": str(path)},
+                      deps_hier, f5.tasks * COST_TRACE["hierarchical"], path.is_file())
+            planned.jobs.append(job)
+            planned.task_jobs.append(job)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -465,6 +478,10 @@ def write_fig4(req: Request, planned: Planned, results: dict[str, Any], plan_has
                                                           episodes_per_arm=written, unavailable=unavailable))
 
 
+def p_name(req: Request) -> str:
+    return req.preset.name + (f", shipped policies of {req.policies}" if req.policies is not None else "")
+
+
 def write_fig5(req: Request, planned: Planned, results: dict[str, Any], plan_hash: str) -> None:
     from reproductions import fig5, plots
 
@@ -472,12 +489,18 @@ def write_fig5(req: Request, planned: Planned, results: dict[str, Any], plan_has
     folder = req.out / "fig5"
     paths = [Path(j.kwargs["out_csv"]) for j in planned.trace_jobs if "failed" not in results.get(j.key, {})]
     fig5.write_fig5(folder, paths)
+    tasks = fig5.write_tasks(folder, [Path(j.kwargs["out_csv"]) for j in planned.task_jobs
+                                      if "failed" not in results.get(j.key, {})])
+    if tasks is not None:
+        plots.save(plots.plot_fig5_tasks(folder / "tasks.csv", f"Fig. 5, many tasks (ours, preset {p_name(req)}): learned hierarchy, "
+                                                f"{req.preset.fig5.tasks} random tasks per wind"), folder / "fig5_tasks")
     p = req.preset
     plots.save(plots.plot_fig5(folder / "trace.csv", f"Fig. 5 (ours, preset {p.name}): {p.fig5.damper} "
                                f"{p.fig5.difficulty}, task seed {planned.fig5_seed}, training seed "
                                f"{p.fig5.training_seed}"), folder / "fig5")
     atomic_write_json(folder / "manifest.json", _manifest(
-        req, planned, "fig5", planned.trace_jobs, results, t0, plan_hash, episode_seed=planned.fig5_seed,
+        req, planned, "fig5", planned.trace_jobs + planned.task_jobs, results, t0, plan_hash,
+        episode_seed=planned.fig5_seed,
         wind_speeds_ms={str(b): fig5.wind_speed(b) for b in p.fig5.beaufort}))
 
 

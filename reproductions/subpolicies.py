@@ -30,7 +30,7 @@ INDEX_FIELDS = ("policy", "damper", "difficulty", "seed", "path", "heldout_episo
 HELDOUT_FIELDS = ("policy", "damper", "difficulty", "seed", "episodes", "success", "collision", "physics_fault",
                   "ci_low", "ci_high", "path")
 SWEEP_FIELDS = ("policy", "damper", "difficulty", "seed", "beaufort", "wind_speed_ms", "in_training_range",
-                "episodes", "success", "collision")
+                "episodes", "success", "collision", "path")
 #: representative mean speeds (m/s, mid-band) of Beaufort 0-5; 4 and 5 lie beyond the training range (<= 5.4 m/s)
 BEAUFORT_SWEEP = {0: 0.0, 1: 0.85, 2: 2.4, 3: 4.35, 4: 6.7, 5: 9.35}
 
