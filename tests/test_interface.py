@@ -112,3 +112,31 @@ def test_handover_and_seated_starts_cover_the_sub_goal_regions():
         assert e.eps_tp_head < th.approach_pos_tol + 0.004
     with pytest.raises(ValueError, match="start 'nowhere'"):
         sim2d.make_env("approach", start="nowhere")
+
+
+def test_presets_default_to_the_bolt_interface_and_paper_interface_keeps_the_letter():
+    from reproductions.hierarchy import train_config
+    from reproductions.preset import load_preset
+
+    for name, interface in (("quick", "bolt"), ("smoke", "bolt"), ("paper", "bolt"), ("paper-interface", "paper"),
+                            ("assisted", "paper")):
+        preset = load_preset(name)
+        assert preset.train.interface == interface
+        cfg = train_config(preset, "tighten", "FD-5", "low", 0, 10)
+        assert cfg["interface"] == interface
+
+
+def test_recipes_validate_and_a_preset_can_name_them():
+    from agents.run_config import make_config
+    from reproductions.hierarchy import train_config
+    from reproductions.preset import load_preset
+    from reproductions.recipes import recipe_names
+
+    assert {"approach", "tighten", "master"} <= set(recipe_names())
+    for name in ("approach", "tighten", "master"):
+        make_config(f"reproductions/recipes/{name}.toml")
+    preset = load_preset("smoke")
+    preset = preset.model_copy(update={"train": preset.train.model_copy(update={"recipes": {"approach": "approach"}})})
+    cfg = train_config(preset, "approach", "FDZ-5F", "high", 2, 123)
+    assert (cfg["damper"], cfg["difficulty"], cfg["seed"], cfg["steps"]) == ("FDZ-5F", "high", 2, 123)
+    assert cfg["env_kwargs"] == {"start": "handover"} and cfg["ddpg"]["gamma"] == 0.8
