@@ -32,13 +32,22 @@ def ship(
     to: Path = typer.Option(Path("results/policies"), "--to", help="The shipped policies' folder (with index.csv)."),
     sub_policy: list[str] = typer.Option([], "--sub-policy", metavar="NAME=PATH",
                                          help="Master only: the shipped sub-policy each NAME now points to."),
+    curve_only: bool = typer.Option(False, "--curve-only",
+                                    help="Ship only the run's training curve (Fig. 4, e.g. the DQN master's arm)."),
 ) -> None:
-    """Export RUN/agent.pt as a small policy checkpoint (the actor that validates best) and index it."""
+    """Export RUN/agent.pt as a small policy checkpoint (the actor that validates best) and index it,
+    with the run's training curve under TO/curves/ (Fig. 4 with --policies)."""
     from agents.checkpoint import CheckpointError
-    from reproductions.subpolicies import INDEX_FIELDS, csv_text, read_index, ship_policy
+    from reproductions.subpolicies import INDEX_FIELDS, csv_text, read_index, ship_curve, ship_policy
 
-    if not (run / "agent.pt").is_file():
-        raise UserError(f"invalid run {str(run)!r}: allowed a training run folder with agent.pt")
+    if not (run / "agent.pt").is_file() or not (run / "config.json").is_file():
+        raise UserError(f"invalid run {str(run)!r}: allowed a training run folder with agent.pt and config.json")
+    if curve_only:
+        dst = ship_curve(run, to, damper.value, difficulty.value, seed)
+        if dst is None:
+            raise UserError(f"invalid --curve-only for policy {policy.value!r}: Fig. 4 has no curve of it")
+        typer.echo(f"shipped {dst}")
+        return
     subs = None
     if sub_policy:
         if policy is not PolicyName.master:

@@ -448,6 +448,8 @@ def write_fig4(req: Request, planned: Planned, results: dict[str, Any], plan_has
     from reproductions import fig4, plots
 
     t0 = time.perf_counter()
+    if req.policies is not None:
+        return _write_fig4_shipped(req, planned, results, plan_hash)
     p = req.preset
     folder = req.out / "fig4"
     d, diff = p.fig4.damper, train_difficulty(p, p.fig4.difficulty)
@@ -476,6 +478,25 @@ def write_fig4(req: Request, planned: Planned, results: dict[str, Any], plan_has
     atomic_write_json(folder / "manifest.json", _manifest(req, planned, "fig4", jobs, results, t0, plan_hash,
                                                           setting={"damper": d, "trained_difficulty": diff},
                                                           episodes_per_arm=written, unavailable=unavailable))
+
+
+def _write_fig4_shipped(req: Request, planned: Planned, results: dict[str, Any], plan_hash: str) -> None:
+    """Fig. 4 from the training curves shipped beside the policies (``DIR/curves/``), no training."""
+    from reproductions import fig4, plots
+    from reproductions.shipped import copy_curves
+
+    t0 = time.perf_counter()
+    p = req.preset
+    folder = req.out / "fig4"
+    written = copy_curves(req.policies, folder, p.fig4.damper, p.fig4.difficulty)
+    plots.save(plots.plot_fig4(folder, p.fig4.smooth,
+                               f"Fig. 4 (ours, the training runs of the shipped policies, {p.fig4.damper} "
+                               f"{p.fig4.difficulty}): mean over seeds, band = min–max"), folder / "fig4")
+    evals = plots.plot_fig4b_eval(folder, "Fig. 4b (ours, shipped global policies): noise-free evaluations")
+    if evals is not None:
+        plots.save(evals, folder / "fig4b_eval")
+    atomic_write_json(folder / "manifest.json", _manifest(req, planned, "fig4", [], results, t0, plan_hash,
+                                                          curves=written, source=f"{req.policies}/curves"))
 
 
 def p_name(req: Request) -> str:
@@ -630,15 +651,11 @@ def reproduce(artefact: str, preset: Preset, out: str | Path, *, cache_dir: str 
               resume: bool = False, quiet: bool = False, policies: str | Path | None = None) -> dict[str, Any]:
     """``plmr reproduce <artefact>``: run what is needed and write the artefacts under ``out``.
 
-    ``policies``: evaluate the shipped policies of that folder (its ``index.csv``) instead of training
-    (Table 2 and Fig. 5 only; ``all`` then means those two)."""
+    ``policies``: evaluate the shipped policies of that folder (its ``index.csv``) instead of training;
+    Fig. 4 then draws the training curves shipped beside them (``curves/``)."""
     artefacts = ARTEFACTS if artefact == "all" else (artefact,)
     if any(a not in ARTEFACTS for a in artefacts):
         raise ReproduceError(f"unknown artefact {artefact!r}: allowed fig4, fig5, table2, all")
-    if policies is not None:
-        if artefact == "fig4":
-            raise ReproduceError("fig4 with --policies: allowed fig5, table2 or all (Fig. 4's curves need training)")
-        artefacts = tuple(a for a in artefacts if a != "fig4")
     out = Path(out)
     cache_dir = Path(cache_dir) if cache_dir is not None else out / "cache"
     req = Request(artefacts, preset, out, cache_dir, resume, quiet, Path(policies) if policies is not None else None)
@@ -667,7 +684,9 @@ def _reproduce(req: Request, artefacts: tuple[str, ...], t_start: float) -> dict
         stage_of = {"fig5": ("trace",), "table2": ("eval",)}
 
         def plan_hash(a: str) -> str:  # what artefact ``a`` is built from (its jobs' cache keys)
-            if a == "fig4":
+            if a == "fig4" and req.policies is not None:  # the shipped curves themselves
+                keys = sorted(f"{f.relative_to(req.policies)}:{f.stat().st_size}" for f in req.policies.glob("curves/**/*.csv"))
+            elif a == "fig4":
                 keys = sorted({f"train:{planned.plan.runs[r].key}" for r in needed_run_ids(preset, ("fig4",), planned.plan)})
             else:
                 keys = sorted(j.key for j in planned.jobs if j.stage in stage_of[a])

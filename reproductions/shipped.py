@@ -108,3 +108,38 @@ def fig5_paths(req: Any) -> dict[str, str]:
 def key_of_paths(paths: dict[str, str]) -> dict[str, str]:
     return {name: _sha(Path(p)) for name, p in paths.items()}
 
+
+
+def copy_curves(folder: Path, fig4_dir: Path, damper: str, difficulty: str) -> dict[str, Any]:
+    """Fig. 4's per-seed CSVs from ``folder/curves/<panel>/<method>/<damper>-<difficulty>-s<k>.csv``; an arm
+    with no shipped curve gets the figure's ``UNAVAILABLE.txt`` (nothing is faked)."""
+    import shutil
+
+    from agents.io import atomic_write_text
+    from reproductions.fig4 import PANELS, UNAVAILABLE
+
+    written: dict[str, Any] = {}
+    for panel, (_, methods) in PANELS.items():
+        for method, _ in methods:
+            dst = fig4_dir / panel / method
+            if dst.exists():
+                shutil.rmtree(dst)
+            dst.mkdir(parents=True)
+            src = folder / "curves" / panel / method
+            files = []
+            for diff in dict.fromkeys((difficulty, "high")):  # as rows_for: else the damper's high difficulty
+                files = files or (sorted(src.glob(f"{damper}-{diff}-s*.csv")) if src.is_dir() else [])
+            curves = [f for f in files if not f.name.endswith(".eval.csv")]
+            if not curves:
+                atomic_write_text(dst / UNAVAILABLE, f"{method} arm of Fig. 4{panel}: no training curve shipped in "
+                                                     f"{src} for {damper} {difficulty}\n")
+                written[f"{panel}/{method}"] = "unavailable"
+                continue
+            for f in curves:
+                seed = int(f.stem.rsplit("-s", 1)[1])
+                shutil.copyfile(f, dst / f"seed{seed}.csv")
+                ev = f.with_name(f.stem + ".eval.csv")
+                if ev.is_file():
+                    shutil.copyfile(ev, dst / f"eval_seed{seed}.csv")
+            written[f"{panel}/{method}"] = len(curves)
+    return written

@@ -64,6 +64,43 @@ def _setting(meta: dict[str, Any]) -> tuple[str, str]:
         str(cfg.get("difficulty", meta.get("extra", {}).get("difficulty", "low")))
 
 
+def curve_method(run_dir: Path) -> tuple[str, str] | None:
+    """The Fig. 4 panel and method a training run's curve belongs to (from its config), or None."""
+    import json
+
+    cfg = json.loads((run_dir / "config.json").read_text())
+    policy = cfg["policy"]
+    if policy == "master":
+        return "a", cfg.get("algo") or "ddqn"
+    if policy == "global":
+        return "b", "imitation" if cfg.get("init") == "imitation" else "ddpg"
+    if policy in ("approach", "tighten"):
+        return "c", policy
+    return None
+
+
+def curve_file(root: Path, panel: str, method: str, damper: str, difficulty: str, seed: int) -> Path:
+    """A shipped training curve: ``<root>/curves/<panel>/<method>/<damper>-<difficulty>-s<seed>.csv``."""
+    return root / "curves" / panel / method / f"{damper}-{difficulty}-s{seed}.csv"
+
+
+def ship_curve(run_dir: str | Path, root: str | Path, damper: str, difficulty: str, seed: int) -> Path | None:
+    """Copy a run's training curve (Fig. 4's columns, and panel b's evaluations) next to the policies."""
+    from reproductions.fig4 import convert_episodes, convert_evals
+    from reproductions.preset import MASTER_STEP_WEIGHT
+
+    run_dir, root = Path(run_dir), Path(root)
+    where = curve_method(run_dir)
+    if where is None:
+        return None
+    panel, method = where
+    dst = curve_file(root, panel, method, damper, difficulty, seed)
+    convert_episodes(run_dir / "episodes.csv", dst, seed, MASTER_STEP_WEIGHT if panel == "a" else 1)
+    if panel == "b":
+        convert_evals(run_dir / "eval.csv", dst.with_name(dst.stem + ".eval.csv"), seed)
+    return dst
+
+
 def ship_policy(run_dir: str | Path, root: str | Path, *, policy: str, damper: str, difficulty: str, seed: int,
                 validation_episodes: int = 50, sub_policies: dict[str, str] | None = None,
                 actor: str | None = None) -> dict[str, Any]:
@@ -85,6 +122,7 @@ def ship_policy(run_dir: str | Path, root: str | Path, *, policy: str, damper: s
     best = max(choices, key=lambda c: (scores[c] if not math.isnan(scores[c]) else -1, c == "target"))
     if best != choices[-1]:
         export_policy(src, dst, actor=best, sub_policies=sub_policies)
+    ship_curve(run_dir, root, damper, difficulty, seed)
     summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").is_file() else {}
     return {"policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "path": dst,
             "actor": best, "validation_success": scores[best],

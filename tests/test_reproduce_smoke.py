@@ -165,4 +165,7 @@ def test_table2_from_shipped_policies_without_training(smoke, tmp_path, monkeypa
     assert not list((tmp_path / "res").glob("cache/train/*"))  # nothing was trained
     manifest = json.loads((tmp_path / "res" / "table2" / "manifest.json").read_text())
     assert any("no shipped master" in n for n in manifest["notes"])
-    assert main(["reproduce", "fig4", "--preset", "smoke", "--policies", "pol", "--out", "res2", "--quiet"]) == 2
+    assert (tmp_path / "pol" / "curves" / "c" / "approach" / "FD-5-high-s0.csv").is_file()  # shipped with the policy
+    assert main(["reproduce", "fig4", "--preset", "smoke", "--policies", "pol", "--out", "res2", "--quiet"]) == 0
+    assert _header(tmp_path / "res2" / "fig4" / "c" / "tighten" / "seed0.csv") == FIG4_COLUMNS
+    assert (tmp_path / "res2" / "fig4" / "a" / "dqn" / "UNAVAILABLE.txt").is_file()  # its curve was not shipped
