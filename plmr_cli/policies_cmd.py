@@ -32,6 +32,8 @@ def ship(
     to: Path = typer.Option(Path("results/policies"), "--to", help="The shipped policies' folder (with index.csv)."),
     sub_policy: list[str] = typer.Option([], "--sub-policy", metavar="NAME=PATH",
                                          help="Master only: the shipped sub-policy each NAME now points to."),
+    actor: str = typer.Option("", "--actor", help="DDPG: ship this actor (online or target) instead of the one "
+                                                  "that validates best."),
     curve_only: bool = typer.Option(False, "--curve-only",
                                     help="Ship only the run's training curve (Fig. 4, e.g. the DQN master's arm)."),
 ) -> None:
@@ -57,8 +59,10 @@ def ship(
         except ValueError:
             raise UserError(f"invalid --sub-policy {sub_policy!r}: allowed NAME=PATH") from None
     try:
+        if actor not in ("", "online", "target"):
+            raise UserError(f"invalid --actor {actor!r}: allowed online, target")
         entry = ship_policy(run, to, policy=policy.value, damper=damper.value, difficulty=difficulty.value,
-                            seed=seed, sub_policies=subs)
+                            seed=seed, sub_policies=subs, actor=actor or None)
     except CheckpointError as exc:
         raise UserError(str(exc)) from None
     index_path = to / "index.csv"
