@@ -377,7 +377,7 @@ def save_png(
     sway_gain: float = 1.0,
 ) -> Path:
     """Write one frame as a PNG, atomically; returns the path."""
-    from agents.io import atomic_write_bytes
+    from sim2d.files import atomic_write_bytes
 
     return atomic_write_bytes(path, _png_bytes(render_rgb(snap, size, sway_gain=sway_gain)))
 
@@ -433,7 +433,7 @@ def save_gif(
     Playback is real time when ``fps * every`` equals the control rate (10 Hz). Frames are turned
     into palette images as they are drawn, so a long episode holds one byte per pixel per frame.
     """
-    from agents.io import atomic_write_bytes
+    from sim2d.files import atomic_write_bytes
 
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every!r}")
