@@ -59,6 +59,8 @@ def ship(
         except ValueError:
             raise UserError(f"invalid --sub-policy {sub_policy!r}: allowed NAME=PATH") from None
     try:
+        if policy is PolicyName.master and subs is None:  # the run's own sub-policies, relative to here
+            subs = _relative_sub_policies(run / "agent.pt")
         if actor not in ("", "online", "target"):
             raise UserError(f"invalid --actor {actor!r}: allowed online, target")
         entry = ship_policy(run, to, policy=policy.value, damper=damper.value, difficulty=difficulty.value,
@@ -76,6 +78,25 @@ def ship(
 
     atomic_write_text(index_path, csv_text(INDEX_FIELDS, rows))
     typer.echo(f"shipped {entry['path']} ({entry['actor']} actor, validation success {entry['validation_success']})")
+
+
+def _relative_sub_policies(checkpoint: Path) -> dict[str, str]:
+    """A master run's sub-policy paths relative to the current folder (the repository root), so that the
+    shipped master runs from any clone; a sub-policy outside it must be shipped first (``--sub-policy``)."""
+    import os
+
+    from agents.checkpoint import load_meta, trainer_env_factory
+
+    subs = (trainer_env_factory(load_meta(checkpoint)) or {}).get("sub_policies") or {}
+    here = Path.cwd().resolve()
+    out = {}
+    for name, path in subs.items():
+        full = Path(path).resolve()
+        if here not in full.parents:
+            raise UserError(f"invalid sub-policy {name}={path!r} of {str(checkpoint)!r}: allowed a file under "
+                            f"{here} (ship it first and pass --sub-policy {name}=PATH)")
+        out[name] = os.path.relpath(full, here)
+    return out
 
 
 @policies_app.command("evaluate")
