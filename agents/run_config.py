@@ -19,9 +19,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from agents.config import DDPGConfig, DQNConfig
 from agents.imitation import ImitationConfig
+from sim2d.tasks import SUBTASKS as SUB_POLICY_NAMES  # the sub-policies of eq. 9
 
 POLICY_NAMES = ("global", "approach", "tighten", "single", "master")  #: mirrors sim2d.POLICIES
-SUB_POLICY_NAMES = ("global", "approach", "tighten")
 
 
 class ConfigError(ValueError):

@@ -34,7 +34,7 @@ class InitName(str, Enum):
     scripted = "scripted"
 
 
-SUB_POLICIES = ("global", "approach", "tighten")
+SUB_POLICIES = ("global", "approach", "tighten")  #: sim2d.tasks.SUBTASKS, copied to keep `plmr --help` free of sim2d (tested equal)
 
 
 def _value(option: Enum | None) -> str | None:

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from reproductions import cache
+from sim2d.tasks import SUBTASKS as SUB_POLICIES
 
 AGENTS = ("hierarchical", "scripted reference")
 TRACE_FIELDS = ("agent", "beaufort", "wind_speed_ms", "time_s", "decision", "active_policy",
@@ -84,7 +85,7 @@ def trace_job(agent: str, damper: str, difficulty: str, beaufort: int, wind_angl
         if agent == "hierarchical":
             from reproductions.hierarchy import HierarchicalAgent
 
-            hier = HierarchicalAgent.load(paths["master"], {n: paths[n] for n in ("global", "approach", "tighten")})
+            hier = HierarchicalAgent.load(paths["master"], {n: paths[n] for n in SUB_POLICIES})
             env = hier.make_env(damper, difficulty, wind=speed, wind_angle=wind_angle)
             policy: Any = hier
         elif agent == "scripted reference":
@@ -194,7 +195,7 @@ def tasks_job(damper: str, difficulty: str, beaufort: int, wind_angle: float, se
 
         torch.set_num_threads(1)
         speed = wind_speed(beaufort)
-        hier = HierarchicalAgent.load(paths["master"], {n: paths[n] for n in ("global", "approach", "tighten")})
+        hier = HierarchicalAgent.load(paths["master"], {n: paths[n] for n in SUB_POLICIES})
         env = hier.make_env(damper, difficulty, wind=speed, wind_angle=None)
         rows = []
         try:

@@ -29,8 +29,7 @@ import numpy as np
 
 from reproductions import cache
 from reproductions.preset import MASTER_STEP_WEIGHT, Preset
-
-SUB_POLICIES = ("global", "approach", "tighten")
+from sim2d.tasks import SUBTASKS as SUB_POLICIES
 MASTER_ALGOS = ("ddqn", "dqn")
 
 

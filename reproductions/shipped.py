@@ -14,8 +14,7 @@ from typing import Any
 
 from reproductions import cache
 from reproductions.subpolicies import read_index
-
-SUB_POLICIES = ("global", "approach", "tighten")
+from sim2d.tasks import SUBTASKS as SUB_POLICIES
 
 
 class ShippedError(ValueError):

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from reproductions import cache, stats
-from reproductions.hierarchy import max_steps_for
+from reproductions.hierarchy import SUB_POLICIES, max_steps_for
 
 ARCHITECTURES = ("hierarchical", "oracle master", "single-policy", "scripted reference")
 ARCH_KIND = {"hierarchical": "hierarchical", "oracle master": "oracle", "single-policy": "single",
@@ -84,7 +84,7 @@ def eval_job(kind: str, damper: str, difficulty: str, episodes: int, eval_seed: 
             from agents.trainer import EnvFactory
 
             if kind in ("hierarchical", "oracle"):
-                subs = {n: paths[n] for n in ("global", "approach", "tighten")}
+                subs = {n: paths[n] for n in SUB_POLICIES}
                 policy = load_policy(paths["master"], expect_policy="master")
                 factory = EnvFactory(policy="master", damper=damper, difficulty=difficulty,
                                      env_kwargs=policy.trained_env_kwargs, sub_policies=subs)

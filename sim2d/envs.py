@@ -25,7 +25,7 @@ from sim2d.episode import START_KINDS, Episode
 from sim2d.params import MASTER_PERIOD_STEPS, SceneParams
 
 #: the three operation sub-policies in the order of the master's action values -1, 0, 1 (eq. 9)
-SUB_POLICIES = ("global", "approach", "tighten")
+SUB_POLICIES = tasks.SUBTASKS
 LOCAL_ACTION_SCALE = 0.5  # Sect. 2.2.2: local policies' outputs are scaled to half the global range
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from sim2d.geometry import ArmPose, DamperGeometry, _coax_err, _frozen, _wrap, coaxiality_error, wrap_angle
 from sim2d.params import RewardWeights, RobotParams, TaskThresholds
 
-SUBTASKS = ("global", "approach", "tighten")
+SUBTASKS = ("global", "approach", "tighten")  #: the one definition of the sub-policies, in eq. 9's order -1, 0, 1
 
 
 @dataclass(frozen=True)

@@ -140,3 +140,16 @@ def test_recipes_validate_and_a_preset_can_name_them():
     cfg = train_config(preset, "approach", "FDZ-5F", "high", 2, 123)
     assert (cfg["damper"], cfg["difficulty"], cfg["seed"], cfg["steps"]) == ("FDZ-5F", "high", 2, 123)
     assert cfg["env_kwargs"] == {"start": "handover"} and cfg["ddpg"]["gamma"] == 0.8
+
+
+def test_the_sub_policy_tuple_has_one_definition():
+    """sim2d.tasks.SUBTASKS is it; the CLI keeps a copy so that `plmr --help` does not import sim2d."""
+    from agents.run_config import SUB_POLICY_NAMES
+    from plmr_cli.train_cmd import SUB_POLICIES as CLI
+    from reproductions.hierarchy import SUB_POLICIES as HIER
+    from reproductions.shipped import SUB_POLICIES as SHIPPED
+    from sim2d.envs import SUB_POLICIES as ENVS
+    from sim2d.tasks import SUBTASKS
+
+    assert SUB_POLICY_NAMES is HIER is SHIPPED is ENVS is SUBTASKS
+    assert CLI == SUBTASKS
