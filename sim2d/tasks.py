@@ -84,12 +84,19 @@ class Errors:
         return abs(self.e_ta)
 
 
-def errors(pose: ArmPose, t: Targets) -> Errors:
+def errors(pose: ArmPose, t: Targets, seated: bool = False) -> Errors:
+    """Eq. 10-11 (the readable reference of :func:`_evaluate`, tested equal to it). ``seated``
+    (``tightening="spin"``, A26): eq. 15's tip error to the screwed-down head is measured from the tip moved
+    back onto the current head when it lies beyond it."""
+    tip_for_bottom = pose.tool_tip
+    past = float((t.head - pose.tool_tip) @ t.axis_out)
+    if seated and past > 0.0:
+        tip_for_bottom = pose.tool_tip + past * t.axis_out
     return Errors(
         e_wp=t.standoff_wrist - pose.wrist,
         e_tp_standoff=t.standoff_tip - pose.tool_tip,
         e_tp_head=t.head - pose.tool_tip,
-        e_tp_bottom=t.bottom - pose.tool_tip,
+        e_tp_bottom=t.bottom - tip_for_bottom,
         e_ta=float(wrap_angle(t.tool_angle - pose.tool_angle)),
         eps_tc=coaxiality_error(pose.tool_left, pose.tool_tip, t.axis_l, t.axis_r),
     )
