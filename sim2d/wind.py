@@ -97,10 +97,16 @@ def conductor_coefficients(sigma: np.ndarray, cd: float, cl_amp: float) -> tuple
     return np.full_like(sigma, cd), cl_amp * np.sin(2.0 * sigma)
 
 
+PLATE_CD_MIN = 0.1  #: C_d of a link with the flow along its axis (flat-plate-like, representative, M5)
+PLATE_CD_RISE = 1.1  #: C_d rises by this to broadside flow: C_d = PLATE_CD_MIN + PLATE_CD_RISE sin^2(sigma)
+PLATE_CL_AMP = 0.55  #: C_l = PLATE_CL_AMP sin(2 sigma)
+PLATFORM_CD = 1.05  #: C_d of the platform box (no lift)
+
+
 def plate_coefficients(sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """C_d, C_l of a rectangular link (flat-plate-like) against the angle sigma between flow and link axis."""
     s = np.sin(sigma)
-    return 0.1 + 1.1 * s * s, 0.55 * np.sin(2.0 * sigma)
+    return PLATE_CD_MIN + PLATE_CD_RISE * s * s, PLATE_CL_AMP * np.sin(2.0 * sigma)
 
 
 def aero_forces(v_rel: np.ndarray, area: np.ndarray, cd: np.ndarray, cl: np.ndarray, rho: float = AIR_DENSITY) -> np.ndarray:

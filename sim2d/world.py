@@ -27,7 +27,8 @@ from pymunk._chipmunk import lib as _lib
 
 from sim2d import geometry
 from sim2d.params import AIR_DENSITY, CONTROL_DT, GRAVITY, PHYSICS_SUBSTEPS, DamperModel, SceneParams
-from sim2d.wind import WindField, aero_forces, conductor_coefficients, plate_coefficients
+from sim2d.wind import (PLATE_CD_MIN, PLATE_CD_RISE, PLATE_CL_AMP, PLATFORM_CD, WindField, aero_forces,
+                        conductor_coefficients, plate_coefficients)
 
 # collision categories (bit masks); the pairs mirror geometry.collisions
 CONDUCTOR, DAMPER, BOLT, PLATFORM, BASEL, UPPER, FORE, WRISTL, TOOL = (1 << i for i in range(9))
@@ -455,8 +456,9 @@ class World:
         to the arm's configuration every step (rigid–flexible coupling of eq. 7; the J^T F of eq. 8).
 
         Eq. 6 per node: ``F = 0.5*rho*A*|v_r| * (C_d*v_r + C_l*v_r rotated +90 deg)`` (see
-        :func:`sim2d.wind.aero_forces`), with the plate coefficients of the links, C_d = 1.05 and no
-        lift on the platform, and the conductor coefficients on the sub-conductor nodes.
+        :func:`sim2d.wind.aero_forces`), with the plate coefficients of the links (:func:`sim2d.wind.plate_coefficients`'s
+        constants, inlined for speed and tested equal), ``PLATFORM_CD`` and no lift on the platform, and the
+        conductor coefficients on the sub-conductor nodes.
         """
         st = self._state
         ang, com, cs, sn = self._ang, self._com, self._cs, self._sn
@@ -493,15 +495,15 @@ class World:
                 x = sigma[i] - a
                 s = sin(x)
                 q = arho[i] * speed[i]
-                qd_, ql = q * (0.1 + 1.1 * s * s), q * (0.55 * sin(2.0 * x))
+                qd_, ql = q * (PLATE_CD_MIN + PLATE_CD_RISE * s * s), q * (PLATE_CL_AMP * sin(2.0 * x))
                 ux, uy = vx[i], vy[i]
                 fx, fy = qd_ * ux + ql * -uy, qd_ * uy + ql * ux
                 sfx += fx
                 sfy += fy
                 terms.append(lx[i] * fy - ly[i] * fx)
                 i += 1
-        q = arho[nl] * speed[nl]  # platform: C_d 1.05, no lift
-        qd_, ql = q * 1.05, q * 0.0
+        q = arho[nl] * speed[nl]  # platform: no lift
+        qd_, ql = q * PLATFORM_CD, q * 0.0
         ux, uy = vx[nl], vy[nl]
         force = [((qd_ * ux + ql * -uy) + sfx, (qd_ * uy + ql * ux) + sfy)]
         b = self.params.bundle

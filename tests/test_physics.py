@@ -166,3 +166,20 @@ def test_geometry_agrees_with_simulator_contacts_on_random_configurations():
         agree += geo == sim
         total += 1
     assert agree / total >= 0.9  # differences only at grazing contacts after the first step's sway
+
+
+def test_inlined_eq6_on_the_conductors_equals_aero_forces():
+    """World._loads inlines eq. 6 for speed; on the conductor nodes it equals sim2d.wind.aero_forces with
+    conductor_coefficients, for moving conductors and an oblique wind (drag and lift)."""
+    world = make_world(speed=4.0, angle=0.9)
+    b = world.params.bundle
+    rng = np.random.default_rng(3)
+    for body in world.conductors:
+        body.velocity = tuple(rng.normal(0.0, 0.5, 2))
+    world._state = world._gather()
+    world._loads()
+    v_rel = np.array([world.last_wind - np.array(body.velocity) for body in world.conductors])
+    sigma = np.arctan2(v_rel[:, 1], v_rel[:, 0])
+    cd, cl = conductor_coefficients(sigma, b.drag_coefficient, b.lift_amplitude)
+    area = np.full(4, b.conductor_diameter * b.effective_length)
+    np.testing.assert_allclose(world.applied_conductor_wind, aero_forces(v_rel, area, cd, cl), rtol=1e-9, atol=1e-12)
