@@ -42,6 +42,7 @@ from torch.nn import functional as F
 from agents.base import Batch, Explorer, OffPolicyAgent
 from agents.config import DDPGConfig
 from agents.fused import GradStep, flatten_parameters_, is_flat_in, linear_layers, linear_stack
+from agents.losses import imitation_loss
 from agents.manual_grad import (FlatGrads, linear_backward, mse_loss_backward, relu_backward, stack_backward,
                                 stack_forward, tanh_backward)
 from agents.networks import Actor, Critic, normalise, normalise_obs, obs_norm_of, obs_to_tensor
@@ -418,7 +419,7 @@ class DDPG(OffPolicyAgent):
         """Eq. 5 on n expert samples, in the actor's normalised action units."""
         obs, y = self.bc_sample(n)
         pred = (self._actor_forward(self.actor, self._actor_layers, obs) - self.actor.action_bias) / self.actor.action_scale
-        return torch.mean(torch.sum((pred - y) ** 2, dim=1))
+        return imitation_loss(pred, y)
 
     # ---- persistence --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -45,6 +45,7 @@ from agents.expert.dataset import Dataset, collect_dataset, default_cache_dir
 from agents.expert.forest import ForestConfig, fit_or_load_forest
 from agents.expert.planner import PlannerConfig
 from agents.io import atomic_write_bytes, atomic_write_json, config_hash, manifest
+from agents.losses import imitation_loss
 
 
 class ImitationConfig(BaseModel):
@@ -139,7 +140,7 @@ def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray,
         for k in range(0, len(x), batch_size):
             idx = perm[k:k + batch_size]
             pred = (actor(x[idx]) - bias) / scale
-            loss = torch.mean(torch.sum((pred - y[idx]) ** 2, dim=1))
+            loss = imitation_loss(pred, y[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -33,6 +33,7 @@ from torch.nn import functional as F
 
 from agents.base import Batch
 from agents.clipping import add_l2_to_grads_, clip_grad_per_parameter_
+from agents.losses import imitation_loss
 from agents.networks import soft_update_
 
 if TYPE_CHECKING:
@@ -79,7 +80,7 @@ def ddpg_update(agent: DDPG, batch: Batch) -> dict[str, float]:
         # TD3+BC (A17): -alpha Q / mean|Q| + eq. 5 (behaviour cloning) on a sample of the expert data D.
         obs_d, target_d = agent.bc_sample(c.batch_size)
         pred_d = (actor(obs_d) - actor.action_bias) / actor.action_scale  # normalised actions, as target_d
-        bc_loss = torch.mean(torch.sum((pred_d - target_d) ** 2, dim=1))
+        bc_loss = imitation_loss(pred_d, target_d)
         actor_loss = -(c.bc_alpha / q_pi.detach().abs().mean().clamp_min(1e-6)) * q_pi.mean() + bc_loss
     if step_actor:
         gradient_step(actor, agent.actor_opt, actor_loss, c.l2, c.grad_threshold)
