@@ -9,8 +9,9 @@ Issue-level protocol (DESIGN.md section 7, "every stage measured from what the s
   :data:`HELDOUT_SEED` (seeds no training, selection or Table 2 run uses), in the env it was trained on,
   from its own start distribution (the approach from anywhere the global policy may hand over, the
   tightening from anywhere the approach may hand over, A27);
-* **wind sweep** (:func:`wind_sweep_rows`): the same at fixed mean wind speeds of Beaufort 0-3 (the
-  training range) and 4-5 (beyond it, labelled so).
+* **wind sweep** (:func:`wind_sweep_rows`): the same at fixed mean wind speeds of Beaufort 0-5, each row
+  labelled whether its speed lies within the policy's training winds (its difficulty's ``wind_speed_max``:
+  Beaufort 2 for ``low``, 3 for ``high``).
 
 Paths in ``index.csv`` are relative to the repository root, so that ``plmr evaluate PATH`` runs from it.
 """
@@ -161,15 +162,18 @@ def wind_sweep_rows(index: Iterable[dict[str, Any]], repo_root: Path, episodes: 
                     levels: Iterable[int] = tuple(BEAUFORT_SWEEP),
                     progress: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
     """Every policy of ``index`` at each Beaufort level's mean wind speed (direction and gusts random)."""
+    from sim2d.params import get_difficulty
+
     rows = []
     for entry in index:
+        trained_up_to = get_difficulty(entry["difficulty"]).wind_speed_max
         for level in levels:
             progress(f"wind sweep {entry['path']} Beaufort {level}")
             speed = BEAUFORT_SWEEP[level]
             result = evaluate_file(repo_root / entry["path"], episodes, HELDOUT_SEED, wind=speed)
             rows.append({"policy": entry["policy"], "damper": entry["damper"], "difficulty": entry["difficulty"],
                          "seed": entry["seed"], "beaufort": level, "wind_speed_ms": speed,
-                         "in_training_range": level <= 3, "episodes": episodes,
+                         "in_training_range": speed <= trained_up_to, "episodes": episodes,
                          "success": 100 * result["success_rate"], "collision": 100 * result["collision_rate"]})
     return rows
 
@@ -228,8 +232,10 @@ def plot_wind_sweep(rows: list[dict[str, Any]], out_png: Path) -> None:
         mean = g.groupby("beaufort")["success"].mean()
         ax.plot(mean.index, mean.values, marker="o", label=f"{policy} {damper} {difficulty}")
         ax.scatter(g["beaufort"], g["success"], s=8, alpha=0.4)
-    ax.axvspan(3.5, 5.5, color="0.9", zorder=0)
-    ax.text(4.5, 5, "beyond training", ha="center", fontsize=8)
+    beyond = sorted(int(b) for b, t in zip(df["beaufort"], df["in_training_range"]) if str(t) in ("False", "0"))
+    if beyond:
+        ax.axvspan(beyond[0] - 0.5, 5.5, color="0.9", zorder=0)
+        ax.text(0.5 * (beyond[0] + 5), 5, "beyond the training winds", ha="center", fontsize=8)
     ax.set_xlabel("Beaufort level (mean wind speed at mid-band)")
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 102)
