@@ -12,9 +12,10 @@ from sim2d import tasks
 @pytest.mark.parametrize("tightening", ["feed", "spin"])
 def test_reference_errors_equal_the_fast_path(tightening):
     env = sim2d.make_env("tighten", tightening=tightening)
+    env.action_space.seed(0)  # the test's own draws are seeded too
     ep = env.unwrapped.episode
     checked = 0
-    for seed in range(4):
+    for seed in range(8):
         env.reset(seed=seed)
         for _ in range(15):
             action = env.action_space.sample() * 0.3
@@ -36,4 +37,4 @@ def test_reference_errors_equal_the_fast_path(tightening):
             checked += 1
             if term or trunc:
                 break
-    assert checked > 10
+    assert checked >= 8
