@@ -263,12 +263,32 @@ def _plan_shipped(req: Request) -> Planned:
 
     planned = Planned(Plan(), [], {})
     if "table2" in req.artefacts:
-        shipped.table2_jobs(req, planned, Job, COST_PER_EPISODE)
+        shipped.table2_jobs(req, planned, add_eval_job)
         _plan_scripted_reference(req, planned)
     if "fig5" in req.artefacts:
         paths = shipped.fig5_paths(req)
         _plan_fig5(req, planned, paths, shipped.key_of_paths(paths), ())
     return planned
+
+
+def add_eval_job(req: Request, planned: Planned, arch: str, damper: str, difficulty: str, seed: int,
+                 paths: dict[str, str], keys: dict[str, str], deps: tuple[str, ...] = ()) -> Job:
+    """One Table 2 evaluation job of architecture ``arch`` (cached by ``keys``, the policies' cache keys)."""
+    from reproductions.table2 import ARCH_KIND, eval_spec
+
+    t2 = req.preset.table2
+    kind = ARCH_KIND[arch]
+    spec = eval_spec(kind, damper, difficulty, t2.episodes, t2.eval_seed, t2.max_time_s, keys)
+    path = cache.eval_path(req.cache_dir, kind, cache.eval_key(spec))
+    job = Job(f"eval:{path.name}", f"eval {arch} {damper}/{difficulty} seed {seed}", "eval",
+              "reproductions.table2:eval_job",
+              {"kind": kind, "damper": damper, "difficulty": difficulty, "episodes": t2.episodes,
+               "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": paths, "out_csv": str(path)},
+              deps, t2.episodes * COST_PER_EPISODE[kind] * min(1.0, t2.max_time_s / 100.0),
+              path.is_file(), units=t2.episodes, unit_kind=f"eval {kind} episodes")
+    planned.jobs.append(job)
+    planned.eval_jobs.append((damper, difficulty, arch, seed, job))
+    return job
 
 
 def _plan_scripted_reference(req: Request, planned: Planned) -> None:
@@ -328,31 +348,19 @@ def make_plan(req: Request) -> Planned:
         seen[jkey] = job
         jobs.append(job)
     planned = Planned(plan, jobs, {rid: plan.runs[rid] for rid in needed})
-    t2 = preset.table2
     if "table2" in req.artefacts:
-        from reproductions.table2 import eval_spec
-
         for damper, diff0 in table2_settings(preset):
             diff = train_difficulty(preset, diff0)
             for seed in range(preset.seeds):
                 paths, keys = _hier_paths(plan, damper, diff, seed)
                 single = plan.runs[f"single/{damper}/{diff}/s{seed}"]
                 hier_deps = tuple(key_of[f"{r}/{damper}/{diff}/s{seed}"] for r in ("master-ddqn", *SUB_POLICIES))
-                for arch, kind, p, k, deps in (
-                        ("hierarchical", "hierarchical", paths, keys, hier_deps),
-                        ("oracle master", "oracle", paths, keys, hier_deps),
-                        ("single-policy", "single", {"single": str(single.agent_path)}, {"single": single.key},
+                for arch, p, k, deps in (
+                        ("hierarchical", paths, keys, hier_deps),
+                        ("oracle master", paths, keys, hier_deps),
+                        ("single-policy", {"single": str(single.agent_path)}, {"single": single.key},
                          (key_of[f"single/{damper}/{diff}/s{seed}"],))):
-                    spec = eval_spec(kind, damper, diff0, t2.episodes, t2.eval_seed, t2.max_time_s, k)
-                    path = cache.eval_path(req.cache_dir, kind, cache.eval_key(spec))
-                    job = Job(f"eval:{path.name}", f"eval {arch} {damper}/{diff0} seed {seed}", "eval",
-                              "reproductions.table2:eval_job",
-                              {"kind": kind, "damper": damper, "difficulty": diff0, "episodes": t2.episodes,
-                               "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": p, "out_csv": str(path)},
-                              deps, t2.episodes * COST_PER_EPISODE[kind] * min(1.0, t2.max_time_s / 100.0),
-                              path.is_file(), units=t2.episodes, unit_kind=f"eval {kind} episodes")
-                    jobs.append(job)
-                    planned.eval_jobs.append((damper, diff0, arch, seed, job))
+                    add_eval_job(req, planned, arch, damper, diff0, seed, p, k, deps)
         _plan_scripted_reference(req, planned)
     if "fig5" in req.artefacts:
         f5 = preset.fig5

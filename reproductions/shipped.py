@@ -12,7 +12,6 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
-from reproductions import cache
 from reproductions.subpolicies import read_index
 from sim2d.tasks import SUBTASKS as SUB_POLICIES
 
@@ -54,10 +53,9 @@ def master_paths(repo_root: Path, row: dict[str, str]) -> dict[str, str]:
     return {"master": str(path), **{n: str(repo_root / subs[n]) for n in SUB_POLICIES}}
 
 
-def table2_jobs(req: Any, planned: Any, job_cls: Any, cost_per_episode: dict[str, float]) -> None:
-    """Append Table 2's evaluation jobs over the shipped policies to ``planned`` (runner's Planned)."""
-    from reproductions.table2 import eval_spec
-
+def table2_jobs(req: Any, planned: Any, add_eval_job: Any) -> None:
+    """Append Table 2's evaluation jobs over the shipped policies to ``planned`` (runner's Planned), each made
+    by ``add_eval_job`` (``reproductions.runner.add_eval_job``) with the files' hashes as cache keys."""
     preset, t2 = req.preset, req.preset.table2
     index = load_index(req.policies)
     repo_root = Path(".")
@@ -72,22 +70,11 @@ def table2_jobs(req: Any, planned: Any, job_cls: Any, cost_per_episode: dict[str
             for row in masters[: preset.seeds]:
                 seed = int(row["seed"])
                 hier = master_paths(repo_root, row)
-                archs = [("hierarchical", "hierarchical", hier), ("oracle master", "oracle", hier)]
+                archs = [("hierarchical", hier), ("oracle master", hier)]
                 if seed in singles:
-                    archs.append(("single-policy", "single", {"single": str(repo_root / singles[seed]["path"])}))
-                for arch, kind, paths in archs:
-                    keys = {name: _sha(Path(p)) for name, p in paths.items()}
-                    spec = eval_spec(kind, damper, diff0, t2.episodes, t2.eval_seed, t2.max_time_s, keys)
-                    out = cache.eval_path(req.cache_dir, kind, cache.eval_key(spec))
-                    job = job_cls(f"eval:{out.name}", f"eval {arch} {damper}/{diff0} seed {seed}", "eval",
-                                  "reproductions.table2:eval_job",
-                                  {"kind": kind, "damper": damper, "difficulty": diff0, "episodes": t2.episodes,
-                                   "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": paths,
-                                   "out_csv": str(out)},
-                                  (), t2.episodes * cost_per_episode[kind] * min(1.0, t2.max_time_s / 100.0),
-                                  out.is_file(), units=t2.episodes, unit_kind=f"eval {kind} episodes")
-                    planned.jobs.append(job)
-                    planned.eval_jobs.append((damper, diff0, arch, seed, job))
+                    archs.append(("single-policy", {"single": str(repo_root / singles[seed]["path"])}))
+                for arch, paths in archs:
+                    add_eval_job(req, planned, arch, damper, diff0, seed, paths, key_of_paths(paths))
     if not planned.eval_jobs:
         raise ShippedError(f"--policies {str(req.policies)!r} ships no master for any Table 2 setting")
     planned.plan.notes.append(f"evaluated the shipped policies of {req.policies}/index.csv (no training)")
