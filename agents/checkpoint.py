@@ -113,6 +113,11 @@ def save_agent(path: str | Path, agent: OffPolicyAgent, *, policy: str, env_id: 
         "state": agent.state_dict(),
         "extra": _plain(dict(extra or {})),
     }
+    return write_payload(path, payload)
+
+
+def write_payload(path: str | Path, payload: dict[str, Any]) -> Path:
+    """The checkpoint file format: magic, SHA-256 of the torch-saved payload, the payload; written atomically."""
     buf = io.BytesIO()
     torch.save(payload, buf)
     data = buf.getvalue()

@@ -11,14 +11,12 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import io
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from agents.checkpoint import MAGIC, CheckpointError, _read_payload
-from agents.io import atomic_write_bytes
+from agents.checkpoint import CheckpointError, _read_payload, write_payload
 
 ACTORS = ("online", "target")
 
@@ -34,7 +32,7 @@ def export_policy(src: str | Path, dst: str | Path, *, actor: str = "online",
     if payload["algo"] == "ddpg":
         if "critic" not in state and actor == "target":
             raise CheckpointError(f"checkpoint {str(src)!r} is a policy checkpoint already: it has no target actor")
-        net = state["actor_target" if actor == "target" and "actor_target" in state else "actor"]
+        net = state["actor_target" if actor == "target" else "actor"]
         small = {"actor": net, "n_updates": int(state.get("n_updates", 0))}
     else:
         if actor == "target":
@@ -50,7 +48,4 @@ def export_policy(src: str | Path, dst: str | Path, *, actor: str = "online",
         out["env_kwargs"] = factory
     out["extra"] = {**dict(out.get("extra") or {}), "exported_from": str(src), "exported_actor": actor,
                     "source_sha256": hashlib.sha256(src.read_bytes()).hexdigest()}
-    buf = io.BytesIO()
-    torch.save(out, buf)
-    data = buf.getvalue()
-    return atomic_write_bytes(dst, MAGIC + hashlib.sha256(data).digest() + data)
+    return write_payload(dst, out)

@@ -131,20 +131,20 @@ def plot_fig4b_eval(fig4_dir: str | Path, title: str = "") -> Any | None:
 # Fig. 5
 # --------------------------------------------------------------------------------------------------
 def plot_fig5_tasks(tasks_csv: str | Path, title: str = "") -> Any:
-    """Fig. 5's many-task panel from ``fig5/tasks.csv``: (a) per wind, the share of tasks completed and of
-    tasks run in the order global > approach > tightening; (b) when approach and tightening start in those."""
+    """Fig. 5's many-task panel from ``fig5/tasks.csv`` and the ``tasks_summary.csv`` beside it
+    (:func:`reproductions.fig5.write_tasks`): (a) per wind, the share of tasks completed and of tasks completed
+    in the order global > approach > tightening; (b) when approach and tightening start in those."""
     plt = _plt()
     with open(tasks_csv, newline="") as fh:
         rows = list(csv.DictReader(fh))
-    levels = sorted({int(r["beaufort"]) for r in rows})
+    with open(Path(tasks_csv).with_name("tasks_summary.csv"), newline="") as fh:
+        summary = list(csv.DictReader(fh))
+    levels = [int(r["beaufort"]) for r in summary]
+    succ = [float(r["success_pct"]) for r in summary]
+    order = [float(r["right_order_pct"]) for r in summary]
     fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(10, 3.8))
-    succ, order, starts = [], [], []
-    for b in levels:
-        mine = [r for r in rows if int(r["beaufort"]) == b]
-        succ.append(100 * sum(r["success"] in ("True", "1") for r in mine) / len(mine))
-        good = [r for r in mine if r["success"] in ("True", "1") and r["right_order"] in ("True", "1")]
-        order.append(100 * len(good) / len(mine))
-        starts.append([[float(t) for t in r["switch_times_s"].split(";")][1:] for r in good])
+    starts = [[[float(t) for t in r["switch_times_s"].split(";")][1:] for r in rows if int(r["beaufort"]) == b
+               and r["success"] in ("True", "1") and r["right_order"] in ("True", "1")] for b in levels]
     x = np.arange(len(levels))
     ax_a.bar(x - 0.2, succ, 0.4, label="task completed")
     ax_a.bar(x + 0.2, order, 0.4, label="completed in the order G > A > T")

@@ -20,10 +20,6 @@ class ShippedError(ValueError):
     """The shipped policies cannot serve the request (one line)."""
 
 
-def _sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-
-
 def load_index(folder: Path) -> list[dict[str, str]]:
     index = folder / "index.csv"
     if not index.is_file():
@@ -92,7 +88,8 @@ def fig5_paths(req: Any) -> dict[str, str]:
 
 
 def key_of_paths(paths: dict[str, str]) -> dict[str, str]:
-    return {name: _sha(Path(p)) for name, p in paths.items()}
+    """Cache keys of shipped policy files: their SHA-256 (so a re-shipped policy is evaluated again)."""
+    return {name: hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16] for name, p in paths.items()}
 
 
 

@@ -41,28 +41,17 @@ def policy_file(root: Path, policy: str, damper: str, difficulty: str, seed: int
     return root / policy / f"{damper}-{difficulty}-s{seed}.pt"
 
 
-def _factory(policy_obj: Any, policy: str, damper: str, difficulty: str, **extra: Any):
+def evaluate_file(path: str | Path, episodes: int, seed: int, **env_extra: Any) -> dict[str, Any]:
+    """Evaluate the policy checkpoint ``path`` in the env it was trained on (the env factory its training run
+    stored in it), with ``env_extra`` keyword arguments on top."""
+    from agents.checkpoint import CheckpointError, load_meta, load_policy, trainer_env_factory
+    from agents.evaluate import evaluate_policy
     from agents.trainer import EnvFactory
 
-    kwargs = {**(getattr(policy_obj, "trained_env_kwargs", None) or {}), **extra}
-    return EnvFactory(policy=policy, damper=damper, difficulty=difficulty, env_kwargs=kwargs)
-
-
-def evaluate_file(path: str | Path, episodes: int, seed: int, **env_extra: Any) -> dict[str, Any]:
-    """Evaluate the policy checkpoint ``path`` in the env it was trained on (``env_extra`` on top)."""
-    from agents.checkpoint import load_meta, load_policy
-    from agents.evaluate import evaluate_policy
-
-    meta = load_meta(path)
-    policy_obj = load_policy(path)
-    factory = _factory(policy_obj, meta["policy"], *_setting(meta), **env_extra)
-    return evaluate_policy(policy_obj, factory, episodes, seed)
-
-
-def _setting(meta: dict[str, Any]) -> tuple[str, str]:
-    cfg = (meta.get("env_kwargs") or {})
-    return str(cfg.get("damper", meta.get("extra", {}).get("damper", "FD-5"))), \
-        str(cfg.get("difficulty", meta.get("extra", {}).get("difficulty", "low")))
+    stored = trainer_env_factory(load_meta(path))
+    if stored is None:
+        raise CheckpointError(f"checkpoint {str(path)!r} stores no training run's env (not from plmr train)")
+    return evaluate_policy(load_policy(path), EnvFactory(**stored).with_kwargs(env_extra), episodes, seed)
 
 
 def curve_method(run_dir: Path) -> tuple[str, str] | None:
@@ -130,26 +119,18 @@ def ship_policy(run_dir: str | Path, root: str | Path, *, policy: str, damper: s
             "train_env_steps": summary.get("env_steps", ""), "train_wall_s": summary.get("wall_time_s", "")}
 
 
-def bootstrap_ci(successes: list[bool], resamples: int = 2000, seed: int = 0) -> tuple[float, float]:
-    """95 % percentile bootstrap interval of a success rate (in %)."""
-    import numpy as np
-
-    x = np.asarray(successes, dtype=float)
-    if x.size == 0:
-        return math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, x.size, (resamples, x.size))].mean(axis=1)
-    return float(100 * np.percentile(means, 2.5)), float(100 * np.percentile(means, 97.5))
-
-
 def heldout_rows(index: Iterable[dict[str, Any]], repo_root: Path, episodes: int,
                  progress: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
     """Held-out evaluation of every policy of ``index`` (rows of ``index.csv``)."""
+    import numpy as np
+
+    from reproductions.stats import bootstrap_ci
+
     rows = []
     for entry in index:
         progress(f"held-out {entry['path']}")
         result = evaluate_file(repo_root / entry["path"], episodes, HELDOUT_SEED)
-        lo, hi = bootstrap_ci([r["success"] for r in result["rows"]])
+        lo, hi = bootstrap_ci([100.0 * np.array([r["success"] for r in result["rows"]], dtype=float)])
         rows.append({"policy": entry["policy"], "damper": entry["damper"], "difficulty": entry["difficulty"],
                      "seed": entry["seed"], "episodes": episodes, "success": 100 * result["success_rate"],
                      "collision": 100 * result["collision_rate"],

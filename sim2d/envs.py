@@ -353,11 +353,7 @@ class FullTaskEnv(PlanarLineEnv):
 
 def sub_policy_frame(policy: Any) -> str:
     """The interface a sub-policy was trained with: ``"bolt"`` for a bolt-frame local policy (A22), whose
-    ``trained_env_kwargs`` (set by ``agents.checkpoint.load_policy`` from its checkpoint) say so; else ``"joint"``.
-    A policy may also say so itself with a ``frame`` attribute (the scripted controller's phases do)."""
-    frame = getattr(policy, "frame", None)
-    if isinstance(frame, str):
-        return frame
+    ``trained_env_kwargs`` (set by ``agents.checkpoint.load_policy`` from its checkpoint) say so; else ``"joint"``."""
     return (getattr(policy, "trained_env_kwargs", None) or {}).get("frame", "joint")
 
 

@@ -117,7 +117,6 @@ class Episode:
         if not 0.0 <= progress < 1.0:
             raise ValueError(f"progress {progress!r}: allowed 0 <= progress < 1")
         self.progress = float(progress)
-        self.bolt_rate = 0.0  #: rad/s the bolt turned at in the last step (``tightening="spin"``)
         self.path_length = 0.0
         self.time = 0.0
         for attempt in range(50):
@@ -146,7 +145,6 @@ class Episode:
         rate = 0.0
         if past_head >= -sp.press_gap:
             rate = max(0.0, tau - sp.resisting_torque(self.progress)) / sp.spin_damping
-        self.bolt_rate = rate
         advance = rate * CONTROL_DT * sp.thread_pitch / (2.0 * math.pi)
         self.progress = min(1.0, self.progress + advance / travel)
 
@@ -250,8 +248,6 @@ class Episode:
                 self._turn(spin, depth - self.progress * damper.travel, damper.travel)
             else:  # the socket feeds along the axis: the bolt advances (planar stand-in for turning)
                 self.progress = min(1.0, max(self.progress, depth / damper.travel))
-        elif self._seated:
-            self.bolt_rate = 0.0
         lx, ly = self._last_tip
         self.path_length += float(math.hypot(tipx - lx, tipy - ly))
         self._last_tip = (tipx, tipy)
