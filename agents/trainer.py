@@ -175,12 +175,23 @@ class _StopSignals:
 # --------------------------------------------------------------------------------------------------
 # Env factories (picklable: they travel to worker processes)
 # --------------------------------------------------------------------------------------------------
+def lead_policy_path(template: str, config: TrainConfig) -> str:
+    """A ``lead_policy`` path with ``{damper}``, ``{difficulty}`` and ``{seed}`` filled in from the run's
+    config, so that one recipe names each seed's own lead (e.g. ``results/policies/global/{damper}-{difficulty}-s{seed}.pt``)."""
+    try:
+        return template.format(damper=config.damper, difficulty=config.difficulty, seed=config.seed)
+    except (KeyError, IndexError, ValueError):
+        raise ValueError(f"lead_policy {template!r}: allowed a path with the fields {{damper}}, {{difficulty}}, "
+                         "{seed}") from None
+
+
 @dataclass
 class EnvFactory:
     """Builds the env of a run: ``gymnasium.make(env_id)`` or ``sim2d.make_env(policy, ...)``.
 
     For the master the three frozen operation policies are loaded from their checkpoints inside the
-    process that builds the env (so only paths are pickled to workers).
+    process that builds the env (so only paths are pickled to workers); so is a local policy's
+    ``lead_policy`` of a ``rollout`` start (departure A29), given by path in ``env_kwargs``.
     """
 
     policy: str = "global"
@@ -198,11 +209,14 @@ class EnvFactory:
             from sim2d.interface import interface_kwargs
 
             kwargs = {**interface_kwargs(config.policy, config.interface), **kwargs}
+        if isinstance(kwargs.get("lead_policy"), str):  # a recipe names the lead by setting and seed (A29)
+            kwargs["lead_policy"] = lead_policy_path(kwargs["lead_policy"], config)
         return cls(config.policy, config.damper, config.difficulty, config.env_id, kwargs, dict(config.sub_policies))
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state.pop("_loaded", None)
+        state.pop("_lead", None)
         return state
 
     def registered_id(self) -> str:
@@ -229,6 +243,15 @@ class EnvFactory:
                 loaded = {name: load_policy(path, expect_policy=name) for name, path in self.sub_policies.items()}
                 self.__dict__["_loaded"] = loaded
             kwargs["sub_policies"] = loaded
+        if isinstance(kwargs.get("lead_policy"), str):  # a rollout start's lead sub-policy, by path (A29)
+            lead = self.__dict__.get("_lead")
+            if lead is None:
+                from agents.checkpoint import load_policy
+                from sim2d.subpolicy import LEADS
+
+                expect = LEADS[self.policy][0] if self.policy in LEADS else None
+                lead = self.__dict__["_lead"] = load_policy(kwargs["lead_policy"], expect_policy=expect)
+            kwargs["lead_policy"] = lead
         return sim2d.make_env(self.policy, damper=self.damper, difficulty=self.difficulty, **kwargs)
 
     def with_kwargs(self, extra: Mapping[str, Any]) -> EnvFactory:

@@ -19,43 +19,17 @@ import numpy as np
 from gymnasium import spaces
 
 from sim2d import tasks
-from sim2d.bolt_frame import episode_twist_torques, observe_in_bolt_frame, to_bolt_frame
+from sim2d.bolt_frame import observe_in_bolt_frame
 from sim2d.curriculum import AdaptiveStartDistance
 from sim2d.episode import START_KINDS, Episode
 from sim2d.params import MASTER_PERIOD_STEPS, SceneParams
+from sim2d.subpolicy import (LEADS, LOCAL_ACTION_SCALE, SubPolicyDriver, command_space, lead_in,  # noqa: F401
+                             sub_policy_command, sub_policy_frame)
 
 #: the three operation sub-policies in the order of the master's action values -1, 0, 1 (eq. 9)
 SUB_POLICIES = tasks.SUBTASKS
-LOCAL_ACTION_SCALE = 0.5  # Sect. 2.2.2: local policies' outputs are scaled to half the global range
-
-
-def command_space(frame: str, torque_limits: np.ndarray, spins: bool, spin_limit: float) -> spaces.Box:
-    """The action space of a sub-policy: joint torques within ``torque_limits`` (``frame="joint"``) or a
-    tool twist in [-1, 1]^3 (``frame="bolt"``, A22), then the socket's spin torque if it ``spins`` (A26):
-    within [0, ``spin_limit``] N*m in the joint frame (the socket is a ratchet), and in the bolt frame as
-    [-1, 1] mapped onto that range (-1: no torque, 0: half of it, 1: all of it)."""
-    if frame == "bolt":
-        return spaces.Box(-1.0, 1.0, (3 + int(spins),), np.float32)
-    high = np.asarray(torque_limits, dtype=np.float32)
-    low = -high
-    if spins:
-        high, low = np.append(high, np.float32(spin_limit)), np.append(low, np.float32(0.0))
-    return spaces.Box(low, high, dtype=np.float32)
-
-
-def sub_policy_command(episode: Episode, action: Any, frame: str, spins: bool,
-                       torque_bounds: np.ndarray) -> tuple[np.ndarray, float]:
-    """Joint torques and spin torque (N*m) for one control step of ``action`` in :func:`command_space`'s
-    layout: a bolt-frame twist is resolved into torques within ``torque_bounds`` (:mod:`sim2d.bolt_frame`)."""
-    a = np.asarray(action, dtype=float)
-    if frame == "bolt":
-        flat = a.reshape(-1)
-        spin = 0.5 * (float(flat[3]) + 1.0) * episode.params.socket.spin_torque_limit if spins else 0.0
-        return episode_twist_torques(episode, flat[:3], torque_bounds), spin
-    if spins:
-        flat = a.reshape(-1)
-        return flat[:4], float(flat[4])
-    return a, 0.0
+#: an env's start kinds: an episode's own (:data:`sim2d.episode.START_KINDS`) and a lead-in ``rollout`` (A29)
+ENV_START_KINDS = (*START_KINDS, "rollout")
 
 
 class _SceneRendering:
@@ -91,15 +65,19 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
     def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
                  wind_angle: float | None = None, render_mode: str | None = None,
                  params: SceneParams | None = None, frame: str = "joint", tightening: str = "feed",
-                 start: str | None = None) -> None:
+                 start: str | None = None, lead_policy: Any = None, rollout_share: float = 1.0) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}: allowed None or 'rgb_array'")
         if frame not in self.FRAMES:
             raise ValueError(f"frame {frame!r}: allowed {', '.join(map(repr, self.FRAMES))}")
         if start is not None:
-            if start not in START_KINDS:
-                raise ValueError(f"start {start!r}: allowed {', '.join(map(repr, START_KINDS))}")
+            if start not in ENV_START_KINDS:
+                raise ValueError(f"start {start!r}: allowed {', '.join(map(repr, ENV_START_KINDS))}")
             self.start = start  #: this env's start-state kind (the class's by default)
+        self._check_lead(lead_policy, rollout_share)
+        #: the frozen sub-policy that hands over to this one in a ``rollout`` start (A29)
+        self.lead_policy = lead_policy
+        self.rollout_share = float(rollout_share)
         self.episode = Episode(damper, difficulty, wind, wind_angle, params, tightening)
         self.render_mode = render_mode
         self.damper, self.difficulty_name = damper, difficulty
@@ -119,19 +97,46 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         #: an adaptive reverse curriculum of the start (A23, A28) that this env's outcomes drive, or None
         self.curriculum: AdaptiveStartDistance | None = None
         self._episode_open = False
+        self.start_kind = self.start
+
+    def _check_lead(self, lead_policy: Any, rollout_share: Any) -> None:
+        """A ``rollout`` start needs a lead policy, and a lead policy needs a local task (A29)."""
+        share = float(rollout_share) if isinstance(rollout_share, (int, float)) else float("nan")
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"rollout_share {rollout_share!r}: allowed a share in 0..1")
+        if self.start == "rollout" and self.task not in LEADS:
+            raise ValueError(f"start 'rollout' on {self.task!r}: allowed only for {', '.join(map(repr, LEADS))}")
+        if self.start == "rollout" and lead_policy is None:
+            lead = LEADS[self.task][0]
+            raise ValueError(f"start 'rollout' needs lead_policy: the frozen {lead} policy that hands over")
+        if lead_policy is not None and not hasattr(lead_policy, "predict"):
+            raise ValueError(f"lead_policy {lead_policy!r}: allowed a policy with predict(obs, deterministic) "
+                             "(a checkpoint path is loaded by agents.trainer.EnvFactory)")
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        if self.curriculum is not None and self._episode_open:
+        if self.curriculum is not None and self._episode_open and self.start_kind != "rollout":
             self.curriculum.record(False)  # the last episode ended without a termination
         self._episode_open = True
         super().reset(seed=seed)
         options = options or {}
-        standoff = options["standoff"] if "standoff" in options else self._draw_standoff()
+        start = options.get("start", self.start)
+        if start == "rollout" and (self.task not in LEADS or self.lead_policy is None):
+            raise ValueError(f"start 'rollout' on {self.task!r}: needs a local task built with a lead_policy")
+        if start == "rollout" and (self.rollout_share >= 1.0 or self.np_random.random() < self.rollout_share):
+            start = "rollout" if lead_in(self.episode, self.np_random, self.task, self.lead_policy,
+                                         options.get("target"), options.get("heads")) else LEADS[self.task][2]
+        elif start == "rollout":
+            start = LEADS[self.task][2]
+        #: this episode's start kind ("rollout": a lead policy's hand-over; the curriculum learns from the others)
+        self.start_kind = start
+        if start != "rollout":
+            standoff = options["standoff"] if "standoff" in options else self._draw_standoff()
+            progress = options["progress"] if "progress" in options else self._draw_progress()
+            self.episode.reset(self.np_random, start, options.get("target"), options.get("heads"), standoff, progress)
+        else:
+            standoff = None
         self._standoff = standoff
-        progress = options["progress"] if "progress" in options else self._draw_progress()
-        self.episode.reset(self.np_random, options.get("start", self.start), options.get("target"),
-                           options.get("heads"), standoff, progress)
         self._phase = 0
         self._obs = self._observe()
         return self._obs, self._info(False, False, [])
@@ -140,7 +145,7 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         out = self._step(action)
         if out[2]:
             self._episode_open = False
-            if self.curriculum is not None:
+            if self.curriculum is not None and self.start_kind != "rollout":
                 self.curriculum.record(out[4]["success"])
         return out
 
@@ -184,7 +189,7 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
             "contacts": contacts, "tool_path_length": float(ep.path_length), "time_s": float(ep.time),
             "progress": float(ep.progress), "active_policy": self.active_policy,
             "target": int(ep.world.target), "head": ep.world.heads[ep.world.target],
-            "wind_speed": float(ep.wind_spec.mean_speed),
+            "wind_speed": float(ep.wind_spec.mean_speed), "start_kind": self.start_kind,
         }
 
 
@@ -245,8 +250,10 @@ class LocalApproachEnv(PlanarLineEnv):
     def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
                  wind_angle: float | None = None, render_mode: str | None = None,
                  params: SceneParams | None = None, start_distance: tuple[float, float] | str | None = None,
-                 frame: str = "joint", tightening: str = "feed", start: str | None = None) -> None:
-        super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start)
+                 frame: str = "joint", tightening: str = "feed", start: str | None = None,
+                 lead_policy: Any = None, rollout_share: float = 1.0) -> None:
+        super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start,
+                         lead_policy, rollout_share)
         if start_distance == "adaptive":
             self.curriculum = AdaptiveStartDistance(d_cap=self.episode.params.thresholds.standoff)
             self.start_distance = None
@@ -303,8 +310,10 @@ class LocalTightenEnv(PlanarLineEnv):
     def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
                  wind_angle: float | None = None, render_mode: str | None = None,
                  params: SceneParams | None = None, frame: str = "joint", tightening: str = "feed",
-                 start: str | None = None, start_progress: str | None = None) -> None:
-        super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start)
+                 start: str | None = None, start_progress: str | None = None,
+                 lead_policy: Any = None, rollout_share: float = 1.0) -> None:
+        super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start,
+                         lead_policy, rollout_share)
         if start_progress not in (None, "adaptive"):
             raise ValueError(f"start_progress {start_progress!r}: allowed None or 'adaptive'")
         if start_progress == "adaptive":  # the remaining travel, from nearly seated out to loose (A28)
@@ -351,18 +360,6 @@ class FullTaskEnv(PlanarLineEnv):
         return info
 
 
-def sub_policy_frame(policy: Any) -> str:
-    """The interface a sub-policy was trained with: ``"bolt"`` for a bolt-frame local policy (A22), whose
-    ``trained_env_kwargs`` (set by ``agents.checkpoint.load_policy`` from its checkpoint) say so; else ``"joint"``."""
-    return (getattr(policy, "trained_env_kwargs", None) or {}).get("frame", "joint")
-
-
-def _predict(policy: Any, obs: np.ndarray) -> np.ndarray:
-    """``policy.predict`` accepting both a bare array and SB3's ``(action, state)`` return."""
-    out = policy.predict(obs, deterministic=True)
-    return np.asarray(out[0] if isinstance(out, tuple) else out, dtype=float)
-
-
 class MasterEnv(_SceneRendering, gym.Env):
     """Master policy: choose the operation sub-policy once per second (Sect. 3.2-3.3.1, eq. 9, 12).
 
@@ -395,12 +392,9 @@ class MasterEnv(_SceneRendering, gym.Env):
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(tasks.FULL_SIZE,), dtype=np.float32)
         self.action_space = spaces.Discrete(3, start=-1)
         self.sub_policies = sub_policies
-        self._index = {p: tasks.policy_index(p) for p in SUB_POLICIES}
-        self._bolt_index = {p: tasks.policy_index(p, tasks.BOLT_FRAME_EXTRA.get(p, ())) for p in SUB_POLICIES}
-        scale = np.array(self.episode.params.robot.torque_limits)
+        self._driver = SubPolicyDriver(self.episode)
         #: torque bounds of each sub-policy (the local ones at half scale, Sect. 2.2.2)
-        self.sub_policy_limits = {"global": scale, "approach": scale * LOCAL_ACTION_SCALE,
-                                  "tighten": scale * LOCAL_ACTION_SCALE}
+        self.sub_policy_limits = self._driver.limits
         self.active_policy = None
 
     def _policy(self, name: str):
@@ -431,37 +425,9 @@ class MasterEnv(_SceneRendering, gym.Env):
         policy = self._policy(name)
         ep = self.episode
         w, th = ep.params.rewards, ep.params.thresholds
-        limits = self.sub_policy_limits[name]
-        efforts, trace = [], []
-        fault = collision = False
-        contacts: list[str] = []
-        frame = sub_policy_frame(policy)
-        spins = name == "tighten" and ep.tightening == "spin"
-        index = self._bolt_index[name] if frame == "bolt" else self._index[name]
-        for _ in range(MASTER_PERIOD_STEPS):
-            if frame == "bolt":
-                sub_obs = to_bolt_frame(self._full.astype(float), ep.targets().axis_out)[index].astype(np.float32)
-            else:
-                sub_obs = self._full[index]
-            action = _predict(policy, sub_obs)
-            if spins and action.size != (4 if frame == "bolt" else 5):
-                raise ValueError(f"tighten sub-policy gives {action.size} actions: a master with tightening='spin' "
-                                 "needs one that commands the socket's spin (train it with tightening='spin')")
-            u, spin = sub_policy_command(ep, action, frame, spins, limits)
-            if frame != "bolt":
-                u = np.clip(u, -limits, limits)
-            report = ep.step(u, spin)
-            efforts.append(report.effort / 4.0)
-            trace.append({"time_s": ep.time, "q": ep.state.q.tolist(), "policy": name})
-            if report.physics_fault:
-                fault = True
-                break
-            self._full = ep.full_state(self.np_random)
-            if report.collision:
-                collision, contacts = True, report.contacts
-                break
-            if ep.progress >= 1.0 - 1e-9:
-                break
+        out = self._driver.run(name, policy, self._full, self.np_random, MASTER_PERIOD_STEPS)
+        self._full = out.full
+        efforts, trace, fault, collision, contacts = out.efforts, out.trace, out.fault, out.collision, out.contacts
         info = self._inner._info(False, collision, contacts, fault)
         info["trace"] = trace
         if fault:

@@ -106,7 +106,7 @@ def test_scripted_master_keeps_local_phases_within_their_half_scale_bounds():
     inner = env.unwrapped
     approach = inner._policy("approach")
     obs, _ = env.reset(seed=2_000_004)
-    u = np.asarray(approach.predict(obs[inner._index["approach"]]))
+    u = np.asarray(approach.predict(obs[inner._driver._index["approach"]]))
     assert np.all(np.abs(u) <= inner.sub_policy_limits["approach"] + 1e-5)
 
 
