@@ -111,8 +111,8 @@ def evaluate(
     """Held-out success and collision of every shipped policy, and its wind sweep (Beaufort 0-5)."""
     from agents.io import atomic_write_json, atomic_write_text, manifest
     from reproductions.subpolicies import (HELDOUT_FIELDS, HELDOUT_SEED, INDEX_FIELDS, SWEEP_FIELDS, csv_text,
-                                           heldout_rows, plot_wind_sweep, read_index, readme_text,
-                                           wind_sweep_rows)
+                                           headline_rows, heldout_rows, plot_wind_sweep, read_index,
+                                           readme_text, wind_sweep_rows)
 
     index_path = folder / "index.csv"
     if not index_path.is_file():
@@ -123,8 +123,8 @@ def evaluate(
     chosen = [r for r in chosen if r["policy"] != "master"]  # a master is evaluated by Table 2
     repo_root = Path(".")
     t0 = time.perf_counter()
-    held = heldout_rows(chosen, repo_root, episodes, progress=_say)
-    by_path = {r["path"]: r for r in held}
+    held = heldout_rows(chosen, repo_root, episodes, progress=_say, shipped=index)
+    by_path = headline_rows(held)
     for r in index:
         if r["path"] in by_path:
             h = by_path[r["path"]]
@@ -142,7 +142,7 @@ def evaluate(
 
     held_all = merged("heldout.csv", held)
     atomic_write_text(out / "heldout.csv", csv_text(HELDOUT_FIELDS, held_all))
-    sweep = wind_sweep_rows(chosen, repo_root, sweep_episodes, progress=_say) if sweep_episodes else []
+    sweep = wind_sweep_rows(chosen, repo_root, sweep_episodes, progress=_say, shipped=index) if sweep_episodes else []
     if sweep:
         for r in sweep:
             r["path"] = next(c["path"] for c in chosen if (c["policy"], c["damper"], c["difficulty"], str(c["seed"])) ==

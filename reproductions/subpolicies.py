@@ -7,8 +7,9 @@ Issue-level protocol (DESIGN.md section 7, "every stage measured from what the s
   (A25), is chosen on :data:`VALIDATION_SEED` episodes, never on the held-out ones;
 * **held-out evaluation** (:func:`heldout_rows`): every shipped policy on ``episodes`` episodes from
   :data:`HELDOUT_SEED` (seeds no training, selection or Table 2 run uses), in the env it was trained on,
-  from its own start distribution (the approach from anywhere the global policy may hand over, the
-  tightening from anywhere the approach may hand over, A27);
+  from two start distributions: anywhere the lead policy may hand over (A27's region: the approach after
+  the global, the tightening after the approach) and where the same setting's and seed's shipped lead policy
+  really hands over (A29), which ``index.csv`` publishes;
 * **wind sweep** (:func:`wind_sweep_rows`): the same at fixed mean wind speeds of Beaufort 0-5, each row
   labelled whether its speed lies within the policy's training winds (its difficulty's ``wind_speed_max``:
   Beaufort 2 for ``low``, 3 for ``high``).
@@ -28,10 +29,13 @@ VALIDATION_SEED = 1_000_000  #: episodes that choose the shipped actor
 HELDOUT_SEED = 3_000_000  #: episodes of the published held-out numbers
 INDEX_FIELDS = ("policy", "damper", "difficulty", "seed", "path", "heldout_episodes", "heldout_success",
                 "heldout_collision", "actor", "validation_success", "train_env_steps", "train_wall_s")
-HELDOUT_FIELDS = ("policy", "damper", "difficulty", "seed", "episodes", "success", "collision", "physics_fault",
-                  "ci_low", "ci_high", "path")
-SWEEP_FIELDS = ("policy", "damper", "difficulty", "seed", "beaufort", "wind_speed_ms", "in_training_range",
+HELDOUT_FIELDS = ("policy", "damper", "difficulty", "seed", "start", "episodes", "success", "collision",
+                  "physics_fault", "ci_low", "ci_high", "path")
+SWEEP_FIELDS = ("policy", "damper", "difficulty", "seed", "start", "beaufort", "wind_speed_ms", "in_training_range",
                 "episodes", "success", "collision", "path")
+#: a held-out row's ``start``: ``free`` (the global), ``region`` (anywhere the lead may hand over, A27) and
+#: ``handover`` (where the same setting's and seed's shipped lead policy really hands over, A29)
+START_COLUMNS = ("free", "region", "handover")
 #: representative mean speeds (m/s, mid-band) of Beaufort 0-5; 4 and 5 lie beyond the training range (<= 5.4 m/s)
 BEAUFORT_SWEEP = {0: 0.0, 1: 0.85, 2: 2.4, 3: 4.35, 4: 6.7, 5: 9.35}
 
@@ -119,41 +123,80 @@ def ship_policy(run_dir: str | Path, root: str | Path, *, policy: str, damper: s
             "train_env_steps": summary.get("env_steps", ""), "train_wall_s": summary.get("wall_time_s", "")}
 
 
+def start_kwargs(entry: dict[str, Any], shipped: Iterable[dict[str, Any]], repo_root: Path) -> dict[str, dict]:
+    """The starts a shipped policy is measured from, as env keyword arguments by :data:`START_COLUMNS` name:
+    the global from ``free``; a local policy from its lead's hand-over ``region`` (A27) and, when ``shipped``
+    holds its lead (the same setting and seed), from where that lead really ``handover``\ s (A29)."""
+    from sim2d.subpolicy import LEADS
+
+    if entry["policy"] not in LEADS:
+        return {"free": {}}
+    lead, _, region = LEADS[entry["policy"]]
+    out: dict[str, dict] = {"region": {"start": region}}
+    key = (entry["damper"], entry["difficulty"], str(entry["seed"]))
+    for other in shipped:
+        if other["policy"] == lead and (other["damper"], other["difficulty"], str(other["seed"])) == key:
+            out["handover"] = {"start": "rollout", "lead_policy": str(repo_root / other["path"])}
+    return out
+
+
 def heldout_rows(index: Iterable[dict[str, Any]], repo_root: Path, episodes: int,
-                 progress: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
-    """Held-out evaluation of every policy of ``index`` (rows of ``index.csv``)."""
+                 progress: Callable[[str], None] = lambda s: None,
+                 shipped: Iterable[dict[str, Any]] = ()) -> list[dict[str, Any]]:
+    """Held-out evaluation of every policy of ``index`` (rows of ``index.csv``), one row per start of
+    :func:`start_kwargs` (``shipped``: the whole index, where the local policies' leads are found)."""
     import numpy as np
 
     from reproductions.stats import bootstrap_ci
 
+    shipped = list(shipped)
     rows = []
     for entry in index:
-        progress(f"held-out {entry['path']}")
-        result = evaluate_file(repo_root / entry["path"], episodes, HELDOUT_SEED)
-        lo, hi = bootstrap_ci([100.0 * np.array([r["success"] for r in result["rows"]], dtype=float)])
-        rows.append({"policy": entry["policy"], "damper": entry["damper"], "difficulty": entry["difficulty"],
-                     "seed": entry["seed"], "episodes": episodes, "success": 100 * result["success_rate"],
-                     "collision": 100 * result["collision_rate"],
-                     "physics_fault": 100 * result.get("physics_fault_rate", 0.0), "ci_low": lo, "ci_high": hi,
-                     "path": entry["path"]})
+        for start, extra in start_kwargs(entry, shipped, repo_root).items():
+            progress(f"held-out {entry['path']} from {start} starts")
+            result = evaluate_file(repo_root / entry["path"], episodes, HELDOUT_SEED, **extra)
+            lo, hi = bootstrap_ci([100.0 * np.array([r["success"] for r in result["rows"]], dtype=float)])
+            rows.append({"policy": entry["policy"], "damper": entry["damper"], "difficulty": entry["difficulty"],
+                         "seed": entry["seed"], "start": start, "episodes": episodes,
+                         "success": 100 * result["success_rate"], "collision": 100 * result["collision_rate"],
+                         "physics_fault": 100 * result.get("physics_fault_rate", 0.0), "ci_low": lo, "ci_high": hi,
+                         "path": entry["path"]})
     return rows
+
+
+def headline_rows(rows: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per policy path, the held-out row that ``index.csv`` publishes: from the real hand-overs where measured
+    (what the hierarchy sees), else from the policy's own start region."""
+    best: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        rank = START_COLUMNS.index(r["start"]) if r.get("start") in START_COLUMNS else -1
+        old = best.get(r["path"])
+        if old is None or rank > (START_COLUMNS.index(old["start"]) if old.get("start") in START_COLUMNS else -1):
+            best[r["path"]] = r
+    return best
 
 
 def wind_sweep_rows(index: Iterable[dict[str, Any]], repo_root: Path, episodes: int,
                     levels: Iterable[int] = tuple(BEAUFORT_SWEEP),
-                    progress: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
-    """Every policy of ``index`` at each Beaufort level's mean wind speed (direction and gusts random)."""
+                    progress: Callable[[str], None] = lambda s: None,
+                    shipped: Iterable[dict[str, Any]] = ()) -> list[dict[str, Any]]:
+    """Every policy of ``index`` at each Beaufort level's mean wind speed (direction and gusts random), from
+    the real hand-overs of its lead where ``shipped`` holds one (the lead under the same wind), else as
+    :func:`heldout_rows`' other start."""
     from sim2d.params import get_difficulty
 
+    shipped = list(shipped)
     rows = []
     for entry in index:
         trained_up_to = get_difficulty(entry["difficulty"]).wind_speed_max
+        starts = start_kwargs(entry, shipped, repo_root)
+        start = next(s for s in reversed(START_COLUMNS) if s in starts)
         for level in levels:
             progress(f"wind sweep {entry['path']} Beaufort {level}")
             speed = BEAUFORT_SWEEP[level]
-            result = evaluate_file(repo_root / entry["path"], episodes, HELDOUT_SEED, wind=speed)
+            result = evaluate_file(repo_root / entry["path"], episodes, HELDOUT_SEED, wind=speed, **starts[start])
             rows.append({"policy": entry["policy"], "damper": entry["damper"], "difficulty": entry["difficulty"],
-                         "seed": entry["seed"], "beaufort": level, "wind_speed_ms": speed,
+                         "seed": entry["seed"], "start": start, "beaufort": level, "wind_speed_ms": speed,
                          "in_training_range": speed <= trained_up_to, "episodes": episodes,
                          "success": 100 * result["success_rate"], "collision": 100 * result["collision_rate"]})
     return rows
@@ -184,7 +227,9 @@ def readme_text(index: list[dict[str, Any]], commit: str) -> str:
         "results/policies` re-evaluates the hierarchy without training. Which actor ships (online, or the",
         f"Polyak-averaged target actor, A25) was chosen on validation episodes (seeds from {VALIDATION_SEED:,});",
         f"the held-out columns come from `plmr policies evaluate` on episodes from seed {HELDOUT_SEED:,}, which no",
-        "training, selection or Table 2 run uses. Every policy starts from its own hand-over distribution (A27).",
+        "training, selection or Table 2 run uses. A local policy's held-out columns start where the same setting's",
+        "and seed's shipped lead policy really hands over (the global's for the approach, the approach's for the",
+        "tightening, A29); `results/subpolicies/heldout.csv` adds its success from the whole hand-over region (A27).",
         f"Table written by `plmr policies evaluate` at commit {commit}.",
         "",
         "| policy | damper | difficulty | seed | actor | held-out episodes | success % | collision % | train env steps | train wall-clock (min) | path |",

@@ -69,3 +69,24 @@ def test_policy_checkpoint_acts_like_its_trainer_checkpoint(tmp_path):
         ref = full if actor == "online" else full.target_policy()
         for o in obs:
             np.testing.assert_array_equal(policy.predict(o, deterministic=True), ref.predict(o, deterministic=True))
+
+
+def test_local_policies_are_measured_from_their_region_and_from_their_lead_s_real_hand_overs():
+    from reproductions.subpolicies import headline_rows, heldout_rows, start_kwargs
+
+    shipped = [{"policy": "global", "damper": "FD-5", "difficulty": "low", "seed": "0",
+                "path": "results/policies/global/FD-5-low-s0.pt"},
+               {"policy": "approach", "damper": "FD-5", "difficulty": "low", "seed": "0",
+                "path": "results/policies/approach/FD-5-low-s0.pt"},
+               {"policy": "tighten", "damper": "FD-5", "difficulty": "low", "seed": "1",
+                "path": "results/policies/tighten/FD-5-low-s1.pt"}]
+    assert start_kwargs(shipped[0], shipped, ROOT) == {"free": {}}
+    approach = start_kwargs(shipped[1], shipped, Path("."))
+    assert approach == {"region": {"start": "handover"},
+                        "handover": {"start": "rollout", "lead_policy": "results/policies/global/FD-5-low-s0.pt"}}
+    assert start_kwargs(shipped[2], shipped, ROOT) == {"region": {"start": "seated"}}  # no approach of seed 1
+    if not all((ROOT / r["path"]).is_file() for r in shipped[:2]):
+        pytest.skip("no shipped policies yet")
+    rows = heldout_rows([shipped[1]], ROOT, 2, shipped=shipped)
+    assert [r["start"] for r in rows] == ["region", "handover"]
+    assert headline_rows(rows)[shipped[1]["path"]]["start"] == "handover"
