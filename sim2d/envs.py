@@ -417,9 +417,13 @@ class MasterEnv(_SceneRendering, gym.Env):
         return full, info
 
     def step(self, action):
-        a = int(np.asarray(action).item())
-        if a not in (-1, 0, 1):
+        try:
+            value = float(np.asarray(action).item())
+        except (TypeError, ValueError):  # not one number (several, or not numeric)
+            value = float("nan")
+        if value not in (-1.0, 0.0, 1.0):  # NaN, inf and fractions included
             raise ValueError(f"master action {action!r}: allowed -1, 0, 1")
+        a = int(value)
         name = SUB_POLICIES[a + 1]
         self.active_policy = self._inner.active_policy = name
         policy = self._policy(name)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -60,3 +61,11 @@ def test_random_configurations_and_actions(policy, damper, difficulty, wind, ang
             assert truncated
         if terminated or truncated:
             break
+
+
+@pytest.mark.parametrize("action", [float("nan"), float("inf"), -float("inf"), 0.5, 2, "x", [0, 1]])
+def test_master_refuses_a_non_finite_or_non_integer_action_by_one_clear_value_error(action):
+    env = sim2d.make_env("master")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"master action .*: allowed -1, 0, 1"):
+        env.step(action)
