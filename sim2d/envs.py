@@ -158,11 +158,11 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         report = self.episode.step(u, spin)
         if report.physics_fault:
             return self._obs.copy(), 0.0, False, True, self._info(False, False, [], fault=True)
-        rew = self.episode.params.rewards
         _, e, m = self.episode.errors()
         if report.collision:
             self._obs = self._observe()
-            return self._obs, rew.collision, True, False, self._info(False, True, report.contacts)
+            reward = tasks.terminal_reward("collision", self.episode.params.rewards)
+            return self._obs, reward, True, False, self._info(False, True, report.contacts)
         reward, success = self._reward(e, m, report.effort)
         self._obs = self._observe()
         return self._obs, float(reward), success, False, self._info(success, False, [])
@@ -174,7 +174,7 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
     def _reward(self, e: tasks.Errors, m: tasks.Metrics, effort: float) -> tuple[float, bool]:
         th, w = self.episode.params.thresholds, self.episode.params.rewards
         if tasks.subgoal_reached(self.task, e, self.episode.progress, th):
-            return w.completion, True
+            return tasks.terminal_reward("completion", w), True
         return tasks.dense_reward(self.task, e, m, th, w), False
 
     def _observe(self) -> np.ndarray:
@@ -347,11 +347,11 @@ class FullTaskEnv(PlanarLineEnv):
         bonus = 0.0
         if tasks.subgoal_reached(stage, e, self.episode.progress, th):
             if self._phase == 2:
-                return w.completion, True
+                return tasks.terminal_reward("completion", w), True
             self._phase += 1
             bonus = w.milestone
             stage = SUB_POLICIES[self._phase]
-        return tasks.dense_reward(stage, e, m, th, w) + bonus - w.c_m * effort / 4.0, False
+        return tasks.dense_reward(stage, e, m, th, w) + bonus - tasks.effort_penalty(effort, w), False
 
     def _info(self, success, collision, contacts, fault=False):
         info = super()._info(success, collision, contacts, fault)
@@ -437,10 +437,10 @@ class MasterEnv(_SceneRendering, gym.Env):
         if fault:
             return self._full, 0.0, False, True, info
         if collision:
-            return self._full, w.collision, True, False, info
+            return self._full, tasks.terminal_reward("collision", w), True, False, info
         if ep.progress >= 1.0 - 1e-9:
             info["success"] = True
-            return self._full, w.completion, True, False, info
+            return self._full, tasks.terminal_reward("completion", w), True, False, info
         _, e, m = ep.errors()
         reward = tasks.master_reward(e, m, float(np.mean(efforts)), th, w)
         return self._full, float(reward), False, False, info

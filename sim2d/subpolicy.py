@@ -125,7 +125,7 @@ class SubPolicyDriver:
             if frame != "bolt":
                 u = np.clip(u, -limits, limits)
             report = ep.step(u, spin)
-            out.efforts.append(report.effort / 4.0)
+            out.efforts.append(tasks.mean_normalised_effort(report.effort))
             out.trace.append({"time_s": ep.time, "q": ep.state.q.tolist(), "policy": name})
             if report.physics_fault:
                 out.fault = True

@@ -218,10 +218,35 @@ def dense_reward(task: str, e: Errors, m: Metrics, th: TaskThresholds, w: Reward
     raise ValueError(f"unknown sub-task {task!r}: allowed {SUBTASKS}")
 
 
-def master_reward(e: Errors, m: Metrics, effort: float, th: TaskThresholds, w: RewardWeights) -> float:
-    """Eq. 12 (no terminal branches): 'final goal approach' near the bolt, else 'exploration'.
+def terminal_reward(outcome: str, w: RewardWeights) -> float:
+    """The terminal branches of eq. 12-15: ``w.completion`` (+100) when the (sub-)goal is reached
+    (``outcome="completion"``), ``w.collision`` (-200) on a collision (``outcome="collision"``)."""
+    if outcome == "completion":
+        return w.completion
+    if outcome == "collision":
+        return w.collision
+    raise ValueError(f"unknown terminal outcome {outcome!r}: allowed 'completion', 'collision'")
 
-    ``effort`` is u^T u with each torque normalised by its limit, averaged over the decision period.
+
+JOINTS = 4  #: the arm's joints (base, shoulder, elbow, wrist), the size of eq. 12's u
+
+
+def mean_normalised_effort(effort: float) -> float:
+    """Eq. 12's u^T u per joint for one control step: ``effort`` is the sum over the joints of
+    (u_i / u_limit_i)^2 (:attr:`sim2d.episode.StepReport.effort`), so the result lies in [0, 1]."""
+    return effort / JOINTS  # a power of two, so c * (e / 4) == (c * e) / 4 bit for bit
+
+
+def effort_penalty(effort: float, w: RewardWeights) -> float:
+    """Eq. 12's ``c_m u^T u`` term for one control step's summed normalised effort ``effort``."""
+    return w.c_m * mean_normalised_effort(effort)
+
+
+def master_reward(e: Errors, m: Metrics, effort: float, th: TaskThresholds, w: RewardWeights) -> float:
+    """Eq. 12 (no terminal branches, see :func:`terminal_reward`): 'final goal approach' near the bolt,
+    else 'exploration'.
+
+    ``effort`` is :func:`mean_normalised_effort` averaged over the decision period.
     """
     m_tp = metr(e.eps_tp_head, th.metric_scale_tp_global)
     if e.eps_tp_head < th.global_near:
