@@ -39,40 +39,12 @@ from typing import Any
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
 
 from agents.expert.dataset import Dataset, collect_dataset, default_cache_dir
-from agents.expert.forest import ForestConfig, fit_or_load_forest
-from agents.expert.planner import PlannerConfig
+from agents.expert.forest import fit_or_load_forest
+from agents.imitation_config import ForestConfig, ImitationConfig, PlannerConfig  # noqa: F401  (re-exported)
 from agents.io import atomic_write_bytes, atomic_write_json, config_hash, manifest
 from agents.losses import imitation_loss
-
-
-class ImitationConfig(BaseModel):
-    """Settings of the imitation initialisation (dataset, forest, behaviour cloning, DAgger, critic)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    episodes: int = Field(800, gt=0, le=100_000, description="Planner-expert episodes in D (FD-5 low, with DAgger: 400 -> 800 episodes raised the clone's mean success over 3 seeds 69% -> 73%).")
-    data_seed: int = Field(0, ge=0, description="Episode i of D is reset with data_seed + i.")
-    action_noise: float = Field(0.2, ge=0.0, le=2.0, description="DART noise on the executed expert action while collecting D (units of the action half-range; labels stay the expert's).")
-    normalise_inputs: bool = Field(True, description="Train on standardised observations and fold the standardisation into the actor's first layer.")
-    label_source: str = Field("planner", pattern="^(planner|forest)$", description="pi* of eq. 5: the planner's labels u* or the random forest's predictions.")
-    epochs: int = Field(40, gt=0, le=10_000, description="Passes over the (aggregated) data per training phase.")
-    batch_size: int = Field(256, gt=0, description="Mini-batch size of behaviour cloning.")
-    lr: float = Field(1e-3, gt=0.0, description="Adam learning rate of behaviour cloning.")
-    weight_decay: float = Field(0.0, ge=0.0, description="Adam weight decay of behaviour cloning.")
-    lr_schedule: str = Field("constant", pattern="^(constant|cosine)$", description="Learning rate over each training phase: constant, or cosine-annealed from lr to 0 (ends every phase on a settled actor).")
-    holdout: float = Field(0.2, ge=0.0, lt=1.0, description="Fraction of D's episodes held out to report eq. 5's loss.")
-    dagger_rounds: int = Field(3, ge=0, le=100, description="DAgger rounds (0: plain behaviour cloning on D, eq. 5 alone; FD-5 low, 100 episodes: 66% without, 73% with 3 rounds of 40).")
-    dagger_episodes: int = Field(40, gt=0, le=100_000, description="Actor roll-outs per DAgger round, labelled by the planner expert.")
-    dagger_keep: str = Field("last", pattern="^(last|best)$", description="Which DAgger iterate initialises DDPG: the last, or the best by its own roll-out success (each round's roll-outs measure the previous iterate; the last one gets dagger_episodes unlabelled validation roll-outs; Ross et al. 2011 return the best iterate).")
-    dagger_epochs: int = Field(15, gt=0, le=10_000, description="Passes over the aggregated data after each DAgger round.")
-    replay_demos: bool = Field(True, description="Fine-tuning starts with D's expert transitions in the replay buffer (DDPG from demonstrations, Vecerik et al. 2017; departure E14).")
-    critic_steps: int = Field(2000, ge=0, le=1_000_000, description="Critic regression steps onto Monte-Carlo returns of D (0: leave the critic as initialised).")
-    planner: PlannerConfig = Field(default_factory=lambda: PlannerConfig(goal_order="clearance", goal_shortcut=True),
-                                   description="Planner expert settings (default: the imitable variant, docs/departures_expert.md E13).")
-    forest: ForestConfig = Field(default_factory=ForestConfig, description="Random-forest settings.")
 
 
 def expert_dataset(damper: str, difficulty: str, cfg: ImitationConfig, cache_dir: str | Path) -> Dataset:

@@ -18,7 +18,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from agents.config import DDPGConfig, DQNConfig
-from agents.imitation import ImitationConfig
+from agents.imitation_config import ImitationConfig
 from sim2d.tasks import SUBTASKS as SUB_POLICY_NAMES  # the sub-policies of eq. 9
 
 POLICY_NAMES = ("global", "approach", "tighten", "single", "master")  #: mirrors sim2d.POLICIES

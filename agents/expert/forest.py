@@ -18,24 +18,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from agents.expert.dataset import Dataset
+from agents.imitation_config import ForestConfig  # defined apart, for a light run-config validation
 from agents.io import atomic_write_bytes, atomic_write_json, config_hash, manifest
-
-
-class ForestConfig(BaseModel):
-    """Random-forest hyperparameters (scikit-learn names)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    n_estimators: int = Field(100, gt=0, le=10_000, description="Trees in the forest.")
-    max_depth: int | None = Field(None, gt=0, description="Depth limit of each tree (None: grow until pure / min leaf).")
-    min_samples_leaf: int = Field(2, gt=0, description="Smallest leaf.")
-    max_features: float = Field(0.5, gt=0.0, le=1.0, description="Fraction of the features tried at each split.")
-    holdout: float = Field(0.2, ge=0.0, lt=1.0, description="Fraction of D's episodes held out for the reported fit.")
-    seed: int = Field(0, ge=0, description="Random state of the forest and of the held-out split.")
-    n_jobs: int = Field(1, description="scikit-learn n_jobs (1: one core; the machine has two).")
 
 
 class ForestExpert:

@@ -37,45 +37,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from agents.expert.checker import SceneChecker, edge_samples, lever_arms
+from agents.imitation_config import PlannerConfig  # defined apart, for a light run-config validation
 from sim2d import geometry
 from sim2d.params import CONTROL_DT
-
-
-class PlannerConfig(BaseModel):
-    """Settings of the RRT-forest planner expert (lengths in m of arm motion, angles in rad)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    node_margin: float = Field(0.02, ge=0.0, le=0.1, description="Clearance of goal configurations (m).")
-    edge_margin: float = Field(0.015, ge=0.0, le=0.1, description="Clearance along planned segments (m).")
-    resolution: float = Field(0.01, gt=0.0, le=0.05, description="Max arm-point motion between checked samples of a segment (m); <= edge_margin makes segments provably free.")
-    recheck_margin: float = Field(0.006, ge=0.0, le=0.1, description="Clearance below which the remaining path counts as blocked while executing (m).")
-    axis_margin: float = Field(0.008, ge=0.0, le=0.1, description="Clearance of the tool 5 cm before the bolt head on the approach line of a goal (m).")
-    head_margin: float = Field(0.004, ge=0.0, le=0.1, description="Clearance of the tool at the bolt head on the approach line of a goal (m).")
-    extend: float = Field(1.0, gt=0.0, le=2.0, description="RRT extension length, in lever-arm-weighted joint distance (m of arm motion).")
-    max_iters: int = Field(400, gt=0, le=100_000, description="RRT-Connect iterations per planning call.")
-    goal_bias: float = Field(0.15, ge=0.0, le=1.0, description="Probability of sampling a goal root (or, for the goal forest, the start) instead of a random configuration.")
-    informed: float = Field(0.35, ge=0.0, le=1.0, description="Probability of sampling the IK solution of a random tool pose around the bundle (objective growth) instead of a uniform configuration.")
-    via_share: float = Field(0.5, ge=0.0, le=1.0, description="Share of informed samples placed at the bundle's corridor points (VIA_TIPS) rather than uniformly around the bundle.")
-    roots: int = Field(80, ge=0, le=10_000, description="Random collision-free configurations planted as tree roots before growing (workspace-informed).")
-    lazy_checks: int = Field(200, ge=0, le=100_000, description="Segment checks of the lazy shortest-path search over start, roots and goals before the trees grow.")
-    new_root: float = Field(0.3, ge=0.0, le=1.0, description="Probability that a free sample becomes the root of a new tree of the forest instead of extending the nearest tree.")
-    connect_k: int = Field(3, gt=0, le=100, description="Other trees a new node tries to connect to (their nearest nodes), per iteration.")
-    connect_radius: float = Field(8.0, gt=0.0, le=10.0, description="Longest straight connection tried between trees (m of arm motion, lever-arm weighted).")
-    min_progress: float = Field(0.01, gt=0.0, le=1.0, description="Smallest partial extension kept (m of arm motion).")
-    goal_order: str = Field("clearance_time", pattern="^(clearance|clearance_time)$", description="Order of the goal configurations: by clearance alone (the same goal from any start: easier to imitate) or by 1 cm clearance bins, then time to reach from the start.")
-    base_angles: int = Field(25, gt=0, le=500, description="Base angles swept when solving the goal pose by IK.")
-    max_goals: int = Field(12, gt=0, le=500, description="Goal configurations kept as roots of the goal forest (the fastest to reach).")
-    direct_tries: int = Field(6, ge=0, le=500, description="Goals tried by a straight segment before growing trees.")
-    shortcut_iters: int = Field(30, ge=0, le=10_000, description="Random shortcut attempts on a found path.")
-    recheck_every: int = Field(3, gt=0, le=1000, description="Control steps between re-checks of the remaining path on the moving scene.")
-    retry_every: int = Field(3, gt=0, le=1000, description="Control steps to wait (holding still) after a failed planning call.")
-    goal_shortcut: bool = Field(False, description="While executing, drop the remaining waypoints as soon as the straight segment to the goal is free (checked every step).")
-    waypoint_tol: float = Field(1e-3, gt=0.0, le=0.5, description="Max joint error (rad) at which a waypoint counts as reached.")
-    pass_tol: float = Field(0.05, ge=0.0, le=1.0, description="Max joint error (rad) within which a waypoint is passed when the straight segment from the current configuration to the next one is free (an arm pushed off the path, by noise or by another policy under DAgger, still advances).")
 
 
 @dataclass
