@@ -768,6 +768,28 @@ def _probe_env(factory: EnvFactory, field_name: str) -> gym.Env:
         raise ConfigError(f"{field_name} {factory.env_kwargs!r}: {exc}") from None
 
 
+#: the options that start a run from expert data (its first replay transitions and, with ``ddpg.bc_alpha > 0``,
+#: the (state, action) pairs of the actor loss's behaviour-cloning term, A17): at most one per run
+EXPERT_DATA_OPTIONS = {
+    "imitation": "init = 'imitation'",  # the planner expert's data set D (Sect. 2.2.3)
+    "scripted_init": "init = 'scripted'",  # the scripted controller's clone + DAgger data (A19)
+    "scripted_demos": "demos = 'scripted'",  # the scripted controller's demonstrations (A18)
+}
+
+
+def expert_data_source(config: TrainConfig) -> str | None:
+    """Which of :data:`EXPERT_DATA_OPTIONS` gives this run its expert data (None: none); a ``ValueError`` when
+    more than one is set (the config validator refuses that, but a config changed after validation is not
+    re-checked: one would silently replace the other's behaviour-cloning data)."""
+    chosen = [key for key, on in (("imitation", config.init == "imitation"), ("scripted_init", config.init == "scripted"),
+                                  ("scripted_demos", config.demos == "scripted")) if on]
+    if len(chosen) > 1:
+        raise ValueError(" and ".join(EXPERT_DATA_OPTIONS[k] for k in chosen) + " each give the run its expert "
+                         "(behaviour-cloning) data: set one of init = 'imitation', init = 'scripted' or "
+                         "demos = 'scripted'")
+    return chosen[0] if chosen else None
+
+
 def build_trainer(
     config: TrainConfig,
     out_dir: str | Path,
@@ -776,7 +798,9 @@ def build_trainer(
     quiet: bool = False,
     progress: bool | None = None,
 ) -> Trainer:
-    """Wire a :class:`Trainer` from a config: env factory, agent, experience source (and imitation init)."""
+    """Wire a :class:`Trainer` from a config: env factory, agent, experience source, and the expert data of
+    :func:`expert_data_source` (initial replay transitions, the ``bc_alpha`` pairs; imitation init)."""
+    expert = expert_data_source(config)
     factory = EnvFactory.from_config(config)
     train_factory = factory.with_kwargs(config.train_env_kwargs)
     probe = _probe_env(factory, "env_kwargs")
@@ -787,16 +811,23 @@ def build_trainer(
     if train_factory is not factory:
         _probe_env(train_factory, "train_env_kwargs").close()
     extra: dict[str, Any] = {}
-    demos: list = []
-    if config.init == "imitation" and not resume:
-        info = init_from_expert(agent, config, factory, Path(out_dir))
-        extra["imitation"] = info if isinstance(info, dict) else {}
-        if config.imitation.replay_demos:
-            from agents.imitation import demonstrations
+    demos: list = []  # initial replay transitions
+    wants_bc = config.algo == "ddpg" and config.ddpg.bc_alpha > 0
+    bc_data: tuple[np.ndarray, np.ndarray] | None = None  # the bc_alpha term's (states, actions), from `expert`
+    if expert == "imitation":
+        if not resume:
+            info = init_from_expert(agent, config, factory, Path(out_dir))
+            extra["imitation"] = info if isinstance(info, dict) else {}
+            if config.imitation.replay_demos:
+                from agents.imitation import demonstrations
 
-            demos = demonstrations(config.damper, config.difficulty, config.imitation)
-            extra["imitation"]["replay_demos"] = len(demos)
-    if config.init == "scripted":
+                demos = demonstrations(config.damper, config.difficulty, config.imitation)
+                extra["imitation"]["replay_demos"] = len(demos)
+        if wants_bc:
+            from agents.imitation import expert_labels
+
+            bc_data = expert_labels(config.damper, config.difficulty, config.imitation)
+    elif expert == "scripted_init":
         from agents.demos import clone_scripted
 
         bc_file = Path(out_dir) / "scripted_bc.npz"  # the bc_alpha data, kept for an exact resume
@@ -806,12 +837,11 @@ def build_trainer(
             demos = transitions if config.imitation.replay_demos else []
             atomic_save_npz(bc_file, states=states, actions=actions)
             atomic_write_json(Path(out_dir) / "imitation.json", info)
-        elif config.ddpg.bc_alpha > 0:
+            bc_data = (states, actions)
+        elif wants_bc:
             with np.load(bc_file) as data:
-                states, actions = data["states"], data["actions"]
-        if config.ddpg.bc_alpha > 0:
-            agent.set_bc_data(states, actions)
-    if config.demos == "scripted" and (not resume or config.ddpg.bc_alpha > 0):  # a resumed buffer has them
+                bc_data = (data["states"], data["actions"])
+    elif expert == "scripted_demos" and (not resume or wants_bc):  # a resumed buffer has the transitions
         from agents.demos import scripted_demonstrations
 
         transitions, states, actions = scripted_demonstrations(config.policy, config.damper, config.difficulty,
@@ -819,12 +849,9 @@ def build_trainer(
         if not resume:
             demos = transitions
             extra["demos"] = {"source": "scripted", "episodes": config.demo_episodes, "transitions": len(transitions)}
-        if config.ddpg.bc_alpha > 0:
-            agent.set_bc_data(states, actions)
-    if config.init == "imitation" and config.algo == "ddpg" and config.ddpg.bc_alpha > 0:
-        from agents.imitation import expert_labels
-
-        agent.set_bc_data(*expert_labels(config.damper, config.difficulty, config.imitation))
+        bc_data = (states, actions)
+    if wants_bc and bc_data is not None:
+        agent.set_bc_data(*bc_data)
     source = make_source(train_factory, agent, config.workers, config.seed, chunk_size=config.chunk_size)
     trainer = Trainer(config, factory, agent, source, out_dir, resume=resume, quiet=quiet, progress=progress,
                       initial_transitions=demos)
