@@ -69,6 +69,13 @@ def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed
 
         data = {k: v for k, v in load_recipe(t.recipes[policy]).items() if k not in ("episodes", "seed")}
         data.update(run)
+        env = dict(data.get("env_kwargs") or {})
+        if env.get("start") == "rollout":  # the recipe's lead is a shipped policy, not this plan's: its region (A27)
+            from sim2d.subpolicy import LEADS
+
+            env.pop("lead_policy", None)
+            env["start"] = LEADS[policy][2]
+            data["env_kwargs"] = env
         if policy == "master" and algo:
             data["algo"] = algo
         return TrainConfig.model_validate(data).model_dump(mode="json")

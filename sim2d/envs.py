@@ -23,8 +23,8 @@ from sim2d.bolt_frame import observe_in_bolt_frame
 from sim2d.curriculum import AdaptiveStartDistance
 from sim2d.episode import START_KINDS, Episode
 from sim2d.params import MASTER_PERIOD_STEPS, SceneParams
-from sim2d.subpolicy import (LEADS, LOCAL_ACTION_SCALE, SubPolicyDriver, command_space, lead_in,  # noqa: F401
-                             sub_policy_command, sub_policy_frame)
+from sim2d.subpolicy import (LEADS, LOCAL_ACTION_SCALE, PERIODS, SubPolicyDriver, command_space,  # noqa: F401
+                             lead_in, sub_policy_command, sub_policy_frame)
 
 #: the three operation sub-policies in the order of the master's action values -1, 0, 1 (eq. 9)
 SUB_POLICIES = tasks.SUBTASKS
@@ -65,7 +65,8 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
     def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
                  wind_angle: float | None = None, render_mode: str | None = None,
                  params: SceneParams | None = None, frame: str = "joint", tightening: str = "feed",
-                 start: str | None = None, lead_policy: Any = None, rollout_share: float = 1.0) -> None:
+                 start: str | None = None, lead_policy: Any = None, rollout_share: float = 1.0,
+                 period: str = "fixed") -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}: allowed None or 'rgb_array'")
         if frame not in self.FRAMES:
@@ -78,6 +79,9 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         #: the frozen sub-policy that hands over to this one in a ``rollout`` start (A29)
         self.lead_policy = lead_policy
         self.rollout_share = float(rollout_share)
+        if period not in PERIODS:
+            raise ValueError(f"period {period!r}: allowed {', '.join(map(repr, PERIODS))}")
+        self.period = period  #: the master's period rule that a ``rollout`` start's lead follows (A30)
         self.episode = Episode(damper, difficulty, wind, wind_angle, params, tightening)
         self.render_mode = render_mode
         self.damper, self.difficulty_name = damper, difficulty
@@ -124,8 +128,8 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         if start == "rollout" and (self.task not in LEADS or self.lead_policy is None):
             raise ValueError(f"start 'rollout' on {self.task!r}: needs a local task built with a lead_policy")
         if start == "rollout" and (self.rollout_share >= 1.0 or self.np_random.random() < self.rollout_share):
-            start = "rollout" if lead_in(self.episode, self.np_random, self.task, self.lead_policy,
-                                         options.get("target"), options.get("heads")) else LEADS[self.task][2]
+            start = "rollout" if lead_in(self.episode, self.np_random, self.task, self.lead_policy, options.get("target"),
+                                         options.get("heads"), self.period) else LEADS[self.task][2]
         elif start == "rollout":
             start = LEADS[self.task][2]
         #: this episode's start kind ("rollout": a lead policy's hand-over; the curriculum learns from the others)
@@ -251,9 +255,10 @@ class LocalApproachEnv(PlanarLineEnv):
                  wind_angle: float | None = None, render_mode: str | None = None,
                  params: SceneParams | None = None, start_distance: tuple[float, float] | str | None = None,
                  frame: str = "joint", tightening: str = "feed", start: str | None = None,
-                 lead_policy: Any = None, rollout_share: float = 1.0) -> None:
+                 lead_policy: Any = None, rollout_share: float = 1.0,
+                 period: str = "fixed") -> None:
         super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start,
-                         lead_policy, rollout_share)
+                         lead_policy, rollout_share, period)
         if start_distance == "adaptive":
             self.curriculum = AdaptiveStartDistance(d_cap=self.episode.params.thresholds.standoff)
             self.start_distance = None
@@ -311,9 +316,10 @@ class LocalTightenEnv(PlanarLineEnv):
                  wind_angle: float | None = None, render_mode: str | None = None,
                  params: SceneParams | None = None, frame: str = "joint", tightening: str = "feed",
                  start: str | None = None, start_progress: str | None = None,
-                 lead_policy: Any = None, rollout_share: float = 1.0) -> None:
+                 lead_policy: Any = None, rollout_share: float = 1.0,
+                 period: str = "fixed") -> None:
         super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start,
-                         lead_policy, rollout_share)
+                         lead_policy, rollout_share, period)
         if start_progress not in (None, "adaptive"):
             raise ValueError(f"start_progress {start_progress!r}: allowed None or 'adaptive'")
         if start_progress == "adaptive":  # the remaining travel, from nearly seated out to loose (A28)
@@ -377,7 +383,8 @@ class MasterEnv(_SceneRendering, gym.Env):
     **Termination**: bolt screwed down or collision. **Truncation**: 100 decisions (100 s) or a
     physics fault. ``info["trace"]`` holds the per-control-step joint positions and the active
     sub-policy of the last decision (for Fig. 5). **Arguments** as :class:`GlobalAvoidEnv` plus
-    ``sub_policies`` (mapping of "global", "approach", "tighten" to policies). **Version** v0.
+    ``sub_policies`` (mapping of "global", "approach", "tighten" to policies). ``period``: ``"fixed"`` (every decision lasts 1 s, the paper's) or ``"subgoal"`` (a decision also ends
+    as soon as the active sub-policy's sub-goal holds, A30). **Version** v0.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
@@ -385,7 +392,12 @@ class MasterEnv(_SceneRendering, gym.Env):
     def __init__(self, damper: str = "FD-5", difficulty: str = "low", wind: float | None = None,
                  wind_angle: float | None = None, sub_policies: dict[str, Any] | None = None,
                  render_mode: str | None = None, params: SceneParams | None = None,
-                 tightening: str = "feed") -> None:
+                 tightening: str = "feed", period: str = "fixed") -> None:
+        if period not in PERIODS:
+            raise ValueError(f"period {period!r}: allowed {', '.join(map(repr, PERIODS))}")
+        #: ``fixed``: every decision lasts 1 s (Sect. 4); ``subgoal``: it also ends when the active sub-policy's
+        #: sub-goal holds, and the master decides again (an option's termination condition, A30)
+        self.period = period
         self._inner = FullTaskEnv(damper, difficulty, wind, wind_angle, render_mode, params, tightening=tightening)
         self.episode = self._inner.episode
         self.render_mode = render_mode
@@ -429,7 +441,8 @@ class MasterEnv(_SceneRendering, gym.Env):
         policy = self._policy(name)
         ep = self.episode
         w, th = ep.params.rewards, ep.params.thresholds
-        out = self._driver.run(name, policy, self._full, self.np_random, MASTER_PERIOD_STEPS)
+        out = self._driver.run(name, policy, self._full, self.np_random, MASTER_PERIOD_STEPS,
+                               stop_at_subgoal=self.period == "subgoal")
         self._full = out.full
         efforts, trace, fault, collision, contacts = out.efforts, out.trace, out.fault, out.collision, out.contacts
         info = self._inner._info(False, collision, contacts, fault)

@@ -8,7 +8,9 @@ paper     the paper's letter: world-frame Table 1 errors in, joint torques out, 
 bolt      the learnable default: the local policies observe the tool error in the bolt's frame and
           command a tool twist (``frame="bolt"``, A22); the bolt turns only under the socket's own
           spin torque, which only the tightening policy (and the single policy) commands
-          (``tightening="spin"``, A26); the global and single policies keep joint torques
+          (``tightening="spin"``, A26); the global and single policies keep joint torques; a master
+          decision ends early when the active sub-policy's sub-goal holds (``period="subgoal"``, A30),
+          and so does a local policy's lead-in (A29)
 ========  =====================================================================================
 
 Explicit ``env_kwargs`` of a run config override these.
@@ -19,10 +21,10 @@ INTERFACES = ("bolt", "paper")
 
 _BOLT: dict[str, dict[str, str]] = {
     "global": {"tightening": "spin"},
-    "approach": {"frame": "bolt", "tightening": "spin"},
-    "tighten": {"frame": "bolt", "tightening": "spin"},
+    "approach": {"frame": "bolt", "tightening": "spin", "period": "subgoal"},
+    "tighten": {"frame": "bolt", "tightening": "spin", "period": "subgoal"},
     "single": {"tightening": "spin"},
-    "master": {"tightening": "spin"},
+    "master": {"tightening": "spin", "period": "subgoal"},
 }
 
 

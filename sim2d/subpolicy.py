@@ -10,7 +10,8 @@ tightening episode where a frozen approach policy does (:func:`lead_in`):
   the master;
 * the hand-over is the first decision boundary at which the lead's sub-goal holds (the oracle master's
   rule, :meth:`sim2d.scripted.ScriptedController.choose_phase`), wherever the lead drifted within the
-  period and at whatever speed it arrives;
+  period and at whatever speed it arrives; under the ``subgoal`` period of A30 (:data:`PERIODS`), the
+  control step at which it first holds;
 * a lead-in that collides or times out is drawn again; after :data:`LEAD_IN_TRIES` failures the episode
   starts from the fallback kind of :data:`LEADS` instead (``info["start_kind"]`` says which).
 
@@ -35,6 +36,9 @@ LOCAL_ACTION_SCALE = 0.5  # Sect. 2.2.2: local policies' outputs are scaled to h
 LEADS = {"approach": ("global", "free", "handover"), "tighten": ("approach", "handover", "seated")}
 LEAD_IN_DECISIONS = 20  #: decision periods a lead-in may take (the global env's 200-step limit)
 LEAD_IN_TRIES = 5  #: lead-ins drawn before an episode falls back to its fallback start kind
+#: how long a master decision lasts: ``fixed`` (1 s, Sect. 4) or ``subgoal`` (1 s, or until the active
+#: sub-policy's sub-goal holds, whichever comes first: departure A30)
+PERIODS = ("fixed", "subgoal")
 
 
 def command_space(frame: str, torque_limits: np.ndarray, spins: bool, spin_limit: float) -> spaces.Box:
@@ -89,6 +93,7 @@ class DriveResult:
     contacts: list[str] = field(default_factory=list)
     fault: bool = False
     screwed_down: bool = False
+    subgoal: bool = False  #: stopped because the sub-policy's sub-goal holds (``stop_at_subgoal``)
 
 
 class SubPolicyDriver:
@@ -103,10 +108,12 @@ class SubPolicyDriver:
         self.limits = {"global": scale, "approach": scale * LOCAL_ACTION_SCALE, "tighten": scale * LOCAL_ACTION_SCALE}
 
     def run(self, name: str, policy: Any, full: np.ndarray, rng: np.random.Generator,
-            steps: int = MASTER_PERIOD_STEPS) -> DriveResult:
+            steps: int = MASTER_PERIOD_STEPS, stop_at_subgoal: bool = False) -> DriveResult:
         """Let ``policy`` (sub-policy ``name``) drive up to ``steps`` control steps from the full observation
-        ``full``; stop early on a physics fault, a collision or a screwed-down bolt."""
+        ``full``; stop early on a physics fault, a collision or a screwed-down bolt, and with
+        ``stop_at_subgoal`` as soon as ``name``'s sub-goal holds (``DriveResult.subgoal``, A30)."""
         ep = self.episode
+        th = ep.params.thresholds
         limits = self.limits[name]
         frame = sub_policy_frame(policy)
         spins = name == "tighten" and ep.tightening == "spin"
@@ -137,12 +144,16 @@ class SubPolicyDriver:
             if ep.progress >= 1.0 - 1e-9:
                 out.screwed_down = True
                 break
+            if stop_at_subgoal and tasks.subgoal_reached(name, ep.errors()[1], ep.progress, th):
+                out.subgoal = True
+                break
         return out
 
 
 def lead_in(episode: Episode, rng: np.random.Generator, task: str, policy: Any,
-            target: int | None = None, heads: list[str] | None = None) -> bool:
-    """Reset ``episode`` where the lead sub-policy ``policy`` hands over to ``task`` (see the module doc).
+            target: int | None = None, heads: list[str] | None = None, period: str = "fixed") -> bool:
+    """Reset ``episode`` where the lead sub-policy ``policy`` hands over to ``task`` (see the module doc),
+    under the master's ``period`` rule (:data:`PERIODS`: at a decision boundary, or at the sub-goal itself).
 
     Returns True on a hand-over; False after :data:`LEAD_IN_TRIES` failed lead-ins (the episode is then
     left in the last one's state: the caller resets it to the fallback kind). The episode's clock and
@@ -154,7 +165,7 @@ def lead_in(episode: Episode, rng: np.random.Generator, task: str, policy: Any,
         episode.reset(rng, lead_start, target, heads)
         full = episode.full_state(rng)
         for _ in range(LEAD_IN_DECISIONS):
-            out = driver.run(lead, policy, full, rng)
+            out = driver.run(lead, policy, full, rng, stop_at_subgoal=period == "subgoal")
             if out.collision or out.fault:
                 break
             full = out.full

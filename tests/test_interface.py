@@ -32,7 +32,8 @@ def _run(env, policy, seed: int, steps: int = 100):
 
 def test_interface_kwargs_per_policy():
     assert interface_kwargs("approach", "paper") == {}
-    assert interface_kwargs("tighten", "bolt") == {"frame": "bolt", "tightening": "spin"}
+    assert interface_kwargs("tighten", "bolt") == {"frame": "bolt", "tightening": "spin", "period": "subgoal"}
+    assert interface_kwargs("master", "bolt") == {"tightening": "spin", "period": "subgoal"}
     assert interface_kwargs("single", "bolt") == {"tightening": "spin"}
     with pytest.raises(ValueError, match="interface 'x'"):
         interface_kwargs("global", "x")
@@ -43,10 +44,10 @@ def test_train_config_defaults_to_the_bolt_interface():
     from agents.trainer import EnvFactory
 
     assert EnvFactory.from_config(make_config(overrides={"policy": "tighten"})).env_kwargs == \
-        {"frame": "bolt", "tightening": "spin"}
+        {"frame": "bolt", "tightening": "spin", "period": "subgoal"}
     assert EnvFactory.from_config(make_config(overrides={"policy": "tighten", "interface": "paper"})).env_kwargs == {}
     cfg = make_config(overrides={"policy": "approach", "env_kwargs": {"frame": "joint"}})
-    assert EnvFactory.from_config(cfg).env_kwargs == {"frame": "joint", "tightening": "spin"}
+    assert EnvFactory.from_config(cfg).env_kwargs == {"frame": "joint", "tightening": "spin", "period": "subgoal"}
 
 
 def test_bolt_frame_tightening_needs_a_rising_spin_torque():

@@ -77,6 +77,8 @@ def test_short_training_run_gives_its_stored_evaluation_rows(tmp_path):
     cfg = make_config("reproductions/recipes/tighten.toml" if Path("reproductions").is_dir() else None,
                       {"steps": 400, "eval_every": 200, "eval_episodes": 3, "seed": 5,
                        "ddpg": {"learning_starts": 100}})
+    # evaluated from seated starts as the training (no shipped approach policy of seed 5 to lead in, A29)
+    cfg = cfg.model_copy(update={"env_kwargs": {"start": "seated"}})
     build_trainer(cfg, tmp_path / "run", quiet=True).run()
     with open(tmp_path / "run" / "eval.csv", newline="") as fh:
         rows = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in csv.DictReader(fh)]
