@@ -1,10 +1,18 @@
-"""Train the published policies of one setting and ship them into results/policies/ (the eighth session's runs).
+"""Train the published policies of one setting and ship them into results/policies/ (the ninth session's runs).
 
-For each seed: the global policy (the quick preset's recipe: RRT-forest expert -> random forest -> cloned
-actor -> DDPG fine-tuning, 8k steps), the local approach and the local tightening (reproductions/recipes/),
-then the DDQN master over those three (reproductions/recipes/master.toml). Runs go to RUNS/<policy>-<damper>-
-<difficulty>-s<seed>; a finished run (summary.json) is skipped and an interrupted one resumed, so the
-script can be re-run after a kill. Each finished run is shipped with `plmr policies ship`.
+Stage by stage, each seed's run of a stage in parallel, every finished run shipped with `plmr policies ship`
+before the next stage starts, because the local recipes evaluate where the seed's shipped lead policy hands
+over (A29):
+
+1. the global policy (reproductions/recipes/global.toml: RRT-forest expert -> random forest -> cloned actor
+   + DAgger -> DDPG fine-tuning, 8k steps);
+2. the local approach (reproductions/recipes/approach.toml), evaluated from the shipped global's hand-overs;
+3. the local tightening (reproductions/recipes/tighten.toml), from the shipped approach's hand-overs;
+4. the DDQN master over those three (reproductions/recipes/master.toml) and the DQN master of Fig. 4a
+   (its training curve only).
+
+Runs go to RUNS/<policy>-<damper>-<difficulty>-s<seed>; a finished run (summary.json) is skipped and an
+interrupted one resumed, so the script can be re-run after a kill.
 
     python experiments/train_shipped_policies.py --damper FD-5 --difficulty low --seeds 0 1 2 --jobs 2
 """
@@ -16,7 +24,6 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-GLOBAL_STEPS = 8000
 SUBS = ("global", "approach", "tighten")
 
 
@@ -25,24 +32,12 @@ def _run(cmd: list[str], log: Path) -> None:
         subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, check=True)
 
 
-def _global_config(runs: Path) -> Path:
-    """The quick preset's global-policy run config (imitation-initialised), written once."""
-    path = runs / "global_quick.toml"
-    if not path.is_file():
-        from agents.run_config import TrainConfig, config_to_toml
-        from reproductions.hierarchy import train_config
-        from reproductions.preset import load_preset
-
-        cfg = train_config(load_preset("quick"), "global", "FD-5", "low", 0, GLOBAL_STEPS, init="imitation")
-        path.write_text(config_to_toml(TrainConfig.model_validate(cfg)))
-    return path
-
-
-def train(policy: str, damper: str, difficulty: str, seed: int, runs: Path, extra: list[str]) -> Path:
-    out = runs / f"{policy}-{damper}-{difficulty}-s{seed}"
+def train(policy: str, damper: str, difficulty: str, seed: int, runs: Path, extra: list[str],
+          name: str | None = None) -> Path:
+    out = runs / f"{name or policy}-{damper}-{difficulty}-s{seed}"
     if (out / "summary.json").is_file():
         return out
-    config = _global_config(runs) if policy == "global" else Path(f"reproductions/recipes/{policy}.toml")
+    config = Path(f"reproductions/recipes/{'master' if policy.startswith('master') else policy}.toml")
     cmd = ["plmr", "train", "--config", str(config), "--damper", damper, "--difficulty", difficulty,
            "--seed", str(seed), "--out", str(out), "-q", *extra]
     if (out / "resume.pt").is_file():
@@ -68,15 +63,17 @@ def main(argv: list[str] | None = None) -> int:
     args.runs.mkdir(parents=True, exist_ok=True)
     d, x = args.damper, args.difficulty
     with ThreadPoolExecutor(args.jobs) as pool:
-        futures = {(p, s): pool.submit(train, p, d, x, s, args.runs, []) for s in args.seeds for p in SUBS}
-        for (p, s), fut in futures.items():
-            ship(fut.result(), p, d, x, s)
+        for p in SUBS:  # stage by stage: a local recipe leads in from the shipped policy of the stage before
+            futures = {s: pool.submit(train, p, d, x, s, args.runs, []) for s in args.seeds}
+            for s, fut in futures.items():
+                ship(fut.result(), p, d, x, s)
         masters = {}
         for s in args.seeds:
             subs = [f"--sub-policy={p}=results/policies/{p}/{d}-{x}-s{s}.pt" for p in SUBS]
-            masters[s] = pool.submit(train, "master", d, x, s, args.runs, subs)
-        for s, fut in masters.items():
-            ship(fut.result(), "master", d, x, s)
+            masters[s, "ddqn"] = pool.submit(train, "master", d, x, s, args.runs, subs)
+            masters[s, "dqn"] = pool.submit(train, "master", d, x, s, args.runs, [*subs, "--algo", "dqn"], "masterdqn")
+        for (s, algo), fut in masters.items():
+            ship(fut.result(), "master", d, x, s, [] if algo == "ddqn" else ["--curve-only"])
     return 0
 
 

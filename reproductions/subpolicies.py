@@ -136,7 +136,8 @@ def start_kwargs(entry: dict[str, Any], shipped: Iterable[dict[str, Any]], repo_
     key = (entry["damper"], entry["difficulty"], str(entry["seed"]))
     for other in shipped:
         if other["policy"] == lead and (other["damper"], other["difficulty"], str(other["seed"])) == key:
-            out["handover"] = {"start": "rollout", "lead_policy": str(repo_root / other["path"])}
+            # handing over at the step the lead's sub-goal holds, as the hierarchy's master does (A30)
+            out["handover"] = {"start": "rollout", "lead_policy": str(repo_root / other["path"]), "period": "subgoal"}
     return out
 
 

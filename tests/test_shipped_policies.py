@@ -83,7 +83,8 @@ def test_local_policies_are_measured_from_their_region_and_from_their_lead_s_rea
     assert start_kwargs(shipped[0], shipped, ROOT) == {"free": {}}
     approach = start_kwargs(shipped[1], shipped, Path("."))
     assert approach == {"region": {"start": "handover"},
-                        "handover": {"start": "rollout", "lead_policy": "results/policies/global/FD-5-low-s0.pt"}}
+                        "handover": {"start": "rollout", "lead_policy": "results/policies/global/FD-5-low-s0.pt",
+                                     "period": "subgoal"}}
     assert start_kwargs(shipped[2], shipped, ROOT) == {"region": {"start": "seated"}}  # no approach of seed 1
     if not all((ROOT / r["path"]).is_file() for r in shipped[:2]):
         pytest.skip("no shipped policies yet")
