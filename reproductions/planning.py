@@ -1,0 +1,251 @@
+"""The plan of ``plmr reproduce``: which training runs, evaluations and traces the requested artefacts need.
+
+:func:`make_plan` turns a :class:`Request` into a :class:`Planned`: every training run the artefacts need
+(:func:`reproductions.hierarchy.plan_policies`), the Table 2 evaluations and the Fig. 5 traces, each a
+:class:`~reproductions.jobs.Job` with its cache key (a job whose result is cached is marked ``ready``),
+its dependencies and an estimated cost for the ETA (the guesses below).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from agents.io import atomic_write_json
+from reproductions import cache
+from reproductions.hierarchy import SUB_POLICIES, Plan, PolicyRun, plan_policies, train_difficulty
+from reproductions.jobs import Job
+from reproductions.preset import Preset
+
+ARTEFACTS = ("fig4", "fig5", "table2")
+#: initial cost guesses (CPU seconds per unit) for the ETA, replaced by measurements as jobs finish
+COST_PER_STEP = {"global": 0.009, "approach": 0.009, "tighten": 0.009, "single": 0.009, "master": 0.03}
+COST_PER_EPISODE = {"hierarchical": 0.6, "oracle": 0.6, "single": 0.6, "scripted": 4.0}
+COST_TRACE = {"hierarchical": 1.5, "scripted reference": 6.0}
+IMITATION_EXTRA_S = 240.0  # expert dataset (once per damper), cloning and DAgger (per seed)
+
+
+@dataclass
+class Request:
+    artefacts: tuple[str, ...]
+    preset: Preset
+    out: Path
+    cache_dir: Path
+    resume: bool = False
+    quiet: bool = False
+    policies: Path | None = None  #: evaluate these shipped policies (reproductions.shipped) instead of training
+
+
+@dataclass
+class Planned:
+    plan: Plan
+    jobs: list[Job]
+    needed_runs: dict[str, PolicyRun]
+    eval_jobs: list[tuple[str, str, str, int, Job]] = field(default_factory=list)  # damper, diff, arch, seed, job
+    trace_jobs: list[Job] = field(default_factory=list)
+    task_jobs: list[Job] = field(default_factory=list)  #: Fig. 5's many-task panel
+    fig5_seed: int = 0
+
+
+def table2_settings(preset: Preset) -> list[tuple[str, str]]:
+    return [(d, diff) for d in preset.table2.dampers for diff in preset.table2.difficulties]
+
+
+def needed_run_ids(preset: Preset, artefacts: tuple[str, ...], plan: Plan) -> list[str]:
+    ids: list[str] = []
+    seeds = range(preset.seeds)
+    if "fig4" in artefacts:
+        d, diff = preset.fig4.damper, train_difficulty(preset, preset.fig4.difficulty)
+        for s in seeds:
+            ids += [f"{role}/{d}/{diff}/s{s}" for role in ("master-ddqn", "master-dqn", "approach", "tighten")]
+            ids += [f"{role}/{d}/{diff}/s{s}" for role in ("global-plain", "global-imitation")
+                    if f"{role}/{d}/{diff}/s{s}" in plan.runs]
+    if "fig5" in artefacts:
+        d, diff = preset.fig5.damper, train_difficulty(preset, preset.fig5.difficulty)
+        ids.append(f"master-ddqn/{d}/{diff}/s{preset.fig5.training_seed}")
+    if "table2" in artefacts:
+        for d, diff0 in table2_settings(preset):
+            diff = train_difficulty(preset, diff0)
+            for s in seeds:
+                ids += [f"master-ddqn/{d}/{diff}/s{s}", f"single/{d}/{diff}/s{s}"]
+    out: list[str] = []
+
+    def add(rid: str) -> None:
+        if rid in out:
+            return
+        for dep in plan.runs[rid].deps:
+            add(dep)
+        out.append(rid)
+
+    for rid in ids:
+        add(rid)
+    return out
+
+
+def _hier_paths(plan: Plan, damper: str, diff: str, seed: int) -> tuple[dict[str, str], dict[str, str]]:
+    master = plan.runs[f"master-ddqn/{damper}/{diff}/s{seed}"]
+    paths = {"master": str(master.agent_path)}
+    keys = {"master": master.key}
+    for name in SUB_POLICIES:
+        r = plan.runs[f"{name}/{damper}/{diff}/s{seed}"]
+        paths[name], keys[name] = str(r.agent_path), r.key
+    return paths, keys
+
+
+def _plan_shipped(req: Request) -> Planned:
+    """Table 2 / Fig. 5 jobs over the shipped policies of ``req.policies``: evaluation only."""
+    from reproductions import shipped
+
+    planned = Planned(Plan(), [], {})
+    if "table2" in req.artefacts:
+        shipped.table2_jobs(req, planned, add_eval_job)
+        _plan_scripted_reference(req, planned)
+    if "fig5" in req.artefacts:
+        paths = shipped.fig5_paths(req)
+        _plan_fig5(req, planned, paths, shipped.key_of_paths(paths), ())
+    return planned
+
+
+def add_eval_job(req: Request, planned: Planned, arch: str, damper: str, difficulty: str, seed: int,
+                 paths: dict[str, str], keys: dict[str, str], deps: tuple[str, ...] = ()) -> Job:
+    """One Table 2 evaluation job of architecture ``arch`` (cached by ``keys``, the policies' cache keys)."""
+    from reproductions.table2 import ARCH_KIND, eval_spec
+
+    t2 = req.preset.table2
+    kind = ARCH_KIND[arch]
+    spec = eval_spec(kind, damper, difficulty, t2.episodes, t2.eval_seed, t2.max_time_s, keys)
+    path = cache.eval_path(req.cache_dir, kind, cache.eval_key(spec))
+    job = Job(f"eval:{path.name}", f"eval {arch} {damper}/{difficulty} seed {seed}", "eval",
+              "reproductions.table2:eval_job",
+              {"kind": kind, "damper": damper, "difficulty": difficulty, "episodes": t2.episodes,
+               "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": paths, "out_csv": str(path)},
+              deps, t2.episodes * COST_PER_EPISODE[kind] * min(1.0, t2.max_time_s / 100.0),
+              path.is_file(), units=t2.episodes, unit_kind=f"eval {kind} episodes")
+    planned.jobs.append(job)
+    planned.eval_jobs.append((damper, difficulty, arch, seed, job))
+    return job
+
+
+def _plan_scripted_reference(req: Request, planned: Planned) -> None:
+    from reproductions.table2 import eval_spec
+
+    preset, t2 = req.preset, req.preset.table2
+    if t2.scripted_episodes <= 0:
+        return
+    for damper, diff0 in table2_settings(preset):
+        spec = eval_spec("scripted", damper, diff0, t2.scripted_episodes, t2.eval_seed, t2.max_time_s, {},
+                         preset.train.interface)
+        path = cache.eval_path(req.cache_dir, "scripted", cache.eval_key(spec))
+        job = Job(f"eval:{path.name}", f"eval scripted reference {damper}/{diff0}", "eval",
+                  "reproductions.table2:eval_job",
+                  {"kind": "scripted", "damper": damper, "difficulty": diff0, "episodes": t2.scripted_episodes,
+                   "eval_seed": t2.eval_seed, "max_time_s": t2.max_time_s, "paths": {}, "out_csv": str(path),
+                   "interface": preset.train.interface},
+                  (), t2.scripted_episodes * COST_PER_EPISODE["scripted"], path.is_file(),
+                  units=t2.scripted_episodes, unit_kind="eval scripted episodes")
+        planned.jobs.append(job)
+        planned.eval_jobs.append((damper, diff0, "scripted reference", 0, job))
+
+
+def make_plan(req: Request) -> Planned:
+    if req.policies is not None:
+        return _plan_shipped(req)
+    preset = req.preset
+    settings = sorted(set(table2_settings(preset)) | {(preset.fig5.damper, preset.fig5.difficulty)})
+    plan = plan_policies(preset, req.cache_dir, settings, fig4=True)
+    needed = needed_run_ids(preset, req.artefacts, plan)
+    jobs: list[Job] = []
+    key_of: dict[str, str] = {}
+    seen: dict[str, Job] = {}
+    needed_keys = {plan.runs[r].key for r in needed}
+    for rid in needed:
+        run = plan.runs[rid]
+        jkey = f"train:{run.key}"
+        key_of[rid] = jkey
+        if jkey in seen:
+            continue
+        deps = tuple(f"train:{plan.runs[d].key}" for d in run.deps)
+        if run.config.get("init") == "imitation" and run.seed > 0:
+            # the expert's dataset and forest are shared by every seed of a setting: let seed 0 build them
+            # first instead of two processes planning the same 100 expert episodes side by side
+            first = next((r for r in plan.runs.values() if r.config.get("init") == "imitation" and r.seed == 0
+                          and (r.damper, r.difficulty) == (run.damper, run.difficulty)), None)
+            if first is not None and first.key != run.key and first.key in needed_keys:
+                deps += (f"train:{first.key}",)
+        unit_cost = COST_PER_STEP[run.policy]
+        cost = run.unit_count * unit_cost + (IMITATION_EXTRA_S if run.config.get("init") == "imitation" else 0.0)
+        job = Job(jkey, f"train {run.role} {run.damper}/{run.difficulty} seed {run.seed}", "train",
+                  "reproductions.cache:train_cached",
+                  {"config": run.config, "folder": str(run.folder), "resume": req.resume},
+                  deps, cost, cache.is_finished(run.folder),
+                  optional=(run.role == "global-imitation" and plan.hierarchy_global_init != "imitation"),
+                  units=run.unit_count, unit_kind=f"{run.policy} {'decisions' if run.policy == 'master' else 'steps'}")
+        seen[jkey] = job
+        jobs.append(job)
+    planned = Planned(plan, jobs, {rid: plan.runs[rid] for rid in needed})
+    if "table2" in req.artefacts:
+        for damper, diff0 in table2_settings(preset):
+            diff = train_difficulty(preset, diff0)
+            for seed in range(preset.seeds):
+                paths, keys = _hier_paths(plan, damper, diff, seed)
+                single = plan.runs[f"single/{damper}/{diff}/s{seed}"]
+                hier_deps = tuple(key_of[f"{r}/{damper}/{diff}/s{seed}"] for r in ("master-ddqn", *SUB_POLICIES))
+                for arch, p, k, deps in (
+                        ("hierarchical", paths, keys, hier_deps),
+                        ("oracle master", paths, keys, hier_deps),
+                        ("single-policy", {"single": str(single.agent_path)}, {"single": single.key},
+                         (key_of[f"single/{damper}/{diff}/s{seed}"],))):
+                    add_eval_job(req, planned, arch, damper, diff0, seed, p, k, deps)
+        _plan_scripted_reference(req, planned)
+    if "fig5" in req.artefacts:
+        f5 = preset.fig5
+        diff = train_difficulty(preset, f5.difficulty)
+        paths, keys = _hier_paths(plan, f5.damper, diff, f5.training_seed)
+        deps = tuple(key_of[f"{r}/{f5.damper}/{diff}/s{f5.training_seed}"] for r in ("master-ddqn", *SUB_POLICIES))
+        _plan_fig5(req, planned, paths, keys, deps)
+    return planned
+
+
+def _plan_fig5(req: Request, planned: Planned, paths: dict[str, str], keys: dict[str, str],
+               deps_hier: tuple[str, ...]) -> None:
+    """Fig. 5's trace jobs for the hierarchy at ``paths`` (cache ``keys``, after jobs ``deps_hier``)."""
+    from reproductions.fig5 import common_task_seed
+
+    f5 = req.preset.fig5
+    angle = math.radians(f5.wind_angle_deg)
+    spec = {"damper": f5.damper, "difficulty": f5.difficulty, "levels": f5.beaufort, "angle": angle,
+            "seed0": f5.episode_seed}
+    seed_file = req.cache_dir / "fig5" / f"task-{cache.eval_key(spec)}.json"
+    if seed_file.is_file():
+        task_seed = int(json.loads(seed_file.read_text())["episode_seed"])
+    else:
+        task_seed = common_task_seed(f5.damper, f5.difficulty, list(f5.beaufort), angle, f5.episode_seed)
+        atomic_write_json(seed_file, {"episode_seed": task_seed, **spec})
+    planned.fig5_seed = task_seed
+    agents = ["hierarchical"] + (["scripted reference"] if f5.scripted_reference else [])
+    for agent in agents:
+        for level in f5.beaufort:
+            tspec = {"agent": agent, "damper": f5.damper, "difficulty": f5.difficulty, "level": level, "angle": angle,
+                     "seed": task_seed, "policies": keys if agent == "hierarchical" else {}}
+            path = req.cache_dir / "fig5" / f"{agent.split()[0]}-{cache.eval_key(tspec)}.csv"
+            deps = deps_hier if agent == "hierarchical" else ()
+            job = Job(f"trace:{path.name}", f"fig5 {agent} Beaufort {level}", "trace", "reproductions.fig5:trace_job",
+                      {"agent": agent, "damper": f5.damper, "difficulty": f5.difficulty, "beaufort": level,
+                       "wind_angle": angle, "episode_seed": task_seed,
+                       "paths": paths if agent == "hierarchical" else {}, "out_csv": str(path)},
+                      deps, COST_TRACE[agent], path.is_file())
+            planned.jobs.append(job)
+            planned.trace_jobs.append(job)
+    if f5.tasks > 0:  # the many-task panel (random start, random target) of the learned hierarchy
+        for level in f5.beaufort:
+            tspec = {"tasks": f5.tasks, "damper": f5.damper, "difficulty": f5.difficulty, "level": level,
+                     "seed0": f5.episode_seed, "policies": keys}
+            path = req.cache_dir / "fig5" / f"tasks-{cache.eval_key(tspec)}.csv"
+            job = Job(f"tasks:{path.name}", f"fig5 {f5.tasks} tasks Beaufort {level}", "trace",
+                      "reproductions.fig5:tasks_job",
+                      {"damper": f5.damper, "difficulty": f5.difficulty, "beaufort": level, "wind_angle": angle,
+                       "seed0": f5.episode_seed, "tasks": f5.tasks, "paths": paths, "out_csv": str(path)},
+                      deps_hier, f5.tasks * COST_TRACE["hierarchical"], path.is_file())
+            planned.jobs.append(job)
+            planned.task_jobs.append(job)
