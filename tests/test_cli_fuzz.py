@@ -43,9 +43,11 @@ WORK = [
 def _no_real_work() -> Iterator[None]:
     import importlib
 
+    # import them all before patching any: a module imported under the patch would keep ``_work`` for good
+    # where it binds a patched function by name (agents.imitation's ``from agents.expert.dataset import ...``)
+    modules = [(importlib.import_module(module_name), attr) for module_name, attr in WORK]
     saved = []
-    for module_name, attr in WORK:
-        module = importlib.import_module(module_name)
+    for module, attr in modules:
         saved.append((module, attr, getattr(module, attr)))
         setattr(module, attr, _work)
     try:
