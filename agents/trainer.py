@@ -25,10 +25,15 @@ agent networks, targets and optimisers; the replay buffer with its sampling RNG 
 ``save_buffer = false``: then the buffer restarts empty and refills for ``learning_starts`` steps);
 the trainer's counters and schedules; torch/numpy global RNG states; the log rows; the experience
 source's state. With ``workers = 1`` (:class:`~agents.parallel.InlineSource`) the source state holds
-the explorer (actor copy, OU noise state and RNG) and, mid-episode, the pickled env, so a resumed run
-is *identical* to an uninterrupted one (tested on Pendulum; the wall-clock columns differ, nothing
-else). If an env cannot be pickled, the interrupted episode is dropped and a fresh one starts.
-With ``workers > 1`` resume is *not* exact (worker timing never is): episodes in flight are lost;
+the explorer (actor copy, OU noise state and RNG) and, mid-episode, the env as a replay log (its carry
+and generator states before the episode's reset, the reset's seed and options, the actions since:
+:mod:`agents.episode_replay`; between episodes ``env_replay`` holds the carry and generator states), so a
+resumed run is *identical* to an uninterrupted one: SIGKILL at any step and ``--resume`` give the same
+checkpoint tensors, episode and evaluation rows (``tests/test_exact_resume.py`` on a sim2d env; the
+wall-clock columns differ, nothing else). If the env factory cannot be pickled and the env not either, the
+interrupted episode is dropped and a fresh one starts.
+With ``workers > 1`` resume is *not* exact (worker timing never is; ``--resume`` says so in one line on
+stderr): episodes in flight are lost;
 counters, buffer and agent are restored, and each worker's explorer continues from its state at its
 last finished episode (OU noise state, RNG, decayed std; see ``ProcessSource.state_dict``). ``resume.pt`` contains pickled Python objects (the explorer): only resume from
 folders you wrote yourself. Agent checkpoints (``agent.pt``) are tensors-only.
@@ -63,6 +68,7 @@ import numpy as np
 import torch
 
 from agents.base import OffPolicyAgent
+from agents.episode_replay import RecordingEnv, RecordingFactory
 from agents.evaluate import evaluate_policy
 from agents.io import (
     FORMAT_VERSION,
@@ -503,6 +509,8 @@ class Trainer:
         from agents.replay import ReplayBuffer
 
         cfg = self.config.agent_config
+        if isinstance(self.source, InlineSource) and not isinstance(self.source.env_factory, RecordingFactory):
+            self.source.env_factory = RecordingFactory(self.source.env_factory)  # exact mid-episode resume
         probe = self.env_factory()
         try:
             replay_seed = int(np.random.SeedSequence([self.config.seed, 7]).generate_state(1)[0])
@@ -625,6 +633,7 @@ class Trainer:
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict() if self.config.save_buffer else None,
             "source": self.source.state_dict(),
+            "env_replay": self._env_replay_log(),
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
             "episode_rows": self.episode_rows,
             "eval_rows": self.eval_rows,
@@ -635,6 +644,15 @@ class Trainer:
         atomic_write_bytes(self.out_dir / RESUME_FILE, buf.getvalue())
         self._save_agent()
         self._flush_logs()
+
+    def _env_replay_log(self) -> dict[str, Any] | None:
+        """Between episodes, the inline env's carry and generator states (mid-episode the source pickles the
+        env, i.e. its replay log, itself: :mod:`agents.episode_replay`); None otherwise."""
+        source = self.source
+        if not isinstance(source, InlineSource) or source.rollout is None or not source.at_episode_boundary:
+            return None
+        env = source.rollout.env
+        return env.replay_log() if isinstance(env, RecordingEnv) else None
 
     def _save_agent(self, name: str = AGENT_FILE) -> None:
         from agents.checkpoint import save_agent
@@ -681,6 +699,14 @@ class Trainer:
             self.source.load_state_dict(state["source"])
         except ValueError as exc:
             raise ResumeError(f"cannot resume the experience source: {exc}") from None
+        replay = state.get("env_replay")
+        if replay is not None and isinstance(self.source, InlineSource) \
+                and isinstance(self.source.env_factory, RecordingFactory) and not state["source"].get("mid_episode"):
+            self.source.env_factory.pending = replay  # the env built on start continues from its carry state
+        if c.workers > 1:
+            print(f"resume: with {c.workers} workers the resume is approximate: the episodes in flight at the "
+                  "checkpoint are lost and worker timing decides which experience arrives when (exact with "
+                  "workers = 1)", file=sys.stderr, flush=True)
         torch.set_rng_state(state["rng"]["torch"])
         np.random.set_state(state["rng"]["numpy"])
         self.episode_rows = list(state["episode_rows"])

@@ -12,6 +12,7 @@ plmr/Master-v0        master policy (eq. 9, 12)               {-1, 0, 1} once pe
 """
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import gymnasium as gym
@@ -144,6 +145,20 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         self._phase = 0
         self._obs = self._observe()
         return self._obs, self._info(False, False, [])
+
+    def carry_state(self) -> dict[str, Any]:
+        """What this env hands from one episode to the next (the rest a reset draws anew): the adaptive
+        start curriculum, whether the last episode is still open (a reset then counts it as a failure) and
+        the last start kind. With it, a seeded reset and the episode's actions rebuild an env exactly
+        (:mod:`agents.episode_replay`, exact resume)."""
+        return copy.deepcopy({"curriculum": self.curriculum, "episode_open": self._episode_open,
+                              "start_kind": self.start_kind})
+
+    def load_carry_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`carry_state`."""
+        self.curriculum = copy.deepcopy(state["curriculum"])
+        self._episode_open = bool(state["episode_open"])
+        self.start_kind = state["start_kind"]
 
     def step(self, action):
         out = self._step(action)
@@ -427,6 +442,13 @@ class MasterEnv(_SceneRendering, gym.Env):
         self._full = full
         info["trace"] = []
         return full, info
+
+    def carry_state(self) -> dict[str, Any]:
+        """What one episode hands to the next (:meth:`PlanarLineEnv.carry_state` of the inner env)."""
+        return self._inner.carry_state()
+
+    def load_carry_state(self, state: dict[str, Any]) -> None:
+        self._inner.load_carry_state(state)
 
     def step(self, action):
         try:
