@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 PRESET ?= quick
 
-.PHONY: reproduce test install bench clean
+.PHONY: reproduce test install bench soak clean
 
 $(BIN)/plmr: pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -21,6 +21,11 @@ reproduce: install
 
 test: install
 	$(BIN)/python -m pytest -q
+
+# Not part of `make test`: every env under random and adversarial actions, 10^6 steps each (hours).
+SOAK_STEPS ?= 1000000
+soak: install
+	$(BIN)/python experiments/soak.py --steps $(SOAK_STEPS) --out soak.json
 
 bench: install
 	$(BIN)/plmr bench env

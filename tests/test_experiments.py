@@ -47,3 +47,22 @@ def test_imports_resolve(script: Path):
             for alias in node.names:
                 assert hasattr(module, alias.name) or importlib.util.find_spec(f"{node.module}.{alias.name}"), \
                     f"{script.name}: from {node.module} import {alias.name}"
+
+
+def test_soak_smoke(tmp_path):
+    """experiments/soak.py (make soak) on a few hundred steps per env: every count is there and 0."""
+    import json
+
+    out = tmp_path / "soak.json"
+    done = subprocess.run([sys.executable, "-W", "ignore", str(ROOT / "experiments" / "soak.py"), "--steps", "300",
+                           "--master-steps", "12", "--seed", "3", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    report = json.loads(out.read_text())
+    assert set(report["envs"]) == {"global", "approach", "approach-bolt", "tighten", "tighten-bolt", "single", "master"}
+    for name, counts in report["envs"].items():
+        assert counts["steps"] == (12 if name == "master" else 300), name
+        assert all(counts[k] == 0 for k in ("exceptions", "non_finite_obs", "obs_outside_space",
+                                            "non_finite_rewards", "unrefused_invalid")), (name, counts)
+    assert report["envs"]["master"]["refused"] > 0  # invalid master actions were tried and refused
+    assert report["problems"] == 0
