@@ -16,6 +16,9 @@ AIR_DENSITY = 1.225  # kg/m^3 (Sect. 2.2.4, rho in eq. 6)
 CONTROL_DT = 0.1  # s, the 10 Hz control frequency of Sect. 3.1
 PHYSICS_SUBSTEPS = 2  # pymunk sub-steps per control step (fixed physics step 50 ms)
 MASTER_PERIOD_STEPS = 10  # control steps per master decision (1 s sampling period, Sect. 4)
+#: m, length of each node's lateral and vertical springs (:class:`sim2d.world.World`); the vertical one is
+#: pre-tensioned by the weight it carries, which makes it a pendulum of this length as well
+NODE_SPRING_LENGTH = 1.0
 
 
 @dataclass(frozen=True)
@@ -26,7 +29,10 @@ class BundleParams:
     conductor_diameter: float = 0.02682  # m, LGJ-400/35
     mass_per_length: float = 1.349  # kg/m, LGJ-400/35
     effective_length: float = 5.0  # m of conductor lumped into one mesh node (representative)
-    lateral_frequency: float = 0.6  # Hz, first sway mode of a node (representative)
+    #: Hz, of a node's lateral spring alone, k_x = m (2 pi f)^2 (representative). Not the sway frequency: the
+    #: pre-tensioned vertical spring adds a pendulum term and the bundle carries the robot, so the loaded
+    #: bundle sways at 0.70 Hz (:func:`bundle_sway_frequency`)
+    lateral_frequency: float = 0.6
     vertical_frequency: float = 3.0  # Hz, vertical mode of a node (tension and spacer frame: stiffer)
     spacer_stiffness: float = 2000.0  # N/m, spacer coupling between neighbouring nodes
     damping_ratio: float = 0.05  # structural damping of each node mode
@@ -224,3 +230,19 @@ def get_difficulty(name: str) -> Difficulty:
     if name not in levels:
         raise ValueError(f"unknown difficulty {name!r}: allowed {', '.join(levels)}")
     return levels[name]
+
+
+def bundle_sway_frequency(params: SceneParams | None = None) -> float:
+    """Hz, the free lateral sway of the bundle carrying the robot (the model's first sway mode).
+
+    Each of the four nodes (mass m) has its lateral spring k_x and, from its vertical spring of length L
+    pre-tensioned by the weight T it carries, a pendulum stiffness T / L; the tensions add up to the weight
+    of the nodes and of the robot (mass m_r, hung from the upper two), which sway together (stiff spacers):
+    ``f = sqrt(4 k_x / (4 m + m_r) + g / L) / (2 pi)`` = 0.70 Hz with the defaults (0.50 Hz from k_x alone).
+    ``tests/test_physics.py`` measures it from a free oscillation of the bundle.
+    """
+    p = params or SceneParams()
+    b, r = p.bundle, p.robot
+    m, m_r = b.node_mass, r.platform_mass + sum(r.link_masses)
+    kx = b.stiffness(b.lateral_frequency)
+    return math.sqrt(4.0 * kx / (4.0 * m + m_r) + GRAVITY / NODE_SPRING_LENGTH) / (2.0 * math.pi)

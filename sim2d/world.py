@@ -26,7 +26,8 @@ import pymunk
 from pymunk._chipmunk import lib as _lib
 
 from sim2d import geometry
-from sim2d.params import AIR_DENSITY, CONTROL_DT, GRAVITY, PHYSICS_SUBSTEPS, DamperModel, SceneParams
+from sim2d.params import (AIR_DENSITY, CONTROL_DT, GRAVITY, NODE_SPRING_LENGTH, PHYSICS_SUBSTEPS, DamperModel,
+                           SceneParams)
 from sim2d.wind import (PLATE_CD_MIN, PLATE_CD_RISE, PLATE_CL_AMP, PLATFORM_CD, WindField, aero_forces,
                         conductor_coefficients, plate_coefficients)
 
@@ -118,8 +119,9 @@ class _Rig:
         for i, (x0, y0) in enumerate(b.rest_positions()):
             body = pymunk.Body(b.node_mass, float("inf"))
             load = b.node_mass * GRAVITY + (0.5 * robot_weight if y0 > 0 else 0.0)
-            sx = pymunk.DampedSpring(static, body, (x0 - 1.0, y0), (0, 0), 1.0, kx, cx)
-            sy = pymunk.DampedSpring(static, body, (x0, y0 + 1.0), (0, 0), 1.0 - load / ky, ky, cy)
+            ell = NODE_SPRING_LENGTH  # the tension `load` makes sy a pendulum too: + load / ell laterally
+            sx = pymunk.DampedSpring(static, body, (x0 - ell, y0), (0, 0), ell, kx, cx)
+            sy = pymunk.DampedSpring(static, body, (x0, y0 + ell), (0, 0), ell - load / ky, ky, cy)
             dmp = self.damper(i, geometry.HEADS[0])  # clamp and weight do not depend on the head
             circle = self._shape(pymunk.Circle(body, b.radius), CONDUCTOR, f"conductor{i}")
             clamp = self._shape(pymunk.Poly(body, self._local(i, dmp.clamp)), DAMPER, f"clamp{i}")
@@ -654,7 +656,13 @@ class World:
 
     def settle(self, steps: int = 10, damping_factor: float = 30.0) -> None:
         """Bring the line and platform to rest under the arm's current load (heavily damped steps
-        with the arm held still), so that an episode starts from a stationary robot (Sect. 4.2)."""
+        with the arm held still), so that an episode starts from a stationary robot (Sect. 4.2).
+
+        The world's clock is put back, the wind's is not: each call steps the wind ``steps`` control steps
+        (1 s) ahead of the world, turbulence and gust timing included. After a reset the wind therefore reads
+        1 s ahead of the episode's clock for a ``free`` start, 2 s for the other starts (settled twice), and
+        1 s (2 s) more for every start rejected as colliding; a gust drawn to start at wind time t_g begins
+        at episode time t_g minus that offset (docs/departures.md M6)."""
         springs = self._rig.springs  # the DampedSprings, in the space's order
         saved = [c.damping for c in springs]
         for c, d in zip(springs, saved):

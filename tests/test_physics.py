@@ -183,3 +183,41 @@ def test_inlined_eq6_on_the_conductors_equals_aero_forces():
     cd, cl = conductor_coefficients(sigma, b.drag_coefficient, b.lift_amplitude)
     area = np.full(4, b.conductor_diameter * b.effective_length)
     np.testing.assert_allclose(world.applied_conductor_wind, aero_forces(v_rel, area, cd, cl), rtol=1e-9, atol=1e-12)
+
+
+def test_bundle_free_sway_frequency_matches_the_documented_formula():
+    """docs/departures.md M2: k_x plus the pendulum term T/L of the pre-tensioned 1 m vertical springs, the
+    robot's mass carried: f = sqrt(4 k_x / (4 m + m_r) + g / L) / 2 pi = 0.70 Hz (not the 0.6 Hz of k_x alone)."""
+    from sim2d.params import bundle_sway_frequency
+
+    documented = bundle_sway_frequency()
+    assert documented == pytest.approx(0.70, abs=0.005)
+    world = make_world()  # no wind: a free oscillation from a lateral kick of the bundle and the robot
+    for body in (*world.conductors, world.platform):
+        body.velocity = (0.05, 0.0)
+    dt = 0.1
+    xs = []
+    for _ in range(300):
+        world.step(np.zeros(4))
+        xs.append(world.read().conductors[:, 0].mean())
+    x = np.array(xs) - np.mean(xs[100:])
+    t = dt * np.arange(1, len(x) + 1)
+    i = np.nonzero(np.sign(x[:-1]) != np.sign(x[1:]))[0]
+    crossings = t[i] - x[i] * dt / (x[i + 1] - x[i])  # linear interpolation
+    assert len(crossings) > 30
+    measured = (len(crossings) - 1) / (2.0 * (crossings[-1] - crossings[0]))
+    assert measured == pytest.approx(documented, rel=0.02)
+    assert abs(measured - world.params.bundle.lateral_frequency) > 0.08  # the node's spring alone is not it
+
+
+@pytest.mark.parametrize(("policy", "settles"), [("global", 1), ("approach", 2), ("tighten", 2)])
+def test_after_a_reset_the_wind_clock_leads_the_episode_by_the_settling(policy, settles):
+    """docs/departures.md M6: World.settle() steps the wind 1 s, not the world's clock."""
+    import sim2d
+
+    env = sim2d.make_env(policy, difficulty="high")
+    env.reset(seed=1)
+    episode = env.unwrapped.episode
+    assert episode.time == episode.world.time == 0.0
+    lead = episode.world.wind.time - episode.world.time
+    assert lead == pytest.approx(settles * 1.0)  # (seed 1: the first start drawn is free of collisions)
