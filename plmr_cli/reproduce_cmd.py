@@ -18,6 +18,11 @@ class Artefact(str, Enum):
     all = "all"
 
 
+class BackendName(str, Enum):
+    local = "local"
+    ray = "ray"
+
+
 class PresetName(str, Enum):
     smoke = "smoke"
     quick = "quick"
@@ -38,6 +43,10 @@ def reproduce(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress lines."),
     policies: Path | None = typer.Option(None, "--policies", help="Evaluate the shipped policies of this folder "
                                          "(its index.csv, e.g. results/policies) instead of training: table2, fig5."),
+    backend: BackendName = typer.Option(BackendName.local, "--backend", help="Where the jobs run: local (processes "
+                                        "of this machine) or ray (Ray tasks; pip install 'plmr[ray]')."),
+    address: str | None = typer.Option(None, "--address", help="Ray only: the cluster to join ('auto', or HOST:PORT "
+                                       "of `ray start --head`); default: start a local Ray."),
 ) -> None:
     """Reproduce Fig. 4, Fig. 5 and/or Table 2 (and the claims report) with trained, cached policies."""
     from agents.io import OutputLocked
@@ -49,13 +58,25 @@ def reproduce(
         chosen = load_preset(preset.value).with_overrides(seeds=seeds, workers=workers)
     except (PresetError, ValueError) as exc:
         raise UserError(str(exc).splitlines()[0]) from None
+    if address is not None and backend is not BackendName.ray:
+        raise UserError(f"invalid --address {address!r}: allowed only with --backend ray")
+    if address is not None and not address.strip():
+        raise UserError("invalid --address '': allowed 'auto' or HOST:PORT of a Ray head")
+    if backend is BackendName.ray:
+        from reproductions.ray_backend import require_ray
+
+        try:
+            require_ray()
+        except ReproduceError as exc:
+            raise UserError(str(exc)) from None
     check_mpl_backend()  # the figures
     check_cache_env()  # the imitation expert's cache, when set (it wins over --cache for the expert)
     check_writable(out, "output folder")
     if cache_dir is not None:
         check_writable(cache_dir, "cache folder")
     try:
-        summary = run(artefact.value, chosen, out, cache_dir=cache_dir, resume=resume, quiet=quiet, policies=policies)
+        summary = run(artefact.value, chosen, out, cache_dir=cache_dir, resume=resume, quiet=quiet, policies=policies,
+                      backend=backend.value, address=address)
     except OutputLocked as exc:
         raise UserError(str(exc)) from None
     except ReproduceError as exc:

@@ -3,7 +3,8 @@
 A :class:`Job` names its work as ``"module:function"`` plus keyword arguments (plain data), so that it can
 be sent to a worker process and its module imported only where the job runs.
 :func:`execute` runs the jobs as soon as the jobs they depend on are finished: already cached ones in this
-process, the others on ``workers`` processes (1: all in this process). :class:`Progress` prints one line
+process, the others on ``workers`` processes (1: all in this process), or with ``backend="ray"`` as Ray tasks
+(:mod:`reproductions.ray_backend`). :class:`Progress` prints one line
 per finished job with the elapsed time and an ETA: the jobs' estimated costs, rescaled by the ratio of
 measured to estimated cost of the jobs finished so far.
 """
@@ -90,8 +91,21 @@ def _hms(s: float) -> str:
     return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
-def execute(jobs: list[Job], workers: int, progress: Progress) -> dict[str, dict[str, Any]]:
-    """Run ``jobs`` respecting their deps; cached ones in-process, the rest on ``workers`` processes."""
+BACKENDS = ("local", "ray")
+
+
+def execute(jobs: list[Job], workers: int, progress: Progress, *, backend: str = "local", address: str | None = None,
+            resume: bool = False) -> dict[str, dict[str, Any]]:
+    """Run ``jobs`` respecting their deps; cached ones in-process, the rest on ``workers`` processes.
+
+    ``backend="ray"``: the rest as Ray tasks on the cluster at ``address`` (:mod:`reproductions.ray_backend`;
+    ``workers`` is then unused: Ray runs as many jobs at once as the cluster has CPUs for)."""
+    if backend == "ray":
+        from reproductions import ray_backend
+
+        return ray_backend.execute(jobs, progress, address=address, resume=resume)
+    if backend != "local":
+        raise ReproduceError(f"unknown backend {backend!r}: allowed {', '.join(BACKENDS)}")
     by_key = {j.key: j for j in jobs}
     results: dict[str, dict[str, Any]] = {}
     failed: dict[str, str] = {}
@@ -159,4 +173,4 @@ def execute(jobs: list[Job], workers: int, progress: Progress) -> dict[str, dict
     return results
 
 
-__all__ = ["Job", "Progress", "ReproduceError", "execute"]
+__all__ = ["BACKENDS", "Job", "Progress", "ReproduceError", "execute"]

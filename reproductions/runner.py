@@ -5,7 +5,8 @@
 1. plans every training run the requested artefacts need (:func:`reproductions.hierarchy.plan_policies`),
    each with a cache key; a run already in the cache is not trained again;
 2. plans the evaluations (Table 2) and the Fig. 5 traces, cached the same way;
-3. runs the jobs — training, evaluation, tracing — on ``workers`` processes (1: in this process),
+3. runs the jobs — training, evaluation, tracing — on ``workers`` processes (1: in this process)
+   or, with ``backend="ray"``, as Ray tasks (:mod:`reproductions.ray_backend`),
    each job as soon as the runs it depends on are finished, printing one line per finished job with
    the elapsed time and an estimate of the time left (the initial per-unit costs of the plan, rescaled by
    the jobs measured so far);
@@ -32,7 +33,7 @@ from typing import Any
 from agents.io import config_hash, output_lock
 from reproductions import cache
 from reproductions.artefacts import _fresh, estimate, p_name, write_fig4, write_fig5, write_table2, write_timings
-from reproductions.jobs import Job, Progress, ReproduceError, _hms, execute
+from reproductions.jobs import BACKENDS, Job, Progress, ReproduceError, _hms, execute
 from reproductions.planning import (
     ARTEFACTS,
     COST_PER_EPISODE,
@@ -50,30 +51,43 @@ from reproductions.preset import Preset
 
 
 def reproduce(artefact: str, preset: Preset, out: str | Path, *, cache_dir: str | Path | None = None,
-              resume: bool = False, quiet: bool = False, policies: str | Path | None = None) -> dict[str, Any]:
+              resume: bool = False, quiet: bool = False, policies: str | Path | None = None,
+              backend: str = "local", address: str | None = None) -> dict[str, Any]:
     """``plmr reproduce <artefact>``: run what is needed and write the artefacts under ``out``.
 
     ``policies``: evaluate the shipped policies of that folder (its ``index.csv``) instead of training;
-    Fig. 4 then draws the training curves shipped beside them (``curves/``)."""
+    Fig. 4 then draws the training curves shipped beside them (``curves/``).
+    ``backend``: ``local`` (processes of this machine) or ``ray`` (Ray tasks on the cluster at ``address``,
+    None: a local Ray; :mod:`reproductions.ray_backend`). Both write the same artefacts and cache."""
     artefacts = ARTEFACTS if artefact == "all" else (artefact,)
     if any(a not in ARTEFACTS for a in artefacts):
         raise ReproduceError(f"unknown artefact {artefact!r}: allowed fig4, fig5, table2, all")
+    if backend not in BACKENDS:
+        raise ReproduceError(f"unknown backend {backend!r}: allowed {', '.join(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise ReproduceError(f"--address {address!r} needs --backend ray (allowed only with the Ray backend)")
+    if backend == "ray":
+        from reproductions.ray_backend import require_ray
+
+        require_ray()  # before any planning: one line saying how to install it
     out = Path(out)
     cache_dir = Path(cache_dir) if cache_dir is not None else out / "cache"
     req = Request(artefacts, preset, out, cache_dir, resume, quiet, Path(policies) if policies is not None else None)
+    backend_opts = {"backend": backend, "address": address}
     t_start = time.perf_counter()
     # the imitation expert (agents.expert) caches its datasets under $PLMR_CACHE_DIR: keep them with ours
     # (set before any worker process starts, so the workers inherit it)
     expert_env = os.environ.get("PLMR_CACHE_DIR")
     os.environ["PLMR_CACHE_DIR"] = expert_env or str(cache_dir)  # agents.expert adds its own expert/ folder
     try:
-        return _reproduce(req, artefacts, t_start)
+        return _reproduce(req, artefacts, t_start, **backend_opts)
     finally:
         if expert_env is None:
             os.environ.pop("PLMR_CACHE_DIR", None)
 
 
-def _reproduce(req: Request, artefacts: tuple[str, ...], t_start: float) -> dict[str, Any]:
+def _reproduce(req: Request, artefacts: tuple[str, ...], t_start: float, backend: str = "local",
+               address: str | None = None) -> dict[str, Any]:
     preset, out, cache_dir, resume, quiet = req.preset, req.out, req.cache_dir, req.resume, req.quiet
     with output_lock(out):
         cache.ensure_cache_dir(cache_dir)
@@ -98,12 +112,13 @@ def _reproduce(req: Request, artefacts: tuple[str, ...], t_start: float) -> dict
         n_train = sum(j.stage == "train" for j in planned.jobs)
         n_cached = sum(j.ready for j in planned.jobs)
         progress.say(f"{'/'.join(artefacts)} with preset {preset.name!r}: {len(planned.jobs)} jobs ({n_train} training "
-                     f"runs, {n_cached} already cached), {preset.seeds} seed(s), {preset.workers} parallel job(s); "
+                     f"runs, {n_cached} already cached), {preset.seeds} seed(s), "
+                     f"{'Ray tasks' if backend == 'ray' else f'{preset.workers} parallel job(s)'}; "
                      f"first estimate {_hms(progress.eta([j.key for j in planned.jobs]))}; cache {cache_dir}")
         for note in planned.plan.notes:
             progress.say(f"note: {note}")
         t = time.perf_counter()
-        results = execute(planned.jobs, preset.workers, progress)
+        results = execute(planned.jobs, preset.workers, progress, backend=backend, address=address, resume=resume)
         for stage in ("train", "eval", "trace"):
             stage_wall[f"jobs: {stage} (sum of job wall-clocks)"] = sum(
                 float(results.get(j.key, {}).get("wall_s", 0.0)) for j in planned.jobs if j.stage == stage)
