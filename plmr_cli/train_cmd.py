@@ -28,6 +28,11 @@ class AlgoName(str, Enum):
     ddqn = "ddqn"
 
 
+class BackendName(str, Enum):
+    local = "local"
+    ray = "ray"
+
+
 class InitName(str, Enum):
     none = "none"
     imitation = "imitation"
@@ -105,6 +110,10 @@ def train(
     sub_policy: list[str] | None = typer.Option(None, "--sub-policy", metavar="NAME=PATH", help="Master only: NAME=CHECKPOINT, for global, approach and tighten."),
     init: InitName | None = typer.Option(None, "--init", help="Actor init: imitation (the RRT-forest expert, global only), scripted (cloning + DAgger of the scripted controller, departure A19) or none."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
+    backend: BackendName = typer.Option(BackendName.local, "--backend", help="Where the APCE workers run: local "
+                                        "(processes) or ray (Ray actors, learner here; pip install 'plmr[ray]')."),
+    address: str | None = typer.Option(None, "--address", help="Ray only: the cluster to join ('auto', or HOST:PORT "
+                                       "of `ray start --head`); default: start a local Ray."),
 ) -> None:
     """Train one policy (DDPG operation policy or DQN/DDQN master) with the APCE workers."""
     from agents.checkpoint import CheckpointError
@@ -112,6 +121,17 @@ def train(
     from agents.run_config import ConfigError, make_config
     from agents.trainer import ResumeError, TrainingInterrupted, build_trainer
 
+    if address is not None and backend is not BackendName.ray:
+        raise bad_value("--address", address, "only with --backend ray")
+    if backend is BackendName.ray:
+        from agents.ray_source import RayUnavailable, probe, require_ray
+
+        try:
+            require_ray()
+            if address not in (None, "auto", "local"):
+                probe(address)
+        except RayUnavailable as exc:
+            raise UserError(str(exc)) from None
     overrides: dict[str, Any] = {
         "policy": _value(policy), "damper": _value(damper), "difficulty": _value(difficulty), "algo": _value(algo),
         "workers": workers, "seed": seed, "init": _value(init), "sub_policies": _parse_sub_policies(sub_policy),
@@ -141,6 +161,12 @@ def train(
 
     try:
         trainer = build_trainer(cfg, out, resume=resume, quiet=quiet)
+        if backend is BackendName.ray:  # the same workers as Ray actors (agents.ray_source), learner here
+            from agents.ray_source import RaySource
+
+            src = trainer.source
+            trainer.source = RaySource(src.env_factory, src.agent, cfg.workers, cfg.seed, chunk_size=cfg.chunk_size,
+                                       address=address)
         summary = trainer.run()
     except (ConfigError, ResumeError, OutputLocked, CheckpointError) as exc:
         raise UserError(str(exc)) from None
@@ -149,6 +175,8 @@ def train(
     except MemoryError:
         sizes = f"ddpg.buffer_size {cfg.ddpg.buffer_size}" if cfg.algo == "ddpg" else f"dqn.buffer_size {cfg.dqn.buffer_size}"
         raise UserError(f"not enough memory for this run ({sizes}): allowed a smaller replay buffer") from None
+    except _ray_unavailable() as exc:
+        raise UserError(str(exc)) from None
     except TrainingInterrupted as exc:
         raise Interrupted(str(exc), exc.signum) from None
     except Stopped as exc:  # while preparing the run (imitation, cloning, the first env)
@@ -169,6 +197,15 @@ def train(
             + (f"; best eval return {_fmt(summary['best_eval_return'])}: {summary['best_checkpoint']}"
                if summary.get("best_checkpoint") else "")
         )
+
+
+def _ray_unavailable() -> type[Exception]:
+    """agents.ray_source.RayUnavailable (a cluster lost or refused while starting the workers), if importable."""
+    try:
+        from agents.ray_source import RayUnavailable
+    except ImportError:  # pragma: no cover
+        return RuntimeError
+    return RayUnavailable
 
 
 class ActorKind(str, Enum):

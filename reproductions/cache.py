@@ -36,7 +36,8 @@ from agents.io import atomic_write_text, config_hash
 
 CACHE_SCHEMA = 1
 #: source files whose content decides a trained policy (renderer, CLI and benchmarks excluded)
-_FINGERPRINT_EXCLUDE = {"render.py", "snapshot.py", "snapshot_builder.py", "bench.py"}
+_FINGERPRINT_EXCLUDE = {"render.py", "snapshot.py", "snapshot_builder.py", "bench.py",
+                        "ray_source.py"}  # plmr train --backend ray only: no cached run uses it
 
 
 @cache

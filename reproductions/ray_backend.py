@@ -34,9 +34,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from agents.ray_source import INSTALL_HINT
 from reproductions.jobs import Job, Progress, ReproduceError, _call
 
-INSTALL_HINT = "pip install 'plmr[ray]'"
 #: file names written last into a training folder (their presence marks the run finished)
 _LAST = ("agent.pt", "summary.json")
 #: PLMR_RAY_FORCE_REMOTE=1: treat every task as if it ran on another node (tests the byte transport on one machine)
@@ -45,43 +45,24 @@ FORCE_REMOTE_ENV = "PLMR_RAY_FORCE_REMOTE"
 
 def require_ray() -> Any:
     """``import ray``, or one :class:`ReproduceError` line saying how to install it."""
+    from agents.ray_source import RayUnavailable
+    from agents.ray_source import require_ray as _require
+
     try:
-        import ray
-    except ImportError:
-        raise ReproduceError(f"--backend ray needs Ray, which is not installed: {INSTALL_HINT}") from None
-    return ray
+        return _require()
+    except RayUnavailable as exc:
+        raise ReproduceError(str(exc)) from None
 
 
 def connect(address: str | None) -> bool:
     """Join the Ray cluster at ``address`` (None: start a local one); True if this call started Ray."""
-    ray = require_ray()
-    if ray.is_initialized():
-        return False
-    if address not in (None, "auto", "local"):
-        _probe(address)  # Ray itself retries an unreachable head for minutes, printing as it goes
+    from agents.ray_source import RayUnavailable
+    from agents.ray_source import connect as _connect
+
     try:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
-                 configure_logging=True)
-    except Exception as exc:  # noqa: BLE001 - ConnectionError, ValueError, RuntimeError, ... : one line
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise ReproduceError(f"cannot connect to the Ray cluster at {address!r}: {first} (allowed 'auto', "
-                             "HOST:PORT of a running `ray start --head`, or no --address for a local Ray)") from None
-    return True
-
-
-def _probe(address: str, timeout: float = 5.0) -> None:
-    """One line unless ``address`` ([ray://]HOST:PORT) accepts a TCP connection within ``timeout`` seconds."""
-    import socket
-
-    hostport = address.split("://", 1)[-1]
-    host, sep, port = hostport.rpartition(":")
-    allowed = "allowed 'auto' or HOST:PORT of a running `ray start --head`"
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ReproduceError(f"invalid --address {address!r}: {allowed}")
-    try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
-    except OSError as exc:
-        raise ReproduceError(f"cannot reach the Ray cluster at {address!r}: {exc.strerror or exc} ({allowed})") from None
+        return _connect(address)
+    except RayUnavailable as exc:
+        raise ReproduceError(str(exc)) from None
 
 
 # --------------------------------------------------------------------------------------------------

@@ -114,3 +114,37 @@ def test_without_ray_the_backend_says_how_to_install(monkeypatch, tmp_path, caps
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert len(err.splitlines()) == 1 and "pip install 'plmr[ray]'" in err and "Traceback" not in err
+
+
+# --------------------------------------------------------------------------------------------------
+# plmr train --backend ray: the APCE workers as Ray actors (agents.ray_source)
+# --------------------------------------------------------------------------------------------------
+def test_train_workers_as_ray_actors_and_resume(ray_session, tmp_path, capsys):
+    import json
+
+    import torch
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text("eval_every = 0\neval_episodes = 1\nchunk_size = 16\n[ddpg]\nlearning_starts = 64\nbatch_size = 32\n")
+    out = tmp_path / "run"
+    base = ["train", "--config", str(cfg), "--policy", "approach", "--workers", "2", "--backend", "ray",
+            "--out", str(out), "-q"]
+    assert main([*base, "--steps", "300"]) == 0, capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    assert (summary["workers"], summary["env_steps"]) == (2, 300) and summary["updates"] > 0
+    source = torch.load(out / "resume.pt", map_location="cpu", weights_only=False)["source"]
+    assert source["kind"] == "ray" and all(n > 0 for n in source["worker_steps"])  # both actors delivered
+    assert main([*base, "--steps", "400", "--resume"]) == 0, capsys.readouterr().err
+    assert json.loads((out / "summary.json").read_text())["env_steps"] == 400
+
+
+def test_train_backend_errors_are_one_line(monkeypatch, tmp_path, capsys):
+    code = main(["train", "--policy", "approach", "--steps", "10", "--address", "auto", "--out", str(tmp_path / "a")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--backend ray" in err
+    monkeypatch.setitem(__import__("sys").modules, "ray", None)
+    code = main(["train", "--policy", "approach", "--steps", "10", "--workers", "2", "--backend", "ray",
+                 "--out", str(tmp_path / "b")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "pip install 'plmr[ray]'" in err
+    assert not (tmp_path / "b").exists()
