@@ -179,7 +179,13 @@ class RaySource(ExperienceSource):
 
     def _receive(self, timeout: float) -> bool:
         ray = self._ray
-        ready, _ = ray.wait(list(self._inflight), num_returns=1, timeout=max(timeout, 0.0))
+        try:
+            ready, _ = ray.wait(list(self._inflight), num_returns=1, timeout=max(timeout, 0.0))
+        except SystemError as exc:  # a signal's exception raised inside Ray's C++ wait comes out wrapped
+            inner = exc.__cause__ or exc.__context__
+            if isinstance(inner, BaseException) and not isinstance(inner, Exception):
+                raise inner from None
+            raise
         if not ready:
             return False
         for ref in ready:

@@ -202,6 +202,19 @@ def run_task(fn: str, kwargs: dict[str, Any], inputs: dict[str, bytes], outputs:
                 os.environ[k] = v
 
 
+def _wait(ray: Any, refs: list[Any]) -> list[Any]:
+    """``ray.wait`` for one of ``refs``; a signal's exception (plmr's Stopped, KeyboardInterrupt) raised while
+    Ray's C++ code waits comes out wrapped in a SystemError: re-raise it as itself (one line, not a traceback)."""
+    try:
+        done, _ = ray.wait(refs, num_returns=1)
+    except SystemError as exc:
+        inner = exc.__cause__ or exc.__context__
+        if isinstance(inner, BaseException) and not isinstance(inner, Exception):
+            raise inner from None
+        raise
+    return done
+
+
 def cpu_need(job: Job) -> int:
     """CPUs a job occupies: a training run's APCE worker count (when > 1), else 1."""
     cfg = job.kwargs.get("config")
@@ -215,6 +228,10 @@ def cpu_need(job: Job) -> int:
 def execute(jobs: list[Job], progress: Progress, address: str | None = None, resume: bool = False) -> dict[str, dict[str, Any]]:
     """Run ``jobs`` respecting their deps: cached ones in the driver, the rest as Ray tasks (see the module doc)."""
     ray = require_ray()
+    if all(j.ready for j in jobs) and not ray.is_initialized():  # everything cached: no cluster needed
+        from reproductions.jobs import execute as local
+
+        return local(jobs, 1, progress)
     started = connect(address)
     try:
         return _execute(ray, jobs, progress, resume)
@@ -296,7 +313,7 @@ def _execute(ray: Any, jobs: list[Job], progress: Progress, resume: bool) -> dic
                     force_remote)
                 running[ref] = job
             if running and not progressed:
-                done, _ = ray.wait(list(running), num_returns=1)
+                done = _wait(ray, list(running))
                 for ref in done:
                     job = running.pop(ref)
                     settle(job, lambda ref=ref, job=job: collect(ref, job))
