@@ -9,6 +9,18 @@ dataset of another size months later. A deliberate change updates the reference 
 its reason:
 
     PLMR_UPDATE_REFERENCES=1 python -m pytest tests/test_expert_reference.py
+
+What was found about the gap (D of the default config, hash c204c224015c: 35,965 samples and expert
+success 0.866 built at 74a8247 and again now, against 36,462 / 0.8775 in results/expert, committed at
+62ed324). No draw is unseeded: the rollout at HEAD reproduces the cached D episode for episode. The config
+is the same (same hash). The code of 62ed324, given the same inputs (the episode's reset seed, the planner's
+generator, the noise stream advanced past the earlier episodes), gives the same length and outcome as HEAD
+on every episode checked: all 108 failed or >= 150-step episodes of D and episodes 0-24 (130). The other
+670 were not checked (the 62ed324 roll-out is ~20 CPU-minutes). One episode of another length
+shifts the noise stream (4 normals per step) of all later episodes, so a single differing episode would be
+enough to explain the gap. The cache key hashes the config, not the code, so a D built by another working
+tree is reused under the same name ("cached": true in the results JSON); that is the likely source,
+unverified.
 """
 from __future__ import annotations
 
