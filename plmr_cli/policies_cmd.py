@@ -108,7 +108,8 @@ def evaluate(
                                        help="Episodes per policy and Beaufort level of the wind sweep (0: none)."),
     policy: list[PolicyName] = typer.Option([], "--policy", help="Only these policies (default: all indexed)."),
 ) -> None:
-    """Held-out success and collision of every shipped policy, and its wind sweep (Beaufort 0-5)."""
+    """Held-out success and collision of every shipped policy, and its wind sweep (Beaufort 0-5; the masters,
+    i.e. the whole hierarchy, in the sweep only: their held-out success is Table 2's)."""
     from agents.io import atomic_write_json, atomic_write_text, manifest
     from reproductions.subpolicies import (HELDOUT_FIELDS, HELDOUT_SEED, INDEX_FIELDS, SWEEP_FIELDS, csv_text,
                                            headline_rows, heldout_rows, plot_wind_sweep, read_index,
@@ -120,7 +121,8 @@ def evaluate(
     index = read_index(index_path)
     wanted = {p.value for p in policy}
     chosen = [r for r in index if not wanted or r["policy"] in wanted]
-    chosen = [r for r in chosen if r["policy"] != "master"]  # a master is evaluated by Table 2
+    masters = [r for r in chosen if r["policy"] == "master"]  # the hierarchy: in the wind sweep only
+    chosen = [r for r in chosen if r["policy"] != "master"]  # (its held-out success is Table 2's)
     repo_root = Path(".")
     t0 = time.perf_counter()
     held = heldout_rows(chosen, repo_root, episodes, progress=_say, shipped=index)
@@ -142,10 +144,12 @@ def evaluate(
 
     held_all = merged("heldout.csv", held)
     atomic_write_text(out / "heldout.csv", csv_text(HELDOUT_FIELDS, held_all))
-    sweep = wind_sweep_rows(chosen, repo_root, sweep_episodes, progress=_say, shipped=index) if sweep_episodes else []
+    swept = chosen + masters
+    sweep = wind_sweep_rows(swept, repo_root, sweep_episodes, progress=_say, shipped=index) if sweep_episodes else []
+    evaluated |= {r["path"] for r in masters} if sweep else set()
     if sweep:
         for r in sweep:
-            r["path"] = next(c["path"] for c in chosen if (c["policy"], c["damper"], c["difficulty"], str(c["seed"])) ==
+            r["path"] = next(c["path"] for c in swept if (c["policy"], c["damper"], c["difficulty"], str(c["seed"])) ==
                              (r["policy"], r["damper"], r["difficulty"], str(r["seed"])))
         sweep_all = merged("wind_sweep.csv", sweep)
         atomic_write_text(out / "wind_sweep.csv", csv_text(SWEEP_FIELDS, sweep_all))

@@ -267,7 +267,7 @@ def plot_wind_sweep(rows: list[dict[str, Any]], out_png: Path) -> None:
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 102)
     ax.legend(fontsize=7, loc="lower left")
-    ax.set_title("Sub-policies under wind: held-out episodes")
+    ax.set_title("Sub-policies and the hierarchy (master) under wind: held-out episodes")
     fig.tight_layout()
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=120)

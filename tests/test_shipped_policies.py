@@ -91,3 +91,24 @@ def test_local_policies_are_measured_from_their_region_and_from_their_lead_s_rea
     rows = heldout_rows([shipped[1]], ROOT, 2, shipped=shipped)
     assert [r["start"] for r in rows] == ["region", "handover"]
     assert headline_rows(rows)[shipped[1]["path"]]["start"] == "handover"
+
+
+def test_policies_evaluate_sweeps_the_masters_wind_without_held_out_rows(tmp_path, monkeypatch):
+    """The hierarchy (a shipped master) appears in the wind sweep, one row per Beaufort level; its held-out
+    success stays Table 2's, so heldout.csv gets no master row."""
+    masters = [r for r in ROWS if r["policy"] == "master"][:1]
+    if not masters:
+        pytest.skip("no shipped master")
+    from plmr_cli.main import main
+    from reproductions.subpolicies import INDEX_FIELDS, csv_text, read_index
+
+    folder, out = tmp_path / "policies", tmp_path / "sub"
+    folder.mkdir()
+    (folder / "index.csv").write_text(csv_text(INDEX_FIELDS, masters))
+    monkeypatch.chdir(ROOT)
+    assert main(["policies", "evaluate", "--dir", str(folder), "--out", str(out), "--episodes", "1",
+                 "--sweep-episodes", "1"]) == 0
+    sweep = read_index(out / "wind_sweep.csv")
+    assert sorted(int(r["beaufort"]) for r in sweep) == [0, 1, 2, 3, 4, 5]
+    assert {r["policy"] for r in sweep} == {"master"}
+    assert read_index(out / "heldout.csv") == []
