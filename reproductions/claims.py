@@ -450,6 +450,30 @@ def evaluate_claims(results: Path) -> list[Claim]:
             claim_c6(results / "table2")]
 
 
+def robustness_lines(results: Path) -> list[str]:
+    """Beyond the paper (not a claim): the whole hierarchy's success at each Beaufort level, from the shipped
+    masters' rows of ``results/subpolicies/wind_sweep.csv`` (``plmr policies evaluate``), 4 and 5 lying
+    beyond the training winds."""
+    rows = [r for r in _read_csv(results / "subpolicies" / "wind_sweep.csv") if r.get("policy") == "master"] \
+        if (results / "subpolicies" / "wind_sweep.csv").is_file() else []
+    if not rows:
+        return ["not measured: `plmr policies evaluate` writes the shipped masters' wind sweep "
+                "(results/subpolicies/wind_sweep.csv)"]
+    lines = []
+    for setting in sorted({(r["damper"], r["difficulty"]) for r in rows}):
+        mine = [r for r in rows if (r["damper"], r["difficulty"]) == setting]
+        parts = []
+        for level in sorted({int(r["beaufort"]) for r in mine}):
+            at = [float(r["success"]) for r in mine if int(r["beaufort"]) == level]
+            beyond = "" if str(next(r for r in mine if int(r["beaufort"]) == level)["in_training_range"]) \
+                in ("True", "1") else " (beyond the training winds)"
+            parts.append(f"Beaufort {level}: {np.mean(at):.0f} %{beyond}")
+        episodes = mine[0]["episodes"]
+        lines.append(f"{setting[0]} {setting[1]}, {len({r['seed'] for r in mine})} seeds x {episodes} episodes per "
+                     f"level, mean success: " + "; ".join(parts))
+    return lines
+
+
 def write_claims(results: Path, preset_name: str = "", extra_notes: list[str] | None = None) -> list[Claim]:
     """Decide C1–C6 from the CSVs under ``results`` and write ``claims.md`` and ``claims.csv``."""
     from agents.io import atomic_write_text
@@ -469,6 +493,9 @@ def write_claims(results: Path, preset_name: str = "", extra_notes: list[str] | 
         if c.cause:
             lines += ["", f"*Likely cause.* {c.cause}"]
         lines.append("")
+    lines += ["## Beyond the paper: the hierarchy under stronger wind", "",
+              "Not one of the paper's claims, and not decided by a rule: the learned hierarchy's success rate at "
+              "fixed mean wind speeds of Beaufort 0-5.", ""] + [f"- {n}" for n in robustness_lines(results)] + [""]
     if extra_notes:
         lines += ["## Notes on this run", ""] + [f"- {n}" for n in extra_notes] + [""]
     atomic_write_text(results / "claims.md", "\n".join(lines))

@@ -266,3 +266,19 @@ def test_c6_inconclusive_when_a_metric_is_undefined(tmp_path):
     _table2(tmp_path, edit)
     c = claim_c6(tmp_path)
     assert c.verdict == INCONCLUSIVE and any("undecidable" in n for n in c.numbers)
+
+
+def test_robustness_lines_report_the_masters_wind_sweep_and_say_when_it_is_missing(tmp_path):
+    from reproductions.claims import robustness_lines
+
+    assert robustness_lines(tmp_path)[0].startswith("not measured")
+    (tmp_path / "subpolicies").mkdir()
+    rows = ["policy,damper,difficulty,seed,start,beaufort,wind_speed_ms,in_training_range,episodes,success,collision,path"]
+    for seed, (s4, s5) in enumerate([(10, 0), (30, 20)]):
+        rows.append(f"master,FD-5,low,{seed},free,4,6.7,False,20,{s4},50,m{seed}.pt")
+        rows.append(f"master,FD-5,low,{seed},free,5,9.35,False,20,{s5},60,m{seed}.pt")
+        rows.append(f"global,FD-5,low,{seed},free,4,6.7,False,20,99,1,g{seed}.pt")
+    (tmp_path / "subpolicies" / "wind_sweep.csv").write_text("\n".join(rows) + "\n")
+    (line,) = robustness_lines(tmp_path)
+    assert "2 seeds x 20 episodes" in line
+    assert "Beaufort 4: 20 % (beyond the training winds); Beaufort 5: 10 % (beyond the training winds)" in line
