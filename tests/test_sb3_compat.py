@@ -59,3 +59,36 @@ def test_run_train_bench_keys():
                 "matmul_peak_fraction", "workers_1_steps_per_s", "workers_2_steps_per_s", "env_id", "machine"):
         assert key in result
     assert result["ours_updates"] == result["sb3_updates"]
+
+
+def test_sb3_dqn_trains_on_the_master_env_and_td3_on_a_sub_policy_env_through_library_env():
+    """sim2d.wrappers.library_env: Discrete(3) from 0 for the master, actions in [-1, 1] for the torque envs
+    (issue: SB3's DQN cannot take Discrete(3, start=-1), its continuous algorithms assume [-1, 1])."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env
+
+    from sim2d.wrappers import library_env
+
+    quiet = sb3.common.logger.Logger(folder=None, output_formats=[])
+    master = library_env("master", tightening="spin")
+    assert master.action_space == gym.spaces.Discrete(3)
+    check_env(master, warn=False)
+    dqn = sb3.DQN("MlpPolicy", master, learning_starts=20, buffer_size=500, batch_size=16, seed=0, device="cpu")
+    dqn.set_logger(quiet)
+    dqn.learn(total_timesteps=40)
+    assert dqn.num_timesteps == 40
+    with pytest.raises(ValueError, match="allowed 0, 1, 2"):
+        master.reset(seed=0)
+        master.step(3)
+
+    approach = library_env("approach", frame="joint", tightening="spin")
+    assert np.all(approach.action_space.low == -1.0) and np.all(approach.action_space.high == 1.0)
+    check_env(approach, warn=False)
+    td3 = sb3.TD3("MlpPolicy", approach, learning_starts=50, buffer_size=500, batch_size=16, seed=0, device="cpu",
+                  policy_kwargs={"net_arch": [64, 64]})
+    td3.set_logger(quiet)
+    td3.learn(total_timesteps=100)
+    assert td3.num_timesteps == 100
+    # full scale on the wrapper is the env's full torque range (half the global's for a local policy)
+    inner = approach.unwrapped
+    assert np.allclose(approach.action(np.ones(4)), inner.action_space.high)
