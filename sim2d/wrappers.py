@@ -48,4 +48,4 @@ def library_env(policy: str, **kwargs: Any) -> gym.Env:
     env = sim2d.make_env(policy, **kwargs)
     if isinstance(env.action_space, spaces.Discrete):
         return MasterActionsFromZero(env)
-    return gym.wrappers.RescaleAction(env, min_action=-1.0, max_action=1.0)
+    return gym.wrappers.RescaleAction(env, min_action=np.float32(-1.0), max_action=np.float32(1.0))
