@@ -126,7 +126,7 @@ def ship_policy(run_dir: str | Path, root: str | Path, *, policy: str, damper: s
 def start_kwargs(entry: dict[str, Any], shipped: Iterable[dict[str, Any]], repo_root: Path) -> dict[str, dict]:
     """The starts a shipped policy is measured from, as env keyword arguments by :data:`START_COLUMNS` name:
     the global from ``free``; a local policy from its lead's hand-over ``region`` (A27) and, when ``shipped``
-    holds its lead (the same setting and seed), from where that lead really ``handover``\ s (A29)."""
+    holds its lead (the same setting and seed), from where that lead really hands over (``handover``, A29)."""
     from sim2d.subpolicy import LEADS
 
     if entry["policy"] not in LEADS:
