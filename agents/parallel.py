@@ -489,6 +489,36 @@ def worker_context(start_method: str | None = None) -> Any:
     return ctx
 
 
+def drain_chunks(source: Any, max_items: int, timeout: float) -> Polled:
+    """The ``poll`` of a source whose workers send chunks (:class:`ProcessSource`, ``agents.ray_source.RaySource``):
+    up to ``max_items`` transitions from ``source._pending`` (entries ``[worker, chunk, next row, records]``),
+    calling ``source._receive(wait)`` for more until ``timeout`` s have passed or something arrived; a chunk's
+    episode records are released with its last row."""
+    transitions: list[Transition] = []
+    episodes: list[EpisodeRecord] = []
+    deadline = time.monotonic() + timeout
+    while len(transitions) < max_items:
+        if not source._pending:
+            wait = deadline - time.monotonic() if not transitions else 0.0
+            if not source._receive(max(wait, 0.0)):
+                break
+            continue
+        entry = source._pending[0]
+        worker, chunk, row, records = entry
+        n = len(chunk[2])
+        take = min(n - row, max_items - len(transitions))
+        transitions.extend(unpack_chunk(chunk, row, row + take))
+        source.worker_steps[worker] += take
+        entry[2] = row + take
+        if entry[2] >= n:
+            source._pending.popleft()
+            for record in records:
+                source.next_episode[worker] = max(source.next_episode[worker], record.episode + 1)
+            episodes.extend(records)
+    source.env_steps += len(transitions)
+    return Polled(transitions, episodes)
+
+
 class ProcessSource(ExperienceSource):
     """N worker processes streaming experience to this (learner) process.
 
@@ -582,29 +612,7 @@ class ProcessSource(ExperienceSource):
     def poll(self, max_items: int, timeout: float = 0.0) -> Polled:
         if not self._procs:
             raise RuntimeError("ProcessSource.poll() before start()")
-        transitions: list[Transition] = []
-        episodes: list[EpisodeRecord] = []
-        deadline = time.monotonic() + timeout
-        while len(transitions) < max_items:
-            if not self._pending:
-                wait = deadline - time.monotonic() if not transitions else 0.0
-                if not self._receive(max(wait, 0.0)):
-                    break
-                continue
-            entry = self._pending[0]
-            worker, chunk, row, records = entry
-            n = len(chunk[2])
-            take = min(n - row, max_items - len(transitions))
-            transitions.extend(unpack_chunk(chunk, row, row + take))
-            self.worker_steps[worker] += take
-            entry[2] = row + take
-            if entry[2] >= n:  # a chunk's episode records are released with its last row
-                self._pending.popleft()
-                for record in records:
-                    self.next_episode[worker] = max(self.next_episode[worker], record.episode + 1)
-                episodes.extend(records)
-        self.env_steps += len(transitions)
-        return Polled(transitions, episodes)
+        return drain_chunks(self, max_items, timeout)
 
     def broadcast(self, actor_state: dict[str, torch.Tensor]) -> None:
         if self._params is not None:

@@ -26,7 +26,6 @@ process workers), so this file is left out of :func:`reproductions.cache.code_fi
 """
 from __future__ import annotations
 
-import time
 from collections import deque
 from typing import Any
 
@@ -41,8 +40,8 @@ from agents.parallel import (
     Rollout,
     WorkerError,
     _explorer_state,
+    drain_chunks,
     pack_chunk,
-    unpack_chunk,
     worker_seeds,
 )
 
@@ -203,29 +202,7 @@ class RaySource(ExperienceSource):
     def poll(self, max_items: int, timeout: float = 0.0) -> Polled:
         if not self._actors:
             raise RuntimeError("RaySource.poll() before start()")
-        transitions: list[Transition] = []
-        episodes: list[EpisodeRecord] = []
-        deadline = time.monotonic() + timeout
-        while len(transitions) < max_items:
-            if not self._pending:
-                wait = deadline - time.monotonic() if not transitions else 0.0
-                if not self._receive(wait):
-                    break
-                continue
-            entry = self._pending[0]
-            worker, chunk, row, records = entry
-            n = len(chunk[2])
-            take = min(n - row, max_items - len(transitions))
-            transitions.extend(unpack_chunk(chunk, row, row + take))
-            self.worker_steps[worker] += take
-            entry[2] = row + take
-            if entry[2] >= n:  # a chunk's episode records are released with its last row
-                self._pending.popleft()
-                for record in records:
-                    self.next_episode[worker] = max(self.next_episode[worker], record.episode + 1)
-                episodes.extend(records)
-        self.env_steps += len(transitions)
-        return Polled(transitions, episodes)
+        return drain_chunks(self, max_items, timeout)
 
     def broadcast(self, actor_state: dict[str, torch.Tensor]) -> None:
         ray = self._ray or require_ray()
