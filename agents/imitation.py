@@ -7,9 +7,11 @@ expert pi*_g) -> actor initialised by minimising eq. 5 in its "pi* known" form,
 
 -> DDPG fine-tuning under wind (the trainer). Here:
 
-1. D is collected with the planner expert (:func:`agents.expert.dataset.collect_dataset`, cached).
-2. The random forest is fitted on D (:func:`agents.expert.forest.fit_or_load_forest`, cached) and its
-   held-out fit is reported.
+1. D is collected with the planner expert (:func:`agents.expert.dataset.collect_dataset`, cached; the
+   roll-outs spread over the cores).
+2. The random forest is fitted on D (:func:`agents.expert.forest.fit_or_load_forest`, cached) when it
+   gives the labels (``label_source = "forest"``); its held-out fit is reported (``plmr expert fit``
+   reports it for the default, the planner's labels, where the forest is not needed).
 3. Behaviour cloning: the actor minimises eq. 5 over D, with pi*(S) = ``label_source`` — the
    planner's own labels u* (default: the planner *is* the expert pi*; the forest is its learnable
    stand-in) or the forest's predictions. The loss is computed on torques normalised by the action
@@ -47,10 +49,27 @@ from agents.io import atomic_write_bytes, atomic_write_json, config_hash, manife
 from agents.losses import imitation_loss
 
 
-def expert_dataset(damper: str, difficulty: str, cfg: ImitationConfig, cache_dir: str | Path) -> Dataset:
-    """D of ``cfg`` for this damper and difficulty: collected once, then read from the cache."""
+def expert_dataset(damper: str, difficulty: str, cfg: ImitationConfig, cache_dir: str | Path, *,
+                   workers: int | None = None, progress: Any = None) -> Dataset:
+    """D of ``cfg`` for this damper and difficulty: collected once (on ``workers`` processes, see
+    :func:`agents.expert.dataset.rollout`), then read from the cache."""
     return collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache_dir,
-                           action_noise=cfg.action_noise)
+                           action_noise=cfg.action_noise, workers=workers, progress=progress)
+
+
+def cached_forest_metrics(ds: Dataset, cfg: ImitationConfig, cache_dir: str | Path) -> dict[str, Any] | None:
+    """The fit metrics of the forest of ``cfg`` on ``ds`` if it is in the cache (read from its manifest,
+    the 77 MB model is not loaded), else None."""
+    from agents.expert.forest import forest_path
+
+    meta_path = forest_path(ds.config, cfg.forest, cache_dir).with_suffix(".json")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError):
+        return None
+    if meta.get("dataset_config_hash") != config_hash(ds.config) or meta.get("config_hash") != config_hash(cfg.forest):
+        return None
+    return meta.get("metrics")
 
 
 def eq5_loss(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, scale: np.ndarray) -> dict[str, float]:
@@ -172,12 +191,12 @@ def _dagger_seed(cfg: ImitationConfig, seed: int, round_: int) -> int:
 
 
 def _dagger_round(actor_policy: Any, damper: str, difficulty: str, cfg: ImitationConfig, seed: int, round_: int,
-                  cache_dir: Path) -> Dataset:
+                  cache_dir: Path, workers: int | None = None) -> Dataset:
     from agents.expert.dataset import DatasetConfig, rollout
 
     dcfg = DatasetConfig(damper=damper, difficulty=difficulty, episodes=cfg.dagger_episodes,
                          seed=_dagger_seed(cfg, seed, round_), planner=cfg.planner, tag=f"dagger-{round_}")
-    return rollout(dcfg, driver=actor_policy, beta=0.0)
+    return rollout(dcfg, driver=actor_policy, beta=0.0, workers=workers)  # independent episodes: all in parallel
 
 
 def _keep_best_iterate(actor: torch.nn.Module, iterates: list[tuple[dict, float]], damper: str, difficulty: str,
@@ -211,13 +230,18 @@ class _ActorPolicy:
 def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "low", *,
                           imitation: ImitationConfig | None = None, seed: int = 0,
                           cache_dir: str | Path | None = None, reuse: bool = True,
-                          log: Any = None) -> dict[str, Any]:
+                          log: Any = None, workers: int | None = None, progress: Any = None) -> dict[str, Any]:
     """Initialise ``agent``'s actor (and optionally critic) by imitation; returns an info dict.
 
     ``agent`` is a :class:`agents.ddpg.DDPG` on ``plmr/GlobalAvoid-v0``'s spaces. The dataset and the
     forest are cached under ``cache_dir/expert`` by config hash; the cloned actor (and critic) too,
     keyed by (imitation config, damper, difficulty, seed, the agent's initial weights' hash), so
-    several DDPG seeds of a figure reuse the expensive parts and a repeated call is cheap.
+    several DDPG seeds of a figure reuse the expensive parts and a repeated call is cheap. The forest
+    is fitted only when it gives the labels (``label_source = "forest"``); otherwise the info reports
+    its metrics when it is cached and None when not (``plmr expert fit`` reports them). ``workers``:
+    processes for the planner's roll-outs (D and DAgger; None: the cores, see
+    :func:`agents.expert.dataset.rollout`; the data do not depend on it); ``progress(done, total)`` is
+    called after every episode of D.
     """
     torch.set_num_threads(1)
     cfg = imitation or ImitationConfig()
@@ -243,9 +267,14 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
         return info
 
     say(f"imitation: dataset of {cfg.episodes} planner-expert episodes ({damper}, {difficulty})")
-    ds = expert_dataset(damper, difficulty, cfg, cache)
-    say(f"imitation: {len(ds)} samples, expert success {ds.success_rate:.0%}; fitting the random forest")
-    forest = fit_or_load_forest(ds, low, high, cfg.forest, cache_dir=cache)
+    ds = expert_dataset(damper, difficulty, cfg, cache, workers=workers, progress=progress)
+    if cfg.label_source == "forest":
+        say(f"imitation: {len(ds)} samples, expert success {ds.success_rate:.0%}; fitting the random forest")
+        forest = fit_or_load_forest(ds, low, high, cfg.forest, cache_dir=cache)
+        forest_metrics = forest.metrics
+    else:  # the planner's own labels: the forest is not needed
+        say(f"imitation: {len(ds)} samples, expert success {ds.success_rate:.0%}")
+        forest, forest_metrics = None, cached_forest_metrics(ds, cfg, cache)
     train, test = ds.split(cfg.holdout, seed) if cfg.holdout > 0 else (np.ones(len(ds), bool), np.zeros(len(ds), bool))
 
     def labels(obs: np.ndarray, u_star: np.ndarray) -> np.ndarray:
@@ -254,7 +283,7 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
     y_all = labels(ds.obs, ds.actions)
     info: dict[str, Any] = {
         "dataset": str(ds.path), "dataset_samples": len(ds), "dataset_expert_success": ds.success_rate,
-        "forest_metrics": forest.metrics, "label_source": cfg.label_source,
+        "forest_metrics": forest_metrics, "label_source": cfg.label_source,
         "eq5_heldout_before": eq5_loss(agent.actor, ds.obs[test], y_all[test], scale),
     }
     with seeded_torch(seed):
@@ -269,7 +298,7 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
         rounds = []
         iterates = []  # (actor state, its roll-out success) of every DAgger iterate, for dagger_keep = "best"
         for r in range(cfg.dagger_rounds):
-            part = _dagger_round(_ActorPolicy(agent.actor), damper, difficulty, cfg, seed, r, cache)
+            part = _dagger_round(_ActorPolicy(agent.actor), damper, difficulty, cfg, seed, r, cache, workers)
             rounds.append({"round": r, "samples": len(part), "actor_success": part.success_rate,
                            "actor_collision": float(np.mean(part.episodes["collision"]))})
             say(f"imitation: DAgger round {r + 1}/{cfg.dagger_rounds}: actor success {part.success_rate:.0%} "
@@ -320,8 +349,8 @@ def init_actor_from_expert(agent: Any, config: Any, *, env_factory: Any = None, 
 
 
 def cloned_global_actor(damper: str = "FD-5", difficulty: str = "low", *, seed: int = 0,
-                        imitation: ImitationConfig | None = None,
-                        cache_dir: str | Path | None = None) -> tuple[Any, dict[str, Any]]:
+                        imitation: ImitationConfig | None = None, cache_dir: str | Path | None = None,
+                        workers: int | None = None, progress: Any = None) -> tuple[Any, dict[str, Any]]:
     """The global DDPG agent exactly as ``plmr train --policy global --init imitation --seed S`` builds it,
     after behaviour cloning and before any DDPG step: (agent with ``predict``, imitation info).
 
@@ -336,7 +365,8 @@ def cloned_global_actor(damper: str = "FD-5", difficulty: str = "low", *, seed: 
         agent = build_agent(TrainConfig(policy="global", damper=damper, difficulty=difficulty, seed=seed, steps=1), env)
     finally:
         env.close()
-    info = pretrain_global_actor(agent, damper, difficulty, imitation=imitation, seed=seed, cache_dir=cache_dir)
+    info = pretrain_global_actor(agent, damper, difficulty, imitation=imitation, seed=seed, cache_dir=cache_dir,
+                                 workers=workers, progress=progress)
     return agent, info
 
 

@@ -70,6 +70,9 @@ NOISE = typer.Option(DATASET_NOISE, "--action-noise", min=0.0, max=2.0,
                      help="DART noise on the executed expert action, in units of the action half-range (labels stay the expert's).")
 CACHE = typer.Option(None, "--cache", help="Cache folder (default $PLMR_CACHE_DIR or ./cache).")
 JSON = typer.Option(False, "--json", help="Print one JSON object.")
+WORKERS = typer.Option(None, "--workers", min=1, max=256,
+                       help="Processes for the planner's roll-outs (default: $PLMR_EXPERT_WORKERS, else the cores); "
+                            "the dataset is the same whatever their number.")
 
 
 @expert_app.command("collect")
@@ -77,19 +80,21 @@ def collect(
     damper: DamperName = DAMPER, difficulty: DifficultyName = DIFFICULTY, episodes: int = EPISODES, seed: int = SEED,
     action_noise: float = NOISE,
     out: Path | None = typer.Option(None, "--out", help="Dataset file (.npz; a .json manifest goes beside it)."),
-    cache: Path | None = CACHE, as_json: bool = JSON,
+    cache: Path | None = CACHE, workers: int | None = WORKERS, as_json: bool = JSON,
 ) -> None:
     """Roll out the planner expert and save D = {<S, u*>} (reused when the same config exists).
 
     The defaults build the D of ``plmr train --policy global --init imitation``, so one reuses the other.
     """
     _check_cache(cache)
+    workers = _workers(workers)
     out = _out_file(out, ".npz")
-    ds = _dataset(damper, difficulty, episodes, seed, action_noise, cache, out)
+    ds = _dataset(damper, difficulty, episodes, seed, action_noise, cache, out, workers)
     info = {"path": str(ds.path), "samples": len(ds), "episodes": int(len(ds.episodes["success"])),
             "expert_success_rate": ds.success_rate,
             "expert_collision_rate": float(sum(ds.episodes["collision"]) / max(len(ds.episodes["collision"]), 1)),
-            "wall_time_s": ds.info.get("wall_time_s"), "planner": ds.info.get("planner")}
+            "wall_time_s": ds.info.get("wall_time_s"), "workers": ds.info.get("workers"),
+            "planner": ds.info.get("planner")}
     if as_json:
         typer.echo(json.dumps(strict_json(info)))
         return
@@ -105,10 +110,11 @@ def fit(
     data: Path | None = typer.Option(None, "--data", help="Dataset file from 'plmr expert collect --out' (default: the cached one for these options)."),
     out: Path | None = typer.Option(None, "--out", help="Forest file (.joblib; a .json manifest goes beside it)."),
     trees: int = typer.Option(100, "--trees", min=1, max=10_000, help="Trees in the random forest."),
-    cache: Path | None = CACHE, as_json: bool = JSON,
+    cache: Path | None = CACHE, workers: int | None = WORKERS, as_json: bool = JSON,
 ) -> None:
     """Fit the random-forest learnable expert on D and report its held-out R^2 and MSE."""
     _check_cache(cache)
+    workers = _workers(workers)
     import sim2d
     from agents.expert.dataset import Dataset, default_cache_dir
     from agents.expert.forest import ForestConfig, fit_or_load_forest
@@ -122,7 +128,7 @@ def fit(
         except (OSError, ValueError, KeyError) as exc:
             raise UserError(f"--data {str(data)!r}: unreadable dataset ({type(exc).__name__})") from None
     else:
-        ds = _dataset(damper, difficulty, episodes, seed, action_noise, cache, None)
+        ds = _dataset(damper, difficulty, episodes, seed, action_noise, cache, None, workers)
     env = sim2d.make_env("global", damper=damper.value, difficulty=difficulty.value)
     low, high = env.action_space.low, env.action_space.high
     env.close()
@@ -150,7 +156,7 @@ def evaluate(
                                                    "repeat to compare them on the same episodes."),
     forest_file: Path | None = typer.Option(None, "--forest", help="Forest file from 'plmr expert fit --out' (--policy forest)."),
     bc_seed: int = typer.Option(0, "--bc-seed", min=0, help="Seed of the cloned actor's initial weights (as 'plmr train --seed')."),
-    cache: Path | None = CACHE,
+    cache: Path | None = CACHE, workers: int | None = WORKERS,
     out: Path | None = typer.Option(None, "--out", help="Write the result (aggregates and rows) to this .json file."),
     as_json: bool = JSON,
 ) -> None:
@@ -160,6 +166,7 @@ def evaluate(
     one's success rate relative to the planner's (issue target: the cloned actor >= 70% of the planner).
     """
     _check_cache(cache)
+    workers = _workers(workers)
     import sim2d
     from agents.evaluate import evaluate_policy
 
@@ -170,7 +177,14 @@ def evaluate(
     env = sim2d.make_env("global", damper=damper.value, difficulty=difficulty.value)
     results: dict[str, dict] = {}
     for kind in kinds:
-        pol, extra = _expert_policy(kind, env, damper, difficulty, seed, forest_file, bc_seed, cache)
+        if kind is ExpertKind.planner:  # its roll-outs spread over the processes, the same rows as in one
+            from agents.expert.dataset import evaluate_planner
+
+            res = evaluate_planner(damper.value, difficulty.value, episodes, seed + EVAL_SEED_OFFSET, seed=seed,
+                                   workers=workers, progress=LineProgress("planner expert evaluation", "episodes"))
+            results[kind.value] = {"policy": kind.value, **res}
+            continue
+        pol, extra = _expert_policy(kind, env, damper, difficulty, seed, forest_file, bc_seed, cache, workers)
         res = evaluate_policy(pol, lambda: env, episodes, seed + EVAL_SEED_OFFSET)
         results[kind.value] = {"policy": kind.value, **extra(), **res}
     if "planner" in results and len(results) > 1:
@@ -195,14 +209,26 @@ def evaluate(
 
 
 def _dataset(damper: DamperName, difficulty: DifficultyName, episodes: int, seed: int, action_noise: float,
-             cache: Path | None, out: Path | None):
+             cache: Path | None, out: Path | None, workers: int | None):
     """D with the imitation's planner settings (the imitable variant, docs/departures_expert.md E13)."""
     from agents.expert.dataset import collect_dataset
     from agents.imitation import ImitationConfig
 
     return collect_dataset(damper.value, difficulty.value, episodes, seed, planner=ImitationConfig().planner,
-                           action_noise=action_noise, cache_dir=cache, out=out,
+                           action_noise=action_noise, cache_dir=cache, out=out, workers=workers,
                            progress=LineProgress("expert dataset (planner roll-outs)", "episodes"))
+
+
+def _workers(workers: int | None) -> int | None:
+    """--workers, or None (the library's default); a bad $PLMR_EXPERT_WORKERS is a user error."""
+    if workers is None:
+        from agents.expert.dataset import default_workers
+
+        try:
+            default_workers()
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+    return workers
 
 
 def _check_forest_file(forest_file: Path | None) -> None:
@@ -213,13 +239,8 @@ def _check_forest_file(forest_file: Path | None) -> None:
 
 
 def _expert_policy(kind: ExpertKind, env, damper: DamperName, difficulty: DifficultyName, seed: int,
-                   forest_file: Path | None, bc_seed: int, cache: Path | None):
+                   forest_file: Path | None, bc_seed: int, cache: Path | None, workers: int | None):
     """(policy with ``predict``, a callable giving extra result fields after the evaluation)."""
-    if kind is ExpertKind.planner:
-        from agents.expert.planner import PlannerExpert
-
-        pol = PlannerExpert(env, seed=seed)
-        return pol, lambda: {"planner": pol.stats.as_dict()}
     if kind is ExpertKind.forest:
         from agents.expert.forest import ForestExpert
 
@@ -229,5 +250,6 @@ def _expert_policy(kind: ExpertKind, env, damper: DamperName, difficulty: Diffic
             raise UserError(f"--forest {str(forest_file)!r}: not a forest file ({type(exc).__name__})") from None
     from agents.imitation import cloned_global_actor
 
-    pol, info = cloned_global_actor(damper.value, difficulty.value, seed=bc_seed, cache_dir=cache)
+    pol, info = cloned_global_actor(damper.value, difficulty.value, seed=bc_seed, cache_dir=cache,
+                                    workers=workers, progress=LineProgress("expert dataset (planner roll-outs)", "episodes"))
     return pol, lambda: {"bc_seed": bc_seed, "imitation": info}

@@ -67,6 +67,14 @@ class PlannerStats:
     plan_time_s: float = 0.0
     iterations: list[int] = field(default_factory=list)
 
+    def merge(self, other: PlannerStats) -> None:
+        """Add ``other``'s counts and times to these, its RRT iteration counts after these."""
+        for name, value in other.__dict__.items():
+            if name == "iterations":
+                self.iterations.extend(value)
+            else:
+                setattr(self, name, getattr(self, name) + value)
+
     def as_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
         its = d.pop("iterations")
@@ -507,6 +515,33 @@ class PlannerExpert:
 
     def predict(self, obs: Any = None, deterministic: bool = True) -> np.ndarray:
         return self.action()
+
+    # ------------------------------------------------------------------ episodes in several processes
+    def skip_episodes(self, done: int) -> None:
+        """Act as if ``done`` episodes had come before the next one (its planner's generator is then
+        ``[seed, done + 1]``), so episode ``i`` of a roll-out can run in any process: call it with ``i``
+        before the env's reset of episode ``i``."""
+        self._episodes = int(done)
+        self._world_id = None
+
+    def episode_state(self) -> dict[str, Any]:
+        """What this expert carries within the current episode (planner with its generator, plan,
+        counters), to continue the episode in another process with :meth:`resume_episode`."""
+        return {"episodes": self._episodes, "planner": self.planner, "plan": self.plan,
+                "retry_in": self._retry_in, "since_check": self._since_check}
+
+    def resume_episode(self, state: dict[str, Any]) -> None:
+        """Continue an episode another expert began on an equal env (same reset seed, same steps taken):
+        call it right after this env's reset. The planner's counts in ``state`` join :attr:`stats`."""
+        ep = self.episode
+        self._world_id = id(ep.world)
+        self._episodes = int(state["episodes"])
+        planner = state["planner"]
+        planner.robot, planner.th = ep.params.robot, ep.params.thresholds
+        self.stats.merge(planner.stats)
+        planner.stats = self.stats
+        self.planner, self.plan = planner, state["plan"]
+        self._retry_in, self._since_check = state["retry_in"], state["since_check"]
 
     # ------------------------------------------------------------------ internals
     def _sync(self) -> None:
