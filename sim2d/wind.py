@@ -59,6 +59,7 @@ class WindField:
         # start the OU processes in their stationary distribution
         self._du = float(rng.normal(0.0, std_u)) if std_u > 0 else 0.0
         self._dtheta = float(rng.normal(0.0, spec.direction_std)) if spec.mean_speed > 0 else 0.0
+        self._coef: tuple | None = None
 
     def _gust(self, t: float) -> float:
         s = self.spec
@@ -67,23 +68,49 @@ class WindField:
         phase = (t - s.gust_start) / s.gust_duration  # 1 - cos gust shape
         return 1.0 + (s.gust_factor - 1.0) * 0.5 * (1.0 - math.cos(2.0 * math.pi * phase))
 
+    def _coefficients(self, dt: float) -> tuple[float, float, float, float]:
+        """The OU step's a, b, std(u') and direction std for a step of ``dt`` (computed once per dt)."""
+        c = getattr(self, "_coef", None)  # (absent from a WindField pickled before it)
+        if c is None or c[0] != dt:
+            s = self.spec
+            a = math.exp(-dt / s.time_scale)
+            b = math.sqrt(1.0 - a * a)
+            c = self._coef = (dt, a, b, s.turbulence_intensity * s.mean_speed,
+                              s.direction_std if s.mean_speed > 0 else 0.0)
+        return c[1:]
+
     def step(self, dt: float) -> np.ndarray:
         """Advance the turbulence by ``dt`` (exact OU discretisation) and return the wind vector."""
-        s = self.spec
-        a = math.exp(-dt / s.time_scale)
-        b = math.sqrt(1.0 - a * a)
-        std_u = s.turbulence_intensity * s.mean_speed
-        n = self._rng.standard_normal(2)
-        self._du = a * self._du + b * std_u * n[0]
-        self._dtheta = a * self._dtheta + b * (s.direction_std if s.mean_speed > 0 else 0.0) * n[1]
+        a, b, std_u, std_theta = self._coefficients(dt)
+        n0, n1 = self._rng.standard_normal(2).tolist()
+        self._du = a * self._du + b * std_u * n0
+        self._dtheta = a * self._dtheta + b * std_theta * n1
         self.time += dt
-        return self.velocity()
+        return np.array(self._velocity_f())
+
+    def advance(self, dt: float, n: int) -> list[float]:
+        """``n`` calls of :meth:`step` at once (one draw of the 2n normals: the same numbers), returning the
+        wind vectors' components flattened (x0, y0, x1, y1, ...)."""
+        a, b, std_u, std_theta = self._coefficients(dt)
+        z = self._rng.standard_normal(2 * n).tolist()
+        out = []
+        for j in range(0, 2 * n, 2):
+            self._du = a * self._du + b * std_u * z[j]
+            self._dtheta = a * self._dtheta + b * std_theta * z[j + 1]
+            self.time += dt
+            out += self._velocity_f()
+        return out
 
     def velocity(self) -> np.ndarray:
+        return np.array(self._velocity_f())
+
+    def _velocity_f(self) -> tuple[float, float]:
         s = self.spec
-        speed = max(0.0, s.mean_speed * self._gust(self.time) + self._du)
+        t = self.time
+        gust = 1.0 if s.gust_start < 0 or not (s.gust_start <= t <= s.gust_start + s.gust_duration) else self._gust(t)
+        speed = max(0.0, s.mean_speed * gust + self._du)
         ang = s.attack_angle + self._dtheta
-        return np.array([speed * math.cos(ang), speed * math.sin(ang)])
+        return (speed * math.cos(ang), speed * math.sin(ang))
 
     def speed(self) -> float:
         return float(np.hypot(*self.velocity()))

@@ -136,6 +136,7 @@ class _Rig:
                         for i, j in SPACER_PAIRS]  # rest lengths: set per episode
         space.add(*self.spacers)
         self.springs = [c for c in space.constraints if isinstance(c, pymunk.DampedSpring)]
+        self.spring_ptrs = [c._constraint for c in self.springs]
         w, h = r.platform_size
         self.platform_moment = pymunk.moment_for_box(r.platform_mass, (w, h))
         self.platform = pymunk.Body(r.platform_mass + sum(r.link_masses), self.platform_moment)
@@ -160,6 +161,7 @@ class _Rig:
             self.link_shapes += shapes
         self.used = False  #: set once a World has placed the rig
         self.constants = World._constants(params, self)
+        self.kernel = _StepKernel.build(self)  #: the compiled step (None: the Python step)
 
     def _shape(self, shape: pymunk.Shape, category: int, name: str) -> pymunk.Shape:
         shape.sensor = True
@@ -217,6 +219,69 @@ class _Rig:
 SPACER_PAIRS = ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3))
 
 
+class _StepKernel:
+    """A rig's buffer for the compiled step of :mod:`sim2d.kernel`: constants written once, the step's inputs
+    written only when the World's state did not come from the kernel's previous step."""
+
+    def __init__(self, kernel, rig: _Rig) -> None:
+        from sim2d import kernel as K
+
+        ffi = kernel.ffi
+        self.step_a, self.step_b, self.step, self.run = kernel.step_a, kernel.step_b, kernel.step, kernel.run
+        self.unpack = ffi.unpack
+        self.libm = kernel.libm_is_numpy  #: a whole step in C (else numpy's arctan2 / hypot between two halves)
+        self._ffi = ffi
+        L = K.LAYOUT
+        self.S = S = ffi.new("double[]", L["SIZE"][0])
+        bodies = (rig.platform, *rig.conductors, *rig.links)
+        self.P = ffi.new("void *[]", [kernel.pointer(b._body) for b in bodies])
+        self.space = kernel.pointer(rig.space._space)
+        self._keep = (kernel,)
+        c = rig.constants
+        p = rig.params
+        r = p.robot
+        npl = c["_n_per_link"]
+        scalars = dict(dt=CONTROL_DT, sub_dt=CONTROL_DT / PHYSICS_SUBSTEPS, n_sub=PHYSICS_SUBSTEPS, n_per_link=npl,
+                       base_mount=c["_base_mount"], platform_moment=c["_platform_moment"], gravity=GRAVITY,
+                       platform_cd=PLATFORM_CD, plate_cd_min=PLATE_CD_MIN, plate_cd_rise=PLATE_CD_RISE,
+                       plate_cl_amp=PLATE_CL_AMP, conductor_cd=float(p.bundle.drag_coefficient),
+                       conductor_cl=float(p.bundle.lift_amplitude))
+        values = {"K_SCAL": [float(scalars[name]) for name in K.SCALARS], "K_DAMP": c["_damping_f"],
+                  "K_LO": c["_lower_f"], "K_HI": c["_upper_f"], "K_LEN": c["_lengths_f"], "K_MASS": c["_masses_f"],
+                  "K_INER": c["_inertia_f"], "K_OFF": [v for row in c["_offsets_f"] for v in row],
+                  "K_AREA": c["_area_rho_f"]}
+        for name, vals in values.items():
+            off, n = L[name]
+            assert len(vals) <= n, name
+            S[off:off + len(vals)] = [float(v) for v in vals]
+        self.nn = nn = 4 * npl + 5
+        import numpy as _np
+
+        def view(name: str) -> np.ndarray:
+            off = L[name][0]
+            return _np.frombuffer(ffi.buffer(S + off, 8 * nn), dtype=_np.float64)
+
+        self.vx, self.vy, self.sig, self.spd = view("VX"), view("VY"), view("SIG"), view("SPD")
+        self.i_u, self.i_q, self.i_wind, self.i_rows, self.i_ang, self.i_cs, self.i_sn, self.i_com = (
+            L[n][0] for n in ("I_U", "I_QOLD", "I_WIND", "I_ROWS", "I_ANG", "I_CS", "I_SN", "I_COM"))
+        self.out = S + L["O_QNEW"][0]
+        self.n_out = L["SIZE"][0] - L["O_QNEW"][0]
+        # the objects built from the last outputs (the inputs already in the buffer while the World holds them)
+        self.rows_obj = self.ang_obj = self.q_obj = None
+
+    def new_doubles(self, values: list[float]):
+        return self._ffi.new("double[]", values)
+
+    @staticmethod
+    def build(rig: _Rig) -> _StepKernel | None:
+        from sim2d import kernel as K
+
+        if rig.constants["_n_per_link"] > K.MAX_NODES_PER_LINK:
+            return None
+        kernel = K.load()
+        return None if kernel is None else _StepKernel(kernel, rig)
+
+
 class World:
     """One episode's scene. Build a new one at every reset; pass the previous episode's World as
     ``reuse`` to place its pymunk objects again instead of building new ones (same numbers as a
@@ -249,7 +314,19 @@ class World:
         self._place_robot(np.asarray(q0, dtype=float))
         self.space.on_collision(None, None, begin=self._on_begin, separate=self._on_separate)
         self._finish_build()
-        self.applied_conductor_wind = np.zeros((4, 2))
+        self._acw = np.zeros((4, 2))
+
+    @property
+    def applied_conductor_wind(self) -> np.ndarray:
+        """(4, 2) wind force on the sub-conductor nodes in the last step (N)."""
+        a = self._acw
+        if not isinstance(a, np.ndarray):  # the compiled step leaves 8 floats
+            a = self._acw = np.array(a).reshape(4, 2)
+        return a
+
+    @applied_conductor_wind.setter
+    def applied_conductor_wind(self, value: np.ndarray) -> None:
+        self._acw = value
 
     # ------------------------------------------------------------------ placement
     @staticmethod
@@ -528,6 +605,74 @@ class World:
     def step(self, u: np.ndarray) -> None:
         """Advance one control step (0.1 s) with joint torques ``u`` (already within the limits).
 
+        Runs the compiled step of :mod:`sim2d.kernel` when it is available, else :meth:`_step_python`
+        (the same numbers; the reference)."""
+        k = self._rig.kernel
+        if k is None:
+            return self._step_python(u)
+        self.last_wind = self.wind.step(CONTROL_DT)
+        self._step_kernel(k, u)
+
+    def _step_kernel(self, k: _StepKernel, u, winds: list[float] | None = None) -> None:
+        """:meth:`step` through the compiled step; with ``winds`` (x, y per step, the WindField already
+        advanced), ``len(winds) // 2`` steps at once with the torques ``u`` held (:meth:`settle`)."""
+        S = k.S
+        i = k.i_u
+        S[i:i + 4] = u.tolist() if isinstance(u, np.ndarray) else [float(v) for v in u]
+        if winds is None:
+            i = k.i_wind
+            S[i:i + 2] = self.last_wind.tolist()
+        if self.q is not k.q_obj:
+            i = k.i_q
+            S[i:i + 4] = self.q.tolist()
+        if self._state is not k.rows_obj:
+            i = k.i_rows
+            S[i:i + 30] = [v for row in self._state for v in row]
+        if self._ang is not k.ang_obj:
+            S[k.i_ang:k.i_ang + 4] = self._ang
+            S[k.i_cs:k.i_cs + 4] = self._cs
+            S[k.i_sn:k.i_sn + 4] = self._sn
+            i = k.i_com
+            S[i:i + 8] = [v for c in self._com for v in c]
+        if winds is not None:
+            n = len(winds) // 2
+            failed = k.run(S, k.P, k.space, n, k.new_doubles(winds))
+        elif k.libm:
+            n = 1
+            failed = k.step(S, k.P, k.space)
+        else:
+            n = 1
+            failed = k.step_a(S, k.P)
+            if not failed:
+                np.arctan2(k.vy, k.vx, out=k.sig)
+                np.hypot(k.vx, k.vy, out=k.spd)
+                failed = k.step_b(S, k.P, k.space)
+        if failed:  # as math.sin / math.cos of an infinite angle in the Python step
+            k.q_obj = k.rows_obj = k.ang_obj = None
+            raise ValueError("math domain error")
+        v = k.unpack(k.out, k.n_out)
+        self.qd = np.array(v[4:8])
+        self._link_omega_f = v[8:12]
+        self._com_vel_f = [(v[12], v[13]), (v[14], v[15]), (v[16], v[17]), (v[18], v[19])]
+        self._acw = v[22:30]
+        self._arm_moment = v[31]
+        for _ in range(n):
+            self.time += CONTROL_DT
+        q_new = v[0:4]
+        self.q = k.q_obj = np.array(q_new)
+        self._q_f = q_new
+        self._state = k.rows_obj = [tuple(v[32:38]), tuple(v[38:44]), tuple(v[44:50]), tuple(v[50:56]),
+                                    tuple(v[56:62])]
+        self._pts = [(v[62], v[63]), (v[64], v[65]), (v[66], v[67]), (v[68], v[69]), (v[70], v[71])]
+        self._ang = k.ang_obj = v[72:76]
+        self._cs, self._sn = v[76:80], v[80:84]
+        self._com = [(v[84], v[85]), (v[86], v[87]), (v[88], v[89]), (v[90], v[91])]
+        self._damper_cache.clear()
+        self._version += 1
+
+    def _step_python(self, u: np.ndarray) -> None:
+        """:meth:`step` in Python (the reference of the compiled step).
+
         Actuators: each joint is a geared motor whose viscous damping b (``joint_damping``)
         dominates the link inertia (I/b of a few ms, far below the 0.1 s control step), so we use
         its quasi-static limit: the joint rate is u / b, stopped at the joint's range. The arm is
@@ -663,19 +808,25 @@ class World:
         1 s ahead of the episode's clock for a ``free`` start, 2 s for the other starts (settled twice), and
         1 s (2 s) more for every start rejected as colliding; a gust drawn to start at wind time t_g begins
         at episode time t_g minus that offset (docs/departures.md M6)."""
-        springs = self._rig.springs  # the DampedSprings, in the space's order
-        saved = [c.damping for c in springs]
-        for c, d in zip(springs, saved):
-            c.damping = max(d * damping_factor, 1e-9)
+        rig = self._rig
+        set_damping = _lib.cpDampedSpringSetDamping
+        saved = [_lib.cpDampedSpringGetDamping(c) for c in rig.spring_ptrs]  # the DampedSprings, in the space's order
+        for c, d in zip(rig.spring_ptrs, saved):
+            set_damping(c, max(d * damping_factor, 1e-9))
         t, wind = self.time, self.last_wind
         zeros = [0.0] * 4
-        for _ in range(steps):
-            self.step(zeros)
-        for c, d in zip(springs, saved):
-            c.damping = d
-        for body in (self.platform, *self.conductors):
-            body.velocity = (0.0, 0.0)
-            body.angular_velocity = 0.0
+        k = rig.kernel
+        if k is not None and k.libm and steps > 0:  # all steps in one call (the same wind draws, at once)
+            self._step_kernel(k, zeros, self.wind.advance(CONTROL_DT, steps))
+        else:
+            for _ in range(steps):
+                self.step(zeros)
+        for c, d in zip(rig.spring_ptrs, saved):
+            set_damping(c, d)
+        set_v, set_w = _lib.cpBodySetVelocity, _lib.cpBodySetAngularVelocity
+        for p in self._ptrs:  # the platform and the conductors
+            set_v(p, (0.0, 0.0))
+            set_w(p, 0.0)
         self.time, self.last_wind = t, wind
         self.qd = np.zeros(4)
         self._state = self._gather()

@@ -1,0 +1,431 @@
+"""A compiled :meth:`sim2d.world.World.step`: the same numbers as the Python step, several times faster.
+
+The control step's arithmetic (joint update, link rates, the nodal wind loads of eq. 6, the platform's
+moment) and its Chipmunk calls (forces, torques, sub-steps, read-out, link placement) run in one small C
+function, compiled on first use with the system C compiler into a per-user cache and loaded through
+cffi (a dependency of pymunk). The C code performs the Python step's floating-point operations one for
+one, in the same order, on IEEE doubles (``-ffp-contract=off``, no fast-math), with the same libm
+``sin``/``cos``; numpy's ``arctan2`` and ``hypot`` of the nodes' relative wind are still computed by
+numpy between the two halves of the step, so the results are bit-identical to the Python step on any
+platform (``tests/test_env_speed_kernel.py`` compares the two).
+
+Chipmunk is called through the function pointers of pymunk's own compiled module (``cpSpaceStep`` etc.),
+so it is the very same library. What pymunk's ``Space.step`` adds around ``cpSpaceStep`` is not needed
+here: the World's bodies are valid Chipmunk bodies by construction, and its collision callbacks only
+record contacts (they never add or remove objects, which ``Space.step`` would defer to after the step).
+
+Without a C compiler, or with ``PLMR_PURE_PYTHON=1`` set, :func:`load` returns None and the World steps
+in Python.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import warnings
+from pathlib import Path
+
+#: doubles of the shared buffer, by name: (offset, length). Constants are written once per rig; the
+#: inputs before every step; the outputs are read back in one ``ffi.unpack``.
+MAX_NODES_PER_LINK = 16
+
+
+def _layout() -> dict[str, tuple[int, int]]:
+    fields = [
+        # constants
+        ("K_SCAL", 16), ("K_DAMP", 4), ("K_LO", 4), ("K_HI", 4), ("K_LEN", 4), ("K_MASS", 4), ("K_INER", 4),
+        ("K_OFF", 4 * MAX_NODES_PER_LINK), ("K_AREA", 4 * MAX_NODES_PER_LINK + 5),
+        # inputs
+        ("I_U", 4), ("I_QOLD", 4), ("I_WIND", 2), ("I_ROWS", 30), ("I_ANG", 4), ("I_CS", 4), ("I_SN", 4),
+        ("I_COM", 8),
+        # between the two halves: relative wind of every node, lever arms of the link nodes, numpy's results
+        ("VX", 4 * MAX_NODES_PER_LINK + 5), ("VY", 4 * MAX_NODES_PER_LINK + 5), ("LX", 4 * MAX_NODES_PER_LINK),
+        ("LY", 4 * MAX_NODES_PER_LINK), ("SIG", 4 * MAX_NODES_PER_LINK + 5), ("SPD", 4 * MAX_NODES_PER_LINK + 5),
+        # outputs (contiguous, read back at once)
+        ("O_QNEW", 4), ("O_QD", 4), ("O_OMEGA", 4), ("O_CVEL", 8), ("O_FORCE", 10), ("O_MOMENT", 1),
+        ("O_ARMMOM", 1), ("O_ROWS", 30), ("O_PTS", 10), ("O_ANG", 4), ("O_CS", 4), ("O_SN", 4), ("O_COM", 8),
+    ]
+    out, i = {}, 0
+    for name, n in fields:
+        out[name] = (i, n)
+        i += n
+    out["SIZE"] = (i, 0)
+    return out
+
+
+LAYOUT = _layout()
+#: the scalar constants in K_SCAL
+SCALARS = ("dt", "sub_dt", "n_sub", "n_per_link", "base_mount", "platform_moment", "gravity", "platform_cd",
+           "plate_cd_min", "plate_cd_rise", "plate_cl_amp", "conductor_cd", "conductor_cl")
+
+_SOURCE = r"""
+#include <math.h>
+#include <stdint.h>
+
+typedef struct { double x, y; } cpVect;
+typedef void (*set_vect_t)(void *, cpVect);
+typedef void (*set_dbl_t)(void *, double);
+typedef cpVect (*get_vect_t)(void *);
+typedef double (*get_dbl_t)(void *);
+typedef void (*step_t)(void *, double);
+
+/* Chipmunk's functions, from pymunk's module (set once by plmr_init) */
+static set_vect_t setVelocity, setForce, setPosition;
+static set_dbl_t setAngularVelocity, setTorque, setMoment, setAngle;
+static get_vect_t getPosition, getVelocity;
+static get_dbl_t getAngle, getAngularVelocity;
+static step_t spaceStep;
+
+void plmr_init(void **f) {
+    setVelocity = (set_vect_t)f[0]; setForce = (set_vect_t)f[1]; setPosition = (set_vect_t)f[2];
+    setAngularVelocity = (set_dbl_t)f[3]; setTorque = (set_dbl_t)f[4]; setMoment = (set_dbl_t)f[5];
+    setAngle = (set_dbl_t)f[6]; getPosition = (get_vect_t)f[7]; getVelocity = (get_vect_t)f[8];
+    getAngle = (get_dbl_t)f[9]; getAngularVelocity = (get_dbl_t)f[10]; spaceStep = (step_t)f[11];
+}
+
+/* math.sin / math.cos raise ValueError on an infinite argument: report it instead of computing */
+#define CHECKED(fn, x, out) do { double _a = (x); if (isinf(_a)) return -1; out = fn(_a); } while (0)
+
+/* World._arm_pose_f */
+static int arm_pose(const double *S, const double *q, double px, double py, double pa,
+                    double *pts, double *ang, double *cs, double *sn) {
+    const double *len = S + K_LEN;
+    double bm = S[K_SCAL + 4], s_pa, c_pa;
+    double c1 = q[0] + q[1];
+    double c2 = c1 + q[2];
+    ang[0] = pa + q[0]; ang[1] = pa + c1; ang[2] = pa + c2; ang[3] = pa + (c2 + q[3]);
+    for (int k = 0; k < 4; k++) CHECKED(cos, ang[k], cs[k]);
+    for (int k = 0; k < 4; k++) CHECKED(sin, ang[k], sn[k]);
+    CHECKED(sin, pa, s_pa);
+    CHECKED(cos, pa, c_pa);
+    double bx = px + bm * -s_pa, by = py + bm * c_pa;
+    double sx = len[0] * cs[0], sy = len[0] * sn[0];
+    pts[0] = bx; pts[1] = by;
+    pts[2] = bx + sx; pts[3] = by + sy;
+    sx = sx + len[1] * cs[1]; sy = sy + len[1] * sn[1];
+    pts[4] = bx + sx; pts[5] = by + sy;
+    sx = sx + len[2] * cs[2]; sy = sy + len[2] * sn[2];
+    pts[6] = bx + sx; pts[7] = by + sy;
+    sx = sx + len[3] * cs[3]; sy = sy + len[3] * sn[3];
+    pts[8] = bx + sx; pts[9] = by + sy;
+    return 0;
+}
+
+/* sim2d.world._np_sum */
+static double np_sum(const double *v, int n) {
+    if (n < 8) {
+        double s = 0.0;
+        for (int i = 0; i < n; i++) s += v[i];
+        return s;
+    }
+    if (n <= 128) {
+        double r[8];
+        for (int j = 0; j < 8; j++) r[j] = v[j];
+        int i = 8, stop = n - n % 8;
+        while (i < stop) {
+            for (int j = 0; j < 8; j++) r[j] += v[i + j];
+            i += 8;
+        }
+        double s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++) s += v[i];
+        return s;
+    }
+    int n2 = n / 2;
+    n2 -= n2 % 8;
+    return np_sum(v, n2) + np_sum(v + n2, n - n2);
+}
+
+/* First half of World.step, up to the nodes' relative wind (P: platform, 4 conductors, 4 links) */
+int plmr_step_a(double *S, void **P) {
+    double dt = S[K_SCAL + 0];
+    int npl = (int)S[K_SCAL + 3], nl = 4 * npl;
+    const double *u = S + I_U, *q_old = S + I_QOLD, *st = S + I_ROWS;
+    double *q_new = S + O_QNEW;
+    for (int k = 0; k < 4; k++) {
+        double v = q_old[k] + (u[k] / S[K_DAMP + k]) * dt, hi = S[K_HI + k], lo = S[K_LO + k];
+        q_new[k] = v > hi ? hi : (v < lo ? lo : v);
+    }
+    for (int k = 0; k < 4; k++) S[O_QD + k] = (q_new[k] - q_old[k]) / dt;
+    double pts1[10], ang1[4], cs1[4], sn1[4];
+    if (arm_pose(S, q_new, st[0] + dt * st[3], st[1] + dt * st[4], st[2] + dt * st[5], pts1, ang1, cs1, sn1))
+        return -1;
+    const double *com = S + I_COM, *ang = S + I_ANG, *cs = S + I_CS, *sn = S + I_SN;
+    double *cvel = S + O_CVEL, *omega = S + O_OMEGA;
+    for (int k = 0; k < 4; k++) {
+        cvel[2 * k] = ((0.5 * (pts1[2 * k] + pts1[2 * k + 2])) - com[2 * k]) / dt;
+        cvel[2 * k + 1] = ((0.5 * (pts1[2 * k + 1] + pts1[2 * k + 3])) - com[2 * k + 1]) / dt;
+    }
+    for (int k = 0; k < 4; k++) omega[k] = (ang1[k] - ang[k]) / dt;
+    for (int k = 0; k < 4; k++) {
+        cpVect v = {cvel[2 * k], cvel[2 * k + 1]};
+        setVelocity(P[5 + k], v);
+        setAngularVelocity(P[5 + k], omega[k]);
+    }
+    double wx = S[I_WIND], wy = S[I_WIND + 1], plat_x = st[0], plat_y = st[1];
+    double *vx = S + VX, *vy = S + VY, *lx = S + LX, *ly = S + LY;
+    int i = 0;
+    for (int k = 0; k < 4; k++) {
+        double ck = cs[k], sk = sn[k], wk = omega[k], cvx = cvel[2 * k], cvy = cvel[2 * k + 1];
+        double cx = com[2 * k], cy = com[2 * k + 1];
+        for (int j = 0; j < npl; j++, i++) {
+            double off = S[K_OFF + k * npl + j];
+            double rx = off * ck, ry = off * sk;
+            vx[i] = wx - (cvx + wk * -ry);
+            vy[i] = wy - (cvy + wk * rx);
+            lx[i] = (cx + rx) - plat_x;
+            ly[i] = (cy + ry) - plat_y;
+        }
+    }
+    for (int r = 0; r < 5; r++, i++) {
+        vx[i] = wx - st[6 * r + 3];
+        vy[i] = wy - st[6 * r + 4];
+    }
+    (void)nl;
+    return 0;
+}
+
+/* numpy's arctan2 and hypot of the relative wind, where they are libm's (see plmr_relwind_test) */
+static void relwind(double *S) {
+    int nn = 4 * (int)S[K_SCAL + 3] + 5;
+    for (int i = 0; i < nn; i++) {
+        S[SIG + i] = atan2(S[VY + i], S[VX + i]);
+        S[SPD + i] = hypot(S[VX + i], S[VY + i]);
+    }
+}
+
+void plmr_relwind_test(const double *x, const double *y, double *a, double *h, int n) {
+    for (int i = 0; i < n; i++) { a[i] = atan2(y[i], x[i]); h[i] = hypot(x[i], y[i]); }
+}
+
+/* Second half: loads from numpy's sigma (SIG) and speed (SPD), sub-steps, read-out, link placement */
+int plmr_step_b(double *S, void **P, void *space) {
+    int npl = (int)S[K_SCAL + 3], nl = 4 * npl;
+    const double *st = S + I_ROWS, *com = S + I_COM, *ang = S + I_ANG;
+    const double *vx = S + VX, *vy = S + VY, *lx = S + LX, *ly = S + LY, *sigma = S + SIG, *speed = S + SPD;
+    const double *arho = S + K_AREA;
+    double cd_min = S[K_SCAL + 8], cd_rise = S[K_SCAL + 9], cl_amp_p = S[K_SCAL + 10];
+    double terms[4 * MAX_NODES_PER_LINK];
+    double sfx = 0.0, sfy = 0.0, plat_x = st[0], plat_y = st[1];
+    int i = 0;
+    for (int k = 0; k < 4; k++) {
+        double a = ang[k];
+        for (int j = 0; j < npl; j++, i++) {
+            double x = sigma[i] - a, s, s2;
+            CHECKED(sin, x, s);
+            double q = arho[i] * speed[i];
+            CHECKED(sin, 2.0 * x, s2);
+            double qd_ = q * (cd_min + cd_rise * s * s), ql = q * (cl_amp_p * s2);
+            double ux = vx[i], uy = vy[i];
+            double fx = qd_ * ux + ql * -uy, fy = qd_ * uy + ql * ux;
+            sfx += fx;
+            sfy += fy;
+            terms[i] = lx[i] * fy - ly[i] * fx;
+        }
+    }
+    double *force = S + O_FORCE;
+    {
+        double q = arho[nl] * speed[nl];
+        double qd_ = q * S[K_SCAL + 7], ql = q * 0.0;
+        double ux = vx[nl], uy = vy[nl];
+        force[0] = (qd_ * ux + ql * -uy) + sfx;
+        force[1] = (qd_ * uy + ql * ux) + sfy;
+    }
+    double cd_c = S[K_SCAL + 11], cl_c = S[K_SCAL + 12];
+    for (int c = 0; c < 4; c++) {
+        int n = nl + 1 + c;
+        double q = arho[n] * speed[n], s2;
+        CHECKED(sin, 2.0 * sigma[n], s2);
+        double qd_ = q * cd_c, ql = q * (cl_c * s2);
+        double ux = vx[n], uy = vy[n];
+        force[2 + 2 * c] = qd_ * ux + ql * -uy;
+        force[3 + 2 * c] = qd_ * uy + ql * ux;
+    }
+    double weight = 0.0, arm_moment = 0.0;
+    for (int k = 0; k < 4; k++) {
+        double m = S[K_MASS + k], rcx = com[2 * k] - plat_x, rcy = com[2 * k + 1] - plat_y;
+        weight += m * rcx;
+        arm_moment += m * ((rcx * rcx + rcy * rcy) + S[K_INER + k]);
+    }
+    double moment = np_sum(terms, nl) - S[K_SCAL + 6] * weight;
+    S[O_MOMENT] = moment;
+    S[O_ARMMOM] = arm_moment;
+    setMoment(P[0], S[K_SCAL + 5] + arm_moment);
+    int n_sub = (int)S[K_SCAL + 2];
+    double sub_dt = S[K_SCAL + 1];
+    for (int sub = 0; sub < n_sub; sub++) {
+        for (int b = 0; b < 5; b++) {
+            cpVect f = {force[2 * b], force[2 * b + 1]};
+            setForce(P[b], f);
+        }
+        if (sub == 0) {
+            setTorque(P[0], moment);
+            for (int b = 1; b < 5; b++) setTorque(P[b], 0.0);
+        } else {
+            setTorque(P[0], moment);
+        }
+        spaceStep(space, sub_dt);
+    }
+    double *rows = S + O_ROWS;
+    {
+        cpVect p = getPosition(P[0]), v = getVelocity(P[0]);
+        rows[0] = p.x; rows[1] = p.y; rows[2] = getAngle(P[0]);
+        rows[3] = v.x; rows[4] = v.y; rows[5] = getAngularVelocity(P[0]);
+    }
+    for (int b = 1; b < 5; b++) {
+        cpVect p = getPosition(P[b]), v = getVelocity(P[b]);
+        double *r = rows + 6 * b;
+        r[0] = p.x; r[1] = p.y; r[2] = 0.0; r[3] = v.x; r[4] = v.y; r[5] = 0.0;
+    }
+    double *pts = S + O_PTS, *oang = S + O_ANG, *ocom = S + O_COM;
+    if (arm_pose(S, S + O_QNEW, rows[0], rows[1], rows[2], pts, oang, S + O_CS, S + O_SN)) return -1;
+    for (int k = 0; k < 4; k++) {
+        ocom[2 * k] = 0.5 * (pts[2 * k] + pts[2 * k + 2]);
+        ocom[2 * k + 1] = 0.5 * (pts[2 * k + 1] + pts[2 * k + 3]);
+        cpVect c = {ocom[2 * k], ocom[2 * k + 1]};
+        setPosition(P[5 + k], c);
+        setAngle(P[5 + k], oang[k]);
+    }
+    /* this step's state is the next step's input */
+    for (int j = 0; j < 4; j++) {
+        S[I_QOLD + j] = S[O_QNEW + j]; S[I_ANG + j] = oang[j]; S[I_CS + j] = S[O_CS + j]; S[I_SN + j] = S[O_SN + j];
+    }
+    for (int j = 0; j < 8; j++) S[I_COM + j] = ocom[j];
+    for (int j = 0; j < 30; j++) S[I_ROWS + j] = rows[j];
+    return 0;
+}
+
+/* one whole step (libm mode only) */
+int plmr_step(double *S, void **P, void *space) {
+    if (plmr_step_a(S, P)) return -1;
+    relwind(S);
+    return plmr_step_b(S, P, space);
+}
+
+/* n whole steps with the torques I_U, the wind of step j at winds[2j], winds[2j+1] (libm mode only) */
+int plmr_run(double *S, void **P, void *space, int n, const double *winds) {
+    for (int j = 0; j < n; j++) {
+        S[I_WIND] = winds[2 * j];
+        S[I_WIND + 1] = winds[2 * j + 1];
+        if (plmr_step_a(S, P)) return -1;
+        relwind(S);
+        if (plmr_step_b(S, P, space)) return -1;
+    }
+    return 0;
+}
+"""
+
+_CDEF = """
+void plmr_init(void **f);
+int plmr_step_a(double *S, void **P);
+int plmr_step_b(double *S, void **P, void *space);
+int plmr_run(double *S, void **P, void *space, int n, const double *winds);
+int plmr_step(double *S, void **P, void *space);
+void plmr_relwind_test(const double *x, const double *y, double *a, double *h, int n);
+"""
+
+_CHIPMUNK = ("cpBodySetVelocity", "cpBodySetForce", "cpBodySetPosition", "cpBodySetAngularVelocity",
+             "cpBodySetTorque", "cpBodySetMoment", "cpBodySetAngle", "cpBodyGetPosition", "cpBodyGetVelocity",
+             "cpBodyGetAngle", "cpBodyGetAngularVelocity", "cpSpaceStep")
+
+
+def _source() -> str:
+    defines = "".join(f"#define {name} {off}\n" for name, (off, _) in LAYOUT.items() if name != "SIZE")
+    return f"#define MAX_NODES_PER_LINK {MAX_NODES_PER_LINK}\n{defines}{_SOURCE}"
+
+
+FLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-fno-strict-aliasing"]
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("PLMR_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "plmr" / "kernel"
+
+
+def _build(path: Path, source: str) -> None:
+    """Compile ``source`` into the shared library ``path`` (atomically: concurrent builds may race)."""
+    cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
+    cc = cc.split()[0]
+    if shutil.which(cc) is None:
+        cc = next((c for c in ("cc", "gcc", "clang") if shutil.which(c)), None)
+        if cc is None:
+            raise OSError("no C compiler found")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
+        src = Path(tmp) / "plmr_step.c"
+        src.write_text(source)
+        out = Path(tmp) / path.name
+        subprocess.run([cc, *FLAGS, "-o", str(out), str(src), "-lm"], check=True, capture_output=True, timeout=120)
+        os.replace(out, path)
+
+
+class Kernel:
+    """The loaded library: ``step_a`` / ``step_b`` and the cffi handle to allocate buffers with."""
+
+    def __init__(self, ffi, lib) -> None:
+        from pymunk._chipmunk import ffi as cp_ffi, lib as cp_lib
+
+        self.ffi, self.lib = ffi, lib
+        fns = ffi.new("void *[]", [ffi.cast("void *", int(cp_ffi.cast("uintptr_t", cp_ffi.addressof(cp_lib, name))))
+                                   for name in _CHIPMUNK])
+        lib.plmr_init(fns)
+        self.step_a, self.step_b, self.step, self.run = lib.plmr_step_a, lib.plmr_step_b, lib.plmr_step, lib.plmr_run
+        #: whether numpy's float64 arctan2 and hypot are libm's here (then a whole step runs in C)
+        self.libm_is_numpy = self._libm_is_numpy()
+
+    def _libm_is_numpy(self, n: int = 30000) -> bool:
+        """Compare the library's atan2 / hypot with numpy's on relative winds of every scale (numpy may use
+        its own SIMD versions on some CPUs; then the step computes them with numpy, between two C calls)."""
+        import numpy as np
+
+        rng = np.random.default_rng(20261217)
+        scale = 10.0 ** rng.uniform(-8, 2, n)
+        x, y = rng.standard_normal(n) * scale, rng.standard_normal(n) * scale
+        x[:8], y[:8] = [0.0, -0.0, 1.0, -1.0, 0.0, 3.0, -2.0, 1e-300], [0.0, 0.0, 0.0, -0.0, -1.0, 4.0, 1e-300, -2.0]
+        a, h = np.empty(n), np.empty(n)
+        ffi = self.ffi
+
+        def ptr(v):
+            return ffi.from_buffer("double[]", v)
+
+        self.lib.plmr_relwind_test(ptr(x), ptr(y), ptr(a), ptr(h), n)
+        same = lambda u, v: bool(np.array_equal(u.view(np.int64), v.view(np.int64)))  # noqa: E731 (bits, signed zeros)
+        return same(a, np.arctan2(y, x)) and same(h, np.hypot(x, y))
+
+    def pointer(self, cdata) -> object:
+        """A pymunk cffi pointer (``body._body``, ``space._space``) as this library's ``void *``."""
+        from pymunk._chipmunk import ffi as cp_ffi
+
+        return self.ffi.cast("void *", int(cp_ffi.cast("uintptr_t", cdata)))
+
+
+_LOADED: list = []  # [Kernel or None] once tried
+
+
+def load() -> Kernel | None:
+    """The compiled step, built on first use; None if disabled (``PLMR_PURE_PYTHON=1``) or not buildable."""
+    if os.environ.get("PLMR_PURE_PYTHON") == "1":
+        return None
+    if _LOADED:
+        return _LOADED[0]
+    kernel = None
+    try:
+        import cffi
+
+        source = _source()
+        tag = hashlib.sha256((source + " ".join(FLAGS) + sys.platform).encode()).hexdigest()[:16]
+        path = _cache_dir() / f"plmr_step_{tag}{'.dll' if sys.platform == 'win32' else '.so'}"
+        if not path.is_file():
+            _build(path, source)
+        ffi = cffi.FFI()
+        ffi.cdef(_CDEF)
+        kernel = Kernel(ffi, ffi.dlopen(str(path)))
+    except Exception as exc:  # no compiler, no cache directory, ...: the Python step, same numbers
+        warnings.warn(f"sim2d: compiled step unavailable ({type(exc).__name__}: {exc}); stepping in Python",
+                      RuntimeWarning, stacklevel=2)
+        kernel = None
+    _LOADED.append(kernel)
+    return kernel

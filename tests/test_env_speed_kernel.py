@@ -1,0 +1,88 @@
+"""The compiled step (sim2d.kernel) gives the Python step's numbers, bit for bit (issue #17 item 2).
+
+Speed is measured by ``plmr bench env``; these tests only check that the fast paths change nothing.
+"""
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+import sim2d
+from sim2d import kernel
+
+CASES = [  # (policy, env keyword arguments), wind on and off, both dampers, every start kind
+    ("global", {"damper": "FD-5", "difficulty": "high", "wind": 5.4}),
+    ("approach", {"damper": "FDZ-5F", "difficulty": "high", "frame": "bolt", "tightening": "spin",
+                  "start": "handover"}),
+    ("approach", {"damper": "FD-5", "difficulty": "low"}),
+    ("tighten", {"damper": "FDZ-5F", "difficulty": "low", "frame": "bolt", "tightening": "spin", "start": "seated"}),
+    ("tighten", {"damper": "FD-5", "difficulty": "high", "wind": 0.0}),
+    ("single", {"damper": "FD-5", "difficulty": "high", "wind": 5.4}),
+]
+
+
+def _rollout(policy: str, kwargs: dict, mode: str, steps: int = 150, seed: int = 11) -> str:
+    env = sim2d.make_env(policy, **kwargs)
+    env.action_space.seed(seed)
+    h = hashlib.sha256()
+
+    def record(obs, info):
+        w = env.unwrapped.episode.world
+        if mode == "split" and w._rig.kernel is not None:
+            w._rig.kernel.libm = False  # numpy's arctan2 / hypot between the two C halves
+        h.update(np.asarray(obs, np.float32).tobytes())
+        bodies = (w.platform, *w.conductors, *w.links)
+        h.update(repr([(tuple(b.position), b.angle, tuple(b.velocity), b.angular_velocity) for b in bodies]).encode())
+        h.update(repr((info["progress"], info["tool_path_length"], info["contacts"])).encode())
+
+    obs, info = env.reset(seed=seed)
+    record(obs, info)
+    for _ in range(steps):
+        obs, reward, term, trunc, info = env.step(env.action_space.sample())
+        h.update(np.float64(reward).tobytes() + bytes([term, trunc]))
+        record(obs, info)
+        if term or trunc:
+            obs, info = env.reset()
+            record(obs, info)
+    env.close()
+    return h.hexdigest()
+
+
+needs_kernel = pytest.mark.skipif(kernel.load() is None, reason="no C compiler: the Python step only")
+
+
+@needs_kernel
+@pytest.mark.parametrize("policy,kwargs", CASES, ids=[f"{p}-{i}" for i, (p, _) in enumerate(CASES)])
+def test_compiled_step_matches_the_python_step_bit_for_bit(policy, kwargs, monkeypatch):
+    fast = _rollout(policy, kwargs, "c")
+    split = _rollout(policy, kwargs, "split")
+    monkeypatch.setenv("PLMR_PURE_PYTHON", "1")
+    assert kernel.load() is None
+    slow = _rollout(policy, kwargs, "python")
+    assert fast == slow
+    assert split == slow
+
+
+@needs_kernel
+def test_settle_in_one_call_matches_step_by_step(monkeypatch):
+    """A settle's ten steps run in one C call with the wind drawn at once: the same state as ten steps."""
+    def settled(one_call: bool):
+        env = sim2d.make_env("approach", damper="FD-5", difficulty="high", wind=5.4)
+        env.reset(seed=3)
+        w = env.unwrapped.episode.world
+        if not one_call:
+            w._rig.kernel.libm = False  # settle then steps one by one
+        w.set_q(w.q + 0.01)
+        w.settle()
+        return w._snapshot()[:6], w.wind.state(), env.unwrapped.np_random.random()
+
+    assert settled(True) == settled(False)
+
+
+@needs_kernel
+def test_the_libm_check_compares_with_numpy():
+    k = kernel.load()
+    assert isinstance(k.libm_is_numpy, bool)
+    assert k._libm_is_numpy(1000) == k.libm_is_numpy
