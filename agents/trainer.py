@@ -460,21 +460,13 @@ class Trainer:
                                       self._budget_unit(), note) from None
 
     def _run(self, stop: _StopSignals) -> dict[str, Any]:
-        self._seed()
-        self._build()
-        self._write_config()
-        self._t0 = time.perf_counter()
-        self._last_flush = self._last_progress = self._t0
-        self._steps0 = self.env_steps
+        self._prepare()
         log_every = progress_log_interval() if self.log_progress else None
         progress = _Progress(self.show_progress, self._budget_total(), self._budget_unit(), log_every,
                              self._budget_done())
         try:
             stop.deferred = True  # from here on a signal stops the loop at its next iteration, which saves
-            if self.env_steps == 0 and self.config.eval_every > 0 and not self.eval_rows:
-                self._evaluate()  # the initial policy (e.g. the cloned actor of init = "imitation") at step 0
-            with stop.children_without_sigint():
-                self.source.start(self.agent.actor_state())
+            self._start_source(stop)
             try:
                 self._loop(progress)
             except Exception:
@@ -487,15 +479,35 @@ class Trainer:
                           "are lost)") if self.config.workers > 1 else ""
                 raise TrainingInterrupted(stop.signum, self.out_dir / RESUME_FILE, self._budget_done(),
                                           self._budget_total(), self._budget_unit(), approx)
-            if self._loop_t0 is not None:  # the learning loop alone, from the first data (benchmarks)
-                self.loop_wall_s = time.perf_counter() - self._loop_t0
-                self.loop_steps = self.env_steps - self._loop_steps0
+            self._end_loop()
             progress.close()
             final_eval = self._final_checkpoint()  # while the source still holds its state
         finally:
             progress.close()
             self.source.close()
         return self._finish(final_eval)
+
+    # The steps of a run, also driven one seed at a time by agents.seed_batch_run (several seeds, one learner).
+    def _prepare(self) -> None:
+        """Seed, build (or resume), write the config; start the clocks."""
+        self._seed()
+        self._build()
+        self._write_config()
+        self._t0 = time.perf_counter()
+        self._last_flush = self._last_progress = self._t0
+        self._steps0 = self.env_steps
+
+    def _start_source(self, stop: _StopSignals) -> None:
+        """Evaluate the initial policy (a fresh run) and start the experience source."""
+        if self.env_steps == 0 and self.config.eval_every > 0 and not self.eval_rows:
+            self._evaluate()  # the initial policy (e.g. the cloned actor of init = "imitation") at step 0
+        with stop.children_without_sigint():
+            self.source.start(self.agent.actor_state())
+
+    def _end_loop(self) -> None:
+        if self._loop_t0 is not None:  # the learning loop alone, from the first data (benchmarks)
+            self.loop_wall_s = time.perf_counter() - self._loop_t0
+            self.loop_steps = self.env_steps - self._loop_steps0
 
     # ---- seed -----------------------------------------------------------------------------------
     def _seed(self) -> None:
@@ -552,45 +564,61 @@ class Trainer:
         # Workers: whatever has arrived, up to one chunk per worker, waiting at most 50 ms.
         max_items = 1 if inline else c.chunk_size * self.source.num_workers
         timeout = 0.0 if inline else 0.05
-        learn_after = max(cfg.learning_starts, cfg.batch_size - 1)
         stop = self._stop
         while not self._done() and (stop is None or stop.signum is None):
             k = max_items if c.steps is None else min(max_items, c.steps - self.env_steps)
-            polled = self.source.poll(k, timeout)
-            n = len(polled.transitions)
-            if self._loop_t0 is None and n:  # worker start-up is not part of the loop's rate
-                self._loop_t0, self._loop_steps0 = time.perf_counter(), self.env_steps + n
-            if n:
-                self.buffer.add_many(polled.transitions)
-                self.env_steps += n
-            for record in polled.episodes:
-                self._log_episode(record)
-            # Learn: updates_per_step gradient updates per env step received, once the buffer holds
-            # more than learning_starts transitions (SB3's convention, so benchmarks match).
-            if n and len(self.buffer) > learn_after:
-                self.update_debt += n * cfg.updates_per_step
-                while self.update_debt >= 1.0:
-                    self.agent.update(self.buffer.sample(cfg.batch_size))
-                    self.n_updates += 1
-                    self.update_debt -= 1.0
-            if self.env_steps - self.last_broadcast >= c.broadcast_every:
-                self.source.broadcast(self.agent.actor_state())
-                self.last_broadcast = self.env_steps
-            if self.env_steps >= self.next_eval:
-                self._evaluate()
-                while self.next_eval <= self.env_steps:
-                    self.next_eval += c.eval_every
-            if self.env_steps >= self.next_checkpoint:
-                self._checkpoint()
-                while self.next_checkpoint <= self.env_steps:
-                    self.next_checkpoint += c.checkpoint_every
+            n = self._collect(k, timeout)
+            for _ in range(self._updates_due(n)):
+                self.agent.update(self.buffer.sample(cfg.batch_size))
+                self.n_updates += 1
+            self._after_step()
             now = time.perf_counter()
-            if now - self._last_flush >= self.log_flush_s:
-                self._flush_logs()
             if progress.active and now - self._last_progress >= 0.25:
                 progress.update(self._budget_done(), self._stats_text())
                 self._last_progress = now
         progress.update(self._budget_done(), self._stats_text())
+
+    def _collect(self, k: int, timeout: float = 0.0) -> int:
+        """Poll up to ``k`` transitions into the buffer and log the episodes they finish; returns how many."""
+        polled = self.source.poll(k, timeout)
+        n = len(polled.transitions)
+        if self._loop_t0 is None and n:  # worker start-up is not part of the loop's rate
+            self._loop_t0, self._loop_steps0 = time.perf_counter(), self.env_steps + n
+        if n:
+            self.buffer.add_many(polled.transitions)
+            self.env_steps += n
+        for record in polled.episodes:
+            self._log_episode(record)
+        return n
+
+    def _updates_due(self, n: int) -> int:
+        """The gradient updates owed for ``n`` new env steps: ``updates_per_step`` per step received, once the
+        buffer holds more than ``learning_starts`` transitions (SB3's convention, so benchmarks match)."""
+        cfg = self.config.agent_config
+        due = 0
+        if n and len(self.buffer) > max(cfg.learning_starts, cfg.batch_size - 1):
+            self.update_debt += n * cfg.updates_per_step
+            while self.update_debt >= 1.0:
+                due += 1
+                self.update_debt -= 1.0
+        return due
+
+    def _after_step(self) -> None:
+        """Broadcast the actor, evaluate, checkpoint and flush the logs when each is due."""
+        c = self.config
+        if self.env_steps - self.last_broadcast >= c.broadcast_every:
+            self.source.broadcast(self.agent.actor_state())
+            self.last_broadcast = self.env_steps
+        if self.env_steps >= self.next_eval:
+            self._evaluate()
+            while self.next_eval <= self.env_steps:
+                self.next_eval += c.eval_every
+        if self.env_steps >= self.next_checkpoint:
+            self._checkpoint()
+            while self.next_checkpoint <= self.env_steps:
+                self.next_checkpoint += c.checkpoint_every
+        if time.perf_counter() - self._last_flush >= self.log_flush_s:
+            self._flush_logs()
 
     def _log_episode(self, record: EpisodeRecord) -> None:
         self.n_episodes += 1

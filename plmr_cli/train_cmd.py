@@ -104,6 +104,9 @@ def train(
     episodes: int | None = typer.Option(None, "--episodes", min=1, help="Budget in training episodes."),
     workers: int | None = typer.Option(None, "--workers", min=1, max=64, help="Parallel workers (1 = in-process, deterministic)."),
     seed: int | None = typer.Option(None, "--seed", min=0, help="Run seed (default 0)."),
+    seeds: str | None = typer.Option(None, "--seeds", metavar="S1,S2,...", help="Train these seeds of one config "
+                                     "in one process, one batched learner (DDPG, 1 worker); seed S is written to "
+                                     "OUT/sS as --seed S --out OUT/sS would write it (docs/seed_batch.md)."),
     config: Path | None = typer.Option(None, "--config", help="TOML run config; command-line options override it."),
     out: Path | None = typer.Option(None, "--out", help="Output folder (default runs/<policy>-<damper>-<difficulty>-s<seed>)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last checkpoint."),
@@ -121,6 +124,9 @@ def train(
     from agents.run_config import ConfigError, make_config
     from agents.trainer import ResumeError, TrainingInterrupted, build_trainer
 
+    seed_list = _parse_seeds(seeds, seed, backend) if seeds is not None else None
+    if seed_list is not None:
+        seed = seed_list[0]  # the config's seed field; each seed's own run gets its own
     if address is not None and backend is not BackendName.ray:
         raise bad_value("--address", address, "only with --backend ray")
     if backend is BackendName.ray:
@@ -139,9 +145,10 @@ def train(
     overrides.update(steps=steps, episodes=episodes)  # a budget given here replaces the file's
     try:
         base = None
-        if resume and config is None and out is not None and (out / "config.json").is_file():
+        own = out if seed_list is None or out is None else out / f"s{seed_list[0]}"
+        if resume and config is None and own is not None and (own / "config.json").is_file():
             try:
-                base = json.loads((out / "config.json").read_text(encoding="utf-8"))  # the run's own config
+                base = json.loads((own / "config.json").read_text(encoding="utf-8"))  # the run's own config
             except (OSError, ValueError) as exc:
                 raise UserError(f"cannot resume {str(out)!r}: its config.json is unreadable ({type(exc).__name__}): "
                                 "allowed the config.json a plmr run wrote") from None
@@ -150,16 +157,31 @@ def train(
         if sub_policy:  # the config refuses sub_policies for another policy: name the option instead
             _check_sub_policy_for(config, {**overrides, "sub_policies": None}, base, sub_policy)
         raise UserError(str(exc)) from None
+    if seed_list is not None:
+        from agents.seed_batch_run import check_batchable
+
+        try:
+            check_batchable(cfg, seed_list)
+        except ConfigError as exc:
+            raise UserError(str(exc)) from None
     if cfg.init == "imitation":
         check_cache_env()  # the expert's dataset and forest are cached under $PLMR_CACHE_DIR
     if out is None:
         if resume:
             raise UserError("--resume needs --out FOLDER (the run to continue)")
-        out = Path("runs") / f"{cfg.policy}-{cfg.damper}-{cfg.difficulty}-s{cfg.seed}"
+        out = Path("runs") / f"{cfg.policy}-{cfg.damper}-{cfg.difficulty}" + ("" if seed_list else f"-s{cfg.seed}")
     created = not out.exists()
     check_writable(out)
 
     try:
+        if seed_list is not None:
+            from agents.seed_batch_run import SeedBatch
+
+            summaries = SeedBatch(cfg, seed_list, out, resume=resume, quiet=quiet).run()
+            if not quiet:
+                for summary in summaries:
+                    _report(cfg, summary)
+            return
         trainer = build_trainer(cfg, out, resume=resume, quiet=quiet)
         if backend is BackendName.ray:  # the same workers as Ray actors (agents.ray_source), learner here
             from agents.ray_source import RaySource
@@ -184,19 +206,43 @@ def train(
                           exc.signum) from None
     finally:
         if created:
+            if seed_list is not None:
+                for s in seed_list:
+                    remove_if_empty(out / f"s{s}")
             remove_if_empty(out)  # a run that failed before writing anything leaves no folder behind
     if not quiet:
-        _warn_no_updates(cfg, summary)
-        last = summary.get("last_eval") or {}
-        typer.echo(
-            f"trained {summary['policy']} ({summary['algo']}, {summary['workers']} worker(s)) on {summary['env_id']}: "
-            f"{summary['env_steps']} env steps, {summary['episodes']} episodes, {summary['updates']} updates in "
-            f"{summary['wall_time_s']:.1f} s ({_rate(summary['steps_per_s'])} steps/s); last eval return "
-            f"{_fmt(last.get('return_mean'))}, success {_fmt(last.get('success_rate'), pct=True)}; "
-            f"agent: {summary['agent_checkpoint']}"
-            + (f"; best eval return {_fmt(summary['best_eval_return'])}: {summary['best_checkpoint']}"
-               if summary.get("best_checkpoint") else "")
-        )
+        _report(cfg, summary)
+
+
+def _parse_seeds(text: str, seed: int | None, backend: BackendName) -> list[int]:
+    """``--seeds 0,1,2`` as a list of distinct seeds, or a one-line error."""
+    allowed = "comma-separated distinct seeds in 0..2147483647, e.g. 0,1,2"
+    try:
+        out = [int(part) for part in text.split(",")]
+    except ValueError:
+        raise bad_value("--seeds", text, allowed) from None
+    if not out or any(not 0 <= s <= 2**31 - 1 for s in out) or len(set(out)) != len(out):
+        raise bad_value("--seeds", text, allowed)
+    if seed is not None:
+        raise bad_value("--seed", seed, "one of --seed and --seeds, not both")
+    if backend is not BackendName.local:
+        raise bad_value("--backend", backend.value, "local with --seeds (the seeds train in this process)")
+    return out
+
+
+def _report(cfg: Any, summary: dict[str, Any]) -> None:
+    """The one-line result of a run (and the warning of a run without updates)."""
+    _warn_no_updates(cfg, summary)
+    last = summary.get("last_eval") or {}
+    typer.echo(
+        f"trained {summary['policy']} ({summary['algo']}, {summary['workers']} worker(s)) on {summary['env_id']}: "
+        f"{summary['env_steps']} env steps, {summary['episodes']} episodes, {summary['updates']} updates in "
+        f"{summary['wall_time_s']:.1f} s ({_rate(summary['steps_per_s'])} steps/s); last eval return "
+        f"{_fmt(last.get('return_mean'))}, success {_fmt(last.get('success_rate'), pct=True)}; "
+        f"agent: {summary['agent_checkpoint']}"
+        + (f"; best eval return {_fmt(summary['best_eval_return'])}: {summary['best_checkpoint']}"
+           if summary.get("best_checkpoint") else "")
+    )
 
 
 def _ray_unavailable() -> type[Exception]:
