@@ -17,6 +17,9 @@ Everything is measured in the one call, on the same env, single-threaded (``torc
 * **learner**: ``agent.update`` alone on a pre-filled buffer (sampling included), its FLOPs counted by
   ``torch.utils.flop_counter.FlopCounterMode`` (matmuls, forward and backward), and the fraction of this
   CPU's single-thread float32 ``torch.mm`` peak that rate represents;
+* **seed batch**: 5 seeds trained one after another by the Trainer against the same 5 seeds batched in
+  one process (:mod:`agents.seed_batch_run`, ``plmr train --seeds``), seed-env-steps/s over the learning
+  loops (``seed_batch_speedup``);
 * **collection**: :class:`agents.parallel.ProcessSource` with 1 and 2 workers acting with the actor plus
   noise, no learning, timed after every worker has delivered its first chunk (start-up excluded).
 
@@ -206,6 +209,28 @@ def bench_ours_workers(env_id: str, steps: int, seed: int, learning_starts: int,
     return float(summary["loop_steps_per_s"])
 
 
+def bench_seed_batch(env_id: str, steps: int, seed: int, learning_starts: int, k: int = 5) -> dict[str, Any]:
+    """Seed-env-steps/s of ``k`` seeds trained one after another (``plmr train --seed S``, the real Trainer) and
+    of the same ``k`` seeds batched in one process (``plmr train --seeds``, :mod:`agents.seed_batch_run`),
+    each timed over its learning loop; same configs, same machine, one after the other."""
+    from agents.seed_batch_run import SeedBatch
+    from agents.trainer import build_trainer
+
+    cfg = _train_config(env_id, steps, seed, learning_starts, workers=1)
+    seeds = list(range(seed, seed + k))
+    with tempfile.TemporaryDirectory(prefix="plmr-bench-") as out:
+        wall = done = 0.0
+        for s in seeds:
+            summary = build_trainer(cfg.model_copy(update={"seed": s}), f"{out}/solo-s{s}", quiet=True,
+                                    progress=False).run()
+            wall, done = wall + summary["loop_wall_s"], done + summary["loop_wall_s"] * summary["loop_steps_per_s"]
+        batch = SeedBatch(cfg, seeds, f"{out}/batch", quiet=True, progress=False)
+        batch.run()
+    sequential, batched = done / wall, batch.loop_steps / batch.loop_wall_s
+    return {"seed_batch_k": k, "seed_sequential_steps_per_s": sequential, "seed_batch_steps_per_s": batched,
+            "seed_batch_speedup": batched / sequential}
+
+
 def bench_sb3(env_id: str, steps: int, seed: int, learning_starts: int) -> dict[str, Any]:
     """Env steps/s of ``stable_baselines3.DDPG.learn`` with the closest settings SB3 allows."""
     try:
@@ -303,6 +328,7 @@ def run_train_bench(steps: int = 1000, seed: int = 0, repeats: int = 2) -> dict[
         if "sb3_non_env_ms_per_step" in result:
             result["ratio_vs_sb3_excluding_env"] = result["sb3_non_env_ms_per_step"] / result["ours_non_env_ms_per_step"]
         result["ours_workers_2_steps_per_s"] = bench_ours_workers(env_id, steps, seed, learning_starts, 2)
+        result.update(bench_seed_batch(env_id, steps, seed, learning_starts))
         peak = matmul_peak_flops()
         result["matmul_peak_gflops"] = peak / 1e9
         result["learner_gflops"] = result["learner_updates_per_s"] * result["update_flops"] / 1e9
@@ -315,9 +341,10 @@ def run_train_bench(steps: int = 1000, seed: int = 0, repeats: int = 2) -> dict[
         w1, w2 = max(runs[1]), max(runs[2])
         result.update(workers_1_steps_per_s=w1, workers_2_steps_per_s=w2, workers_speedup=w2 / w1,
                       collection_runs={str(k): v for k, v in runs.items()})
-        result["targets"] = {"ratio_vs_sb3_min": 2.0, "workers_speedup_min": 1.6,
+        result["targets"] = {"ratio_vs_sb3_min": 2.0, "workers_speedup_min": 1.6, "seed_batch_speedup_min": 2.5,
                              "ratio_vs_sb3_met": bool(result["ratio_vs_sb3"] >= 2.0),
-                             "workers_speedup_met": bool(result["workers_speedup"] >= 1.6)}
+                             "workers_speedup_met": bool(result["workers_speedup"] >= 1.6),
+                             "seed_batch_speedup_met": bool(result["seed_batch_speedup"] >= 2.5)}
         result["machine"] = {"cpus": os.cpu_count(), "platform": platform.platform(),
                              "processor": platform.processor() or platform.machine(), "torch": torch.__version__,
                              "load_avg_1min_start": load_start,
@@ -352,6 +379,9 @@ def format_train_bench(result: dict[str, Any]) -> str:
         ("FLOPs per update", f"{f(result['update_flops'] / 1e6)} M ({result['flop_count_method']})"),
         ("learner GFLOP/s / matmul peak GFLOP/s", f"{f(result['learner_gflops'])} / {f(result['matmul_peak_gflops'])}"),
         ("fraction of matmul peak", f"{100 * result['matmul_peak_fraction']:.2f}%"),
+        ("5 seeds one after another: seed-env-steps/s", f(result.get("seed_sequential_steps_per_s", math.nan))),
+        ("5 seeds batched (--seeds): seed-env-steps/s", f(result.get("seed_batch_steps_per_s", math.nan))),
+        ("batched / one after another (target >= 2.5)", f(result.get("seed_batch_speedup", math.nan), "x")),
         ("collection, 1 worker: steps/s", f(result["workers_1_steps_per_s"])),
         ("collection, 2 workers: steps/s", f(result["workers_2_steps_per_s"])),
         ("2 / 1 workers (target >= 1.6)", f(result["workers_speedup"], "x")),
@@ -361,7 +391,8 @@ def format_train_bench(result: dict[str, Any]) -> str:
     t = result.get("targets", {})
     if t:
         rows.append(("targets", f"ours >= 2x SB3: {'met' if t['ratio_vs_sb3_met'] else 'NOT met'}; "
-                                f"2 workers >= 1.6x: {'met' if t['workers_speedup_met'] else 'NOT met'}"))
+                                f"2 workers >= 1.6x: {'met' if t['workers_speedup_met'] else 'NOT met'}; "
+                                f"seed batch >= 2.5x: {'met' if t.get('seed_batch_speedup_met') else 'NOT met'}"))
     if result.get("machine_busy"):
         rows.append(("WARNING", "other processes were using the CPU: rates are lower bounds, ratios noisy"))
     width = max(len(k) for k, _ in rows)

@@ -2,7 +2,7 @@
 
 Each seed keeps everything a run of its own has (:func:`agents.trainer.build_trainer` builds one
 :class:`~agents.trainer.Trainer` per seed, into ``OUT/s{seed}``): its env and evaluation envs, replay buffer,
-OU noise, RNG streams (its numpy/torch global states are swapped in around its own work), episode and
+OU noise, RNG streams (its numpy/torch global states are swapped in around its building, evaluations and checkpoints), episode and
 evaluation rows, checkpoints, ``resume.pt`` and summary, so ``OUT/s{seed}`` holds what
 ``plmr train --seed {seed} --out OUT/s{seed}`` writes. What is shared is the arithmetic: every loop
 iteration steps each seed's env once (the in-process worker of the paper's APCE, Sect. 2.2.2), with the
@@ -104,7 +104,13 @@ class _PresetMu:
 
 
 class _GlobalRNG:
-    """One seed's numpy and torch global RNG states, swapped in while that seed's run does its work."""
+    """One seed's numpy and torch global RNG states (``np.random.seed``, ``torch.manual_seed``), swapped in
+    while that seed's run builds, resumes, evaluates and checkpoints (``resume.pt`` saves them).
+
+    Not around every env step: a numpy state swap costs ~0.2 ms, and nothing in a plmr run draws from the
+    global generators (every env, explorer and buffer has its own). An env that drew from ``np.random``'s
+    global state during training would share one stream between the seeds of a batch.
+    """
 
     def __init__(self) -> None:
         self.torch, self.numpy = torch.get_rng_state(), np.random.get_state()
@@ -240,18 +246,16 @@ class SeedBatch:
             trainers = [self.trainers[k] for k in active]
             rngs = [self.rngs[k] for k in active]
             rollouts = [t.source.rollout for t in trainers]
-            for r, g in zip(rollouts, rngs):
+            for r in rollouts:
                 if r.obs is None:  # a new episode: its reset (and noise reset) before the batched forward
-                    with g.active():
-                        r._begin()
+                    r._begin()
             mu = self.learner.act_stacked(self.explorer_layers, np.stack([r.obs for r in rollouts]))
             new = []
-            for i, (t, r, g) in enumerate(zip(trainers, rollouts, rngs)):
+            for i, (t, r) in enumerate(zip(trainers, rollouts)):
                 explorer = r.explorer
                 r.explorer = _PresetMu(explorer, mu[i])
                 try:
-                    with g.active():
-                        new.append(t._collect(1))
+                    new.append(t._collect(1))
                 finally:
                     r.explorer = explorer
             due = {t._updates_due(n) for t, n in zip(trainers, new)}
@@ -263,7 +267,8 @@ class SeedBatch:
                     t.n_updates += 1
             for i, (t, g) in enumerate(zip(trainers, rngs)):
                 before = t.last_broadcast
-                with g.active():
+                rare = t.env_steps >= t.next_eval or t.env_steps >= t.next_checkpoint
+                with g.active() if rare else contextlib.nullcontext():
                     t._after_step()
                 if t.last_broadcast != before:  # the explorer took the actor: so does its stacked copy
                     self.explorers.read(i, t.source.rollout.explorer.actor, None)
