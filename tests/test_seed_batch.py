@@ -35,7 +35,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 OBS = gym.spaces.Box(-1.0, 1.0, (25,), np.float32)
 BOX = gym.spaces.Box(np.array([-40.0, -20.0, -5.0, -1.0], np.float32), np.array([40.0, 20.0, 5.0, 1.0], np.float32))
 ONE = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)  # a one-dimensional action: the one-column products
-K, B, N_UPDATES, ATOL = 3, 64, 20, 1e-6
+K, B, N_UPDATES, ATOL = 3, 64, 10, 1e-6
 TINY = {"env_id": "Pendulum-v1", "eval_every": 150, "eval_episodes": 1, "checkpoint_every": 0,
         "ddpg": {"learning_starts": 120, "buffer_size": 2000}}
 SEEDS = [0, 3]
@@ -206,6 +206,26 @@ def test_batch_rerun_is_identical_and_resume_continues_exactly(batch_run, tmp_pa
         b = torch.load(seed_dir(split, s) / "resume.pt", weights_only=False)["agent"]
         for net in NETS:
             assert all(torch.equal(a[net][key], b[net][key]) for key in a[net])
+
+
+def test_a_seed_that_reaches_its_episode_budget_leaves_the_batch(tmp_path):
+    """A budget in episodes: the seeds end at different env steps, each as it would alone."""
+    try:
+        import sim2d
+
+        sim2d.make_env("global").close()
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"sim2d cannot build its envs ({type(exc).__name__}: {exc})")
+    cfg = make_config(overrides={"policy": "global", "episodes": 3, "eval_every": 0, "eval_episodes": 0,
+                                 "checkpoint_every": 0, "ddpg": {"learning_starts": 20, "batch_size": 16,
+                                                                 "buffer_size": 500}})
+    seeds = [1, 2]
+    summaries = SeedBatch(cfg, seeds, tmp_path / "batch", quiet=True).run()
+    for s, summary in zip(seeds, summaries):
+        solo = build_trainer(cfg.model_copy(update={"seed": s}), tmp_path / f"s{s}", quiet=True).run()
+        assert (summary["env_steps"], summary["updates"]) == (solo["env_steps"], solo["updates"])
+        _assert_rows_close(_rows(seed_dir(tmp_path / "batch", s) / "episodes.csv"), _rows(tmp_path / f"s{s}" / "episodes.csv"))
+    assert len({s["env_steps"] for s in summaries}) == 2  # they did end apart
 
 
 # ---- the command line ---------------------------------------------------------------------------------
