@@ -159,14 +159,18 @@ class SeedBatch:
                                       if stop.deferred else "") from None
 
     def _run(self, stop: _StopSignals) -> list[dict[str, Any]]:
-        for t in self.trainers:
+        for t in self.trainers:  # Trainer._prepare, every seed built (or resumed) before any writes its config
             t._stop = stop
-            t._prepare()
+            t._seed()
+            t._build()
             self.rngs.append(_GlobalRNG())
         if len({t.env_steps for t in self.trainers}) != 1:
             raise ResumeError("cannot resume a batch whose seeds are at different env steps ("
                               + ", ".join(f"s{t.config.seed}: {t.env_steps}" for t in self.trainers)
                               + "): resume each seed on its own")
+        for t in self.trainers:
+            t._write_config()
+            t._start_clocks()
         t0 = self.trainers[0]
         log_every = progress_log_interval() if self.log_progress else None
         total = t0._budget_total() * len(self.trainers)

@@ -493,6 +493,9 @@ class Trainer:
         self._seed()
         self._build()
         self._write_config()
+        self._start_clocks()
+
+    def _start_clocks(self) -> None:
         self._t0 = time.perf_counter()
         self._last_flush = self._last_progress = self._t0
         self._steps0 = self.env_steps
