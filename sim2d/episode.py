@@ -226,7 +226,7 @@ class Episode:
         world.step(u)
         self.time += CONTROL_DT
         snap = world._snapshot()
-        if world._faulty(snap, self.params.max_body_speed):
+        if world._faulty_now(self.params.max_body_speed):
             return StepReport(False, [], True, effort)
         self._snap, self._state_obj = snap, None  # the WorldState is built only if asked for
         pts, ang, cs, sn = snap[1], snap[2], snap[3], snap[4]
@@ -275,6 +275,11 @@ class Episode:
     def state(self, value) -> None:
         self._state_obj, self._snap = value, None
 
+    def joint_positions(self) -> list[float]:
+        """``state.q.tolist()``, without building the WorldState."""
+        snap = self._snap
+        return list(snap[5]) if snap is not None else self.state.q.tolist()
+
     def _floats(self) -> tuple:
         """(body rows, joint points, tool-left point, tool angle, q, qd, wind) of the current state
         as floats: from the world's snapshot, or from an assigned WorldState."""
@@ -299,7 +304,14 @@ class Episode:
         c = self._eval_cache
         if c is not None and c[0] is key and c[1] == self.progress and c[2] == w._version and c[3] == w.target:
             return c[4]
-        _, pts, tool_left, tool_angle = self._floats()[:4]
+        snap = self._snap
+        if snap is not None:  # _floats()[1:4], without the rest
+            pts, cs, sn = snap[1], snap[3], snap[4]
+            tip = pts[4]
+            tl = w._tool_length
+            tool_left, tool_angle = (tip[0] - tl * cs[3], tip[1] - tl * sn[3]), snap[2][3]
+        else:
+            _, pts, tool_left, tool_angle = self._floats()[:4]
         dmp = w.dampers[w.target]
         out = tasks._evaluate(*pts[0], *pts[3], *pts[4], *tool_left, tool_angle, *w._bolt_head_f(w.target),
                               dmp.axis_out, dmp.travel, self.progress, self.params.robot, self.params.thresholds,
@@ -316,11 +328,19 @@ class Episode:
     def _full_state_vector(self, rng: np.random.Generator | None) -> np.ndarray:
         """The float64 Table 1 vector with the observation disturbance (before NaN/range cleanup)."""
         tail = self._evaluate()[3]
-        rows, _, _, _, q, qd, wind = self._floats()
+        snap = self._snap
+        if snap is not None:  # _floats()'s rows, q, qd, wind, without the rest
+            rows, q, qd, wind = snap[0], snap[5], snap[7].tolist(), snap[8].tolist()
+        else:
+            rows, _, _, _, q, qd, wind = self._floats()
         px, py, pa, vx, vy, w = rows[0]
-        rest = self._rest_f
-        x = np.array([px - 0.0, py - self._rest_platform_y, pa - 0.0, vx, vy, w, *q, *qd,
-                      *[c - r for c, r in zip([v for row in rows[1:] for v in row[:2]], rest)], *tail])
+        r = self._rest_f
+        c0, c1, c2, c3 = rows[1], rows[2], rows[3], rows[4]
+        values = [px - 0.0, py - self._rest_platform_y, pa - 0.0, vx, vy, w, *q, *qd,
+                  c0[0] - r[0], c0[1] - r[1], c1[0] - r[2], c1[1] - r[3], c2[0] - r[4], c2[1] - r[5],
+                  c3[0] - r[6], c3[1] - r[7], *tail]
+        x = np.array(values)
+        sigma = 0.0
         if rng is not None:
             speed = float(math.hypot(*wind))
             sigma = self.params.obs_noise_at_max_wind * speed / MAX_WIND
@@ -329,9 +349,11 @@ class Episode:
         # np.clip(np.nan_to_num(x, nan=0, posinf=10, neginf=-10), -10, 10): the clip takes care of
         # the infinities; NaN (rare) is zeroed afterwards
         np.minimum(np.maximum(x, -10.0, out=x), 10.0, out=x)
-        total = float(x.sum())
-        if total != total:
-            x[np.isnan(x)] = 0.0
+        total = sum(values)
+        if not (total - total == 0.0 and sigma - sigma == 0.0):  # a NaN is possible only then
+            total = float(x.sum())
+            if total != total:
+                x[np.isnan(x)] = 0.0
         return x
 
     def full_state(self, rng: np.random.Generator | None) -> np.ndarray:

@@ -48,6 +48,7 @@ def _layout() -> dict[str, tuple[int, int]]:
         # outputs (contiguous, read back at once)
         ("O_QNEW", 4), ("O_QD", 4), ("O_OMEGA", 4), ("O_CVEL", 8), ("O_FORCE", 10), ("O_MOMENT", 1),
         ("O_ARMMOM", 1), ("O_ROWS", 30), ("O_PTS", 10), ("O_ANG", 4), ("O_CS", 4), ("O_SN", 4), ("O_COM", 8),
+        ("O_FINITE", 1), ("O_FAST", 1), ("O_SELF", 5),
     ]
     out, i = {}, 0
     for name, n in fields:
@@ -60,7 +61,8 @@ def _layout() -> dict[str, tuple[int, int]]:
 LAYOUT = _layout()
 #: the scalar constants in K_SCAL
 SCALARS = ("dt", "sub_dt", "n_sub", "n_per_link", "base_mount", "platform_moment", "gravity", "platform_cd",
-           "plate_cd_min", "plate_cd_rise", "plate_cl_amp", "conductor_cd", "conductor_cl")
+           "plate_cd_min", "plate_cd_rise", "plate_cl_amp", "conductor_cd", "conductor_cl", "link_radius",
+           "tool_radius", "tool_length")
 
 _SOURCE = r"""
 #include <math.h>
@@ -137,6 +139,91 @@ static double np_sum(const double *v, int n) {
     int n2 = n / 2;
     n2 -= n2 % 8;
     return np_sum(v, n2) + np_sum(v + n2, n - n2);
+}
+
+/* sim2d.geometry._seg_dist (Python's min/max and comparisons, NaN included) */
+static double seg_dist(double ax, double ay, double bx, double by, double cx, double cy, double dx, double dy) {
+    double abx = bx - ax, aby = by - ay, cdx = dx - cx, cdy = dy - cy, acx = cx - ax, acy = cy - ay;
+    double adx = dx - ax, ady = dy - ay, cax = ax - cx, cay = ay - cy, cbx = bx - cx, cby = by - cy;
+    if ((abx * acy - aby * acx) * (abx * ady - aby * adx) < 0
+            && (cdx * cay - cdy * cax) * (cdx * cby - cdy * cbx) < 0)
+        return 0.0;
+    double t1, t2, ex, ey, best, d2;
+    double den = abx * abx + aby * aby;
+    if (den <= 1e-18) {
+        t1 = t2 = 0.0;
+    } else {
+        t1 = (acx * abx + acy * aby) / den;
+        t1 = t1 < 1.0 ? t1 : 1.0;
+        t1 = t1 > 0.0 ? t1 : 0.0;
+        t2 = (adx * abx + ady * aby) / den;
+        t2 = t2 < 1.0 ? t2 : 1.0;
+        t2 = t2 > 0.0 ? t2 : 0.0;
+    }
+    ex = cx - (ax + t1 * abx); ey = cy - (ay + t1 * aby);
+    best = ex * ex + ey * ey;
+    ex = dx - (ax + t2 * abx); ey = dy - (ay + t2 * aby);
+    d2 = ex * ex + ey * ey;
+    if (d2 < best) best = d2;
+    den = cdx * cdx + cdy * cdy;
+    if (den <= 1e-18) {
+        t1 = t2 = 0.0;
+    } else {
+        t1 = (cax * cdx + cay * cdy) / den;
+        t1 = t1 < 1.0 ? t1 : 1.0;
+        t1 = t1 > 0.0 ? t1 : 0.0;
+        t2 = (cbx * cdx + cby * cdy) / den;
+        t2 = t2 < 1.0 ? t2 : 1.0;
+        t2 = t2 > 0.0 ? t2 : 0.0;
+    }
+    ex = ax - (cx + t1 * cdx); ey = ay - (cy + t1 * cdy);
+    d2 = ex * ex + ey * ey;
+    if (d2 < best) best = d2;
+    ex = bx - (cx + t2 * cdx); ey = by - (cy + t2 * cdy);
+    d2 = ex * ex + ey * ey;
+    if (d2 < best) best = d2;
+    return sqrt(best);
+}
+
+static double py_min(double a, double b) { return b < a ? b : a; }
+static double py_max(double a, double b) { return b > a ? b : a; }
+
+/* World.self_collisions: a flag per pair of sim2d.geometry.NON_ADJACENT, on the pose in O_PTS */
+static void self_collisions(double *S) {
+    const double *p = S + O_PTS, *cs = S + O_CS, *sn = S + O_SN;
+    double r = S[K_SCAL + 13], rt = S[K_SCAL + 14], tl = S[K_SCAL + 15];
+    double tlx = p[8] - tl * cs[3], tly = p[9] - tl * sn[3];
+    /* capsules: base_link, upper_arm, forearm, wrist_link, tool */
+    double caps[5][5] = {
+        {p[0], p[1], p[2], p[3], r}, {p[2], p[3], p[4], p[5], r}, {p[4], p[5], p[6], p[7], r},
+        {p[6], p[7], tlx, tly, r}, {tlx, tly, p[8], p[9], rt}};
+    static const int pairs[5][2] = {{0, 2}, {0, 3}, {0, 4}, {1, 3}, {1, 4}};
+    for (int k = 0; k < 5; k++) {
+        const double *a = caps[pairs[k][0]], *b = caps[pairs[k][1]];
+        double reach = a[4] + b[4], far = reach + 1e-9;
+        S[O_SELF + k] = 0.0;
+        if (py_min(b[0], b[2]) - py_max(a[0], a[2]) > far || py_min(a[0], a[2]) - py_max(b[0], b[2]) > far
+                || py_min(b[1], b[3]) - py_max(a[1], a[3]) > far || py_min(a[1], a[3]) - py_max(b[1], b[3]) > far)
+            continue;
+        if (seg_dist(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]) < reach) S[O_SELF + k] = 1.0;
+    }
+}
+
+/* World._faulty's inputs: whether every body row and joint is finite, and the fastest body (libm hypot) */
+static void fault_check(double *S) {
+    int finite = 1;
+    for (int j = 0; j < 30; j++) finite &= isfinite(S[O_ROWS + j]) != 0;
+    for (int j = 0; j < 4; j++) finite &= isfinite(S[O_QNEW + j]) != 0;
+    double fast = 0.0;
+    if (finite) {
+        fast = hypot(S[O_ROWS + 3], S[O_ROWS + 4]);
+        for (int b = 1; b < 5; b++) {
+            double v = hypot(S[O_ROWS + 6 * b + 3], S[O_ROWS + 6 * b + 4]);
+            if (v > fast) fast = v;
+        }
+    }
+    S[O_FINITE] = finite;
+    S[O_FAST] = fast;
 }
 
 /* First half of World.step, up to the nodes' relative wind (P: platform, 4 conductors, 4 links) */
@@ -289,6 +376,8 @@ int plmr_step_b(double *S, void **P, void *space) {
         setPosition(P[5 + k], c);
         setAngle(P[5 + k], oang[k]);
     }
+    self_collisions(S);
+    fault_check(S);
     /* this step's state is the next step's input */
     for (int j = 0; j < 4; j++) {
         S[I_QOLD + j] = S[O_QNEW + j]; S[I_ANG + j] = oang[j]; S[I_CS + j] = S[O_CS + j]; S[I_SN + j] = S[O_SN + j];

@@ -115,6 +115,7 @@ class SubPolicyDriver:
         ep = self.episode
         th = ep.params.thresholds
         limits = self.limits[name]
+        neg_limits = -limits
         frame = sub_policy_frame(policy)
         spins = name == "tighten" and ep.tightening == "spin"
         index = self._bolt_index[name] if frame == "bolt" else self._index[name]
@@ -129,11 +130,11 @@ class SubPolicyDriver:
                 raise ValueError(f"tighten sub-policy gives {action.size} actions: a master with tightening='spin' "
                                  "needs one that commands the socket's spin (train it with tightening='spin')")
             u, spin = sub_policy_command(ep, action, frame, spins, limits)
-            if frame != "bolt":
-                u = np.clip(u, -limits, limits)
+            if frame != "bolt":  # np.clip(u, -limits, limits)
+                u = np.minimum(np.maximum(u, neg_limits), limits)
             report = ep.step(u, spin)
             out.efforts.append(tasks.mean_normalised_effort(report.effort))
-            out.trace.append({"time_s": ep.time, "q": ep.state.q.tolist(), "policy": name})
+            out.trace.append({"time_s": ep.time, "q": ep.joint_positions(), "policy": name})
             if report.physics_fault:
                 out.fault = True
                 break

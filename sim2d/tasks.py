@@ -164,10 +164,9 @@ def _evaluate(bx: float, by: float, wx: float, wy: float, px: float, py: float, 
     btx, bty = bhx - (1.0 * travel) * ax, bhy - (1.0 * travel) * ay
     tool_angle = math.atan2(-ay, -ax)
     alx, aly = hx + tl * ax, hy + tl * ay
-    head = np.array((hx, hy))
-    t = _frozen(Targets, standoff_tip=np.array((stx, sty)), standoff_wrist=np.array((swx, swy)), head=head,
-                bottom=np.array((btx, bty)), tool_angle=tool_angle, axis_l=np.array((alx, aly)), axis_r=head,
-                axis_out=axis)
+    t = _frozen(_FloatTargets, tool_angle=tool_angle, axis_out=axis,
+                _xy={"standoff_tip": (stx, sty), "standoff_wrist": (swx, swy), "head": (hx, hy),
+                     "bottom": (btx, bty), "axis_l": (alx, aly)})
     e_wp = (swx - wx, swy - wy)
     e_st = (stx - px, sty - py)
     e_hd = (hx - px, hy - py)
@@ -180,9 +179,9 @@ def _evaluate(bx: float, by: float, wx: float, wy: float, px: float, py: float, 
     eps_tc = _coax_err(lx, ly, px, py, alx, aly, hx, hy)
     eps_wp, eps_st, eps_hd, eps_bt = math.hypot(*e_wp), math.hypot(*e_st), math.hypot(*e_hd), math.hypot(*e_bt)
     # the cached norms are pre-filled (math.hypot of the same doubles as the properties)
-    e = _frozen(Errors, e_wp=np.array(e_wp), e_tp_standoff=np.array(e_st), e_tp_head=np.array(e_hd),
-                e_tp_bottom=np.array(e_bt), e_ta=e_ta, eps_tc=eps_tc, eps_wp=eps_wp, eps_tp_standoff=eps_st,
-                eps_tp_head=eps_hd, eps_tp_bottom=eps_bt)
+    e = _frozen(_FloatErrors, e_ta=e_ta, eps_tc=eps_tc, eps_wp=eps_wp, eps_tp_standoff=eps_st,
+                eps_tp_head=eps_hd, eps_tp_bottom=eps_bt,
+                _xy={"e_wp": e_wp, "e_tp_standoff": e_st, "e_tp_head": e_hd, "e_tp_bottom": e_bt})
     m = _frozen(Metrics, 
         m_wp=metr(eps_wp, th.metric_scale_wp),
         m_tp_global=metr(eps_st, th.metric_scale_tp_global),
@@ -194,6 +193,31 @@ def _evaluate(bx: float, by: float, wx: float, wy: float, px: float, py: float, 
     tail = [hx - bx, hy - by, ax, ay, m.m_wp, *e_wp, m.m_tp_global, *e_st, m.m_tp_local, *e_hd,
             m.m_ta, e_ta, m.m_tc, m.m_tp_bottom, progress]
     return t, e, m, tail
+
+
+class _FloatTargets(Targets):
+    """The :class:`Targets` of :func:`_evaluate`: its points are kept as float pairs and become arrays when
+    first read (a step reads few of them); ``axis_r`` is ``head``, as in :func:`targets`."""
+
+    def __getattr__(self, name: str):
+        xy = self.__dict__.get("_xy")
+        if xy is None or (name not in xy and name != "axis_r"):
+            raise AttributeError(name)
+        value = self.head if name == "axis_r" else np.array(xy[name])
+        self.__dict__[name] = value
+        return value
+
+
+class _FloatErrors(Errors):
+    """The :class:`Errors` of :func:`_evaluate`: its vectors are kept as float pairs and become arrays when
+    first read."""
+
+    def __getattr__(self, name: str):
+        xy = self.__dict__.get("_xy")
+        if xy is None or name not in xy:
+            raise AttributeError(name)
+        value = self.__dict__[name] = np.array(xy[name])
+        return value
 
 
 def subgoal_reached(task: str, e: Errors, progress: float, th: TaskThresholds) -> bool:

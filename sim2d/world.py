@@ -211,9 +211,15 @@ class _Rig:
     def forget_contacts(self) -> None:
         """Drop every contact arbiter, as a fresh space has none: every collision pair involves a
         link (see ``_MASKS``), and removing a shape removes its arbiters (Chipmunk calls the
-        previous World's ``separate`` for those still touching)."""
-        self.space.remove(*self.link_shapes)
-        self.space.add(*self.link_shapes)
+        previous World's ``separate`` for those still touching). Chipmunk's own calls, in the order
+        ``space.remove(*link_shapes); space.add(*link_shapes)`` makes them; pymunk's record of the space's
+        shapes is left as it is (it would end the same, but for the shapes' order)."""
+        space, remove, add = self.space._space, _lib.cpSpaceRemoveShape, _lib.cpSpaceAddShape
+        shapes = [s._shape for s in self.link_shapes]
+        for s in shapes:
+            remove(space, s)
+        for s in shapes:
+            add(space, s)
 
 
 SPACER_PAIRS = ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3))
@@ -245,7 +251,8 @@ class _StepKernel:
                        base_mount=c["_base_mount"], platform_moment=c["_platform_moment"], gravity=GRAVITY,
                        platform_cd=PLATFORM_CD, plate_cd_min=PLATE_CD_MIN, plate_cd_rise=PLATE_CD_RISE,
                        plate_cl_amp=PLATE_CL_AMP, conductor_cd=float(p.bundle.drag_coefficient),
-                       conductor_cl=float(p.bundle.lift_amplitude))
+                       conductor_cl=float(p.bundle.lift_amplitude), link_radius=c["_link_radius"],
+                       tool_radius=c["_tool_radius"], tool_length=c["_tool_length"])
         values = {"K_SCAL": [float(scalars[name]) for name in K.SCALARS], "K_DAMP": c["_damping_f"],
                   "K_LO": c["_lower_f"], "K_HI": c["_upper_f"], "K_LEN": c["_lengths_f"], "K_MASS": c["_masses_f"],
                   "K_INER": c["_inertia_f"], "K_OFF": [v for row in c["_offsets_f"] for v in row],
@@ -267,7 +274,8 @@ class _StepKernel:
         self.out = S + L["O_QNEW"][0]
         self.n_out = L["SIZE"][0] - L["O_QNEW"][0]
         # the objects built from the last outputs (the inputs already in the buffer while the World holds them)
-        self.rows_obj = self.ang_obj = self.q_obj = None
+        self.rows_obj = self.ang_obj = self.q_obj = self.pts_obj = None
+        self.checks: list[float] = []
 
     def new_doubles(self, values: list[float]):
         return self._ffi.new("double[]", values)
@@ -353,9 +361,11 @@ class World:
         for i, (x0, y0) in enumerate(b.rest_positions()):
             self._place_body(self.conductors[i], (x0 + f0[i, 0] / kx, y0 + f0[i, 1] / ky))
             rig.use_bolt(i, self.heads[i])
-        for spring, (i, j) in zip(rig.spacers, SPACER_PAIRS):
-            pi, pj = self.conductors[i].position, self.conductors[j].position
-            spring.rest_length = float((pi - pj).length)
+        get_p, set_rest = _lib.cpBodyGetPosition, _lib.cpDampedSpringSetRestLength
+        pos = [get_p(c._body) for c in self.conductors]
+        for spring, (i, j) in zip(rig.spacers, SPACER_PAIRS):  # (pi - pj).length of pymunk's Vec2d
+            dx, dy = pos[i].x - pos[j].x, pos[i].y - pos[j].y
+            set_rest(spring._constraint, float(math.sqrt(dx**2 + dy**2)))
 
     def _place_robot(self, q0: np.ndarray) -> None:
         r = self.params.robot
@@ -667,6 +677,8 @@ class World:
         self._ang = k.ang_obj = v[72:76]
         self._cs, self._sn = v[76:80], v[80:84]
         self._com = [(v[84], v[85]), (v[86], v[87]), (v[88], v[89]), (v[90], v[91])]
+        k.pts_obj = self._pts
+        k.checks = v[92:99]  # finite, fastest body, self-collision flags: for the pose of k.pts_obj
         self._damper_cache.clear()
         self._version += 1
 
@@ -779,6 +791,22 @@ class World:
             return False
         return max(np.hypot([r[3] for r in rows], [r[4] for r in rows]).tolist()) > max_speed
 
+    def _faulty_now(self, max_speed: float) -> bool:
+        """``_faulty(self._snapshot(), max_speed)``, from the compiled step's checks when it made this state
+        (its libm hypot may differ from math.hypot in the last bit: only a speed within 1e-9 of the limit,
+        which the exact rule decides, could tell them apart)."""
+        k = self._rig.kernel
+        if k is None or k.rows_obj is not self._state or k.pts_obj is not self._pts:
+            return self._faulty(self._snapshot(), max_speed)
+        finite, fast = k.checks[0], k.checks[1]
+        if not finite:
+            return True
+        if fast > max_speed * (1.0 + 1e-9):
+            return True
+        if fast < max_speed * (1.0 - 1e-9):
+            return False
+        return self._faulty(self._snapshot(), max_speed)
+
     def _bolt_head_f(self, k: int) -> tuple[float, float]:
         """``damper_now(k).bolt_head`` as floats, from the gathered state (call right after a step)."""
         row = self._state[1 + k]
@@ -789,13 +817,15 @@ class World:
     def set_q(self, q: np.ndarray) -> None:
         """Place the arm at rest at ``q`` (used at reset, before any physics step)."""
         self.q = np.array(q, dtype=float)
-        self._q_f = self.q.tolist()
+        self._q_f = q_f = self.q.tolist()
         self.qd = np.zeros(4)
         self._link_omega = np.zeros(4)
         self._com_vel = np.zeros((4, 2))
         self._link_omega_f = [0.0] * 4
         self._com_vel_f = [(0.0, 0.0)] * 4
-        self._place_links(self._arm_pose(self.q, self._state[0]), np.zeros(4))
+        p0 = self._state[0]  # _place_links(_arm_pose(q, platform), zeros): the same cosines and sines
+        pts, ang, cs, sn = self._arm_pose_f(q_f, float(p0[0]), float(p0[1]), float(p0[2]))
+        self._set_links(pts, ang, cs, sn, [0.0] * 4, [(0.0, 0.0)] * 4)
         self._damper_cache.clear()
         self._version += 1
 
@@ -835,6 +865,12 @@ class World:
 
     def self_collisions(self) -> list[str]:
         """Contacts between non-adjacent links (kinematic bodies do not collide in Chipmunk)."""
+        k = self._rig.kernel
+        if k is not None and k.pts_obj is self._pts:  # the compiled step checked this pose
+            flags = k.checks[2:]
+            if not any(flags):
+                return []
+            return [f"{a}-{b}" for (a, b), f in zip(geometry.NON_ADJACENT, flags) if f]
         p = self._pts
         tl = self._tool_left()
         r, rt = self._link_radius, self._tool_radius
