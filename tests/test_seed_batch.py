@@ -6,7 +6,8 @@
   path against the batched fast path;
 * a short ``SeedBatch`` run against the same seeds trained alone: evaluation and episode rows;
 * the same seeds batched twice: identical files; a batch interrupted and resumed: the uninterrupted batch;
-* ``plmr train --seeds``: bad input in one line, exit 2, nothing written.
+* ``plmr train --seeds``: bad input in one line, exit 2, nothing written; SIGINT saves every seed, ``--resume``
+  then ends as the uninterrupted batch.
 
 The comparisons with the solo runs use a tolerance (``ATOL``): ``bmm`` may round a product differently from
 ``mm``. On the machine this was written on they came out bit-identical (the tolerance is not needed there).
@@ -14,6 +15,8 @@ The comparisons with the solo runs use a tolerance (``ATOL``): ``bmm`` may round
 from __future__ import annotations
 
 import csv
+import os
+import signal
 from pathlib import Path
 
 import gymnasium as gym
@@ -24,6 +27,7 @@ import torch
 from agents.base import Batch, Transition
 from agents.config import DDPGConfig
 from agents.ddpg import DDPG
+from agents.parallel import InlineSource
 from agents.replay import ReplayBuffer
 from agents.run_config import ConfigError, make_config
 from agents.seed_batch import NETS, BatchedDDPG, SeedAgent
@@ -37,7 +41,7 @@ BOX = gym.spaces.Box(np.array([-40.0, -20.0, -5.0, -1.0], np.float32), np.array(
 ONE = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)  # a one-dimensional action: the one-column products
 K, B, N_UPDATES, ATOL = 3, 64, 10, 1e-6
 TINY = {"env_id": "Pendulum-v1", "eval_every": 150, "eval_episodes": 1, "checkpoint_every": 0,
-        "ddpg": {"learning_starts": 120, "buffer_size": 2000}}
+        "ddpg": {"learning_starts": 120, "buffer_size": 2000, "hidden": [32, 32], "action_hidden": 32}}
 SEEDS = [0, 3]
 
 
@@ -241,14 +245,32 @@ def test_cli_refuses_bad_seed_lists(tmp_path, capsys, args):
     assert not out.exists()
 
 
-def test_cli_trains_a_batch(tmp_path):
+def test_cli_trains_interrupts_and_resumes_a_batch(tmp_path, monkeypatch, capsys):
     from plmr_cli.main import main
 
     cfg = tmp_path / "tiny.toml"
-    cfg.write_text('env_id = "Pendulum-v1"\neval_every = 0\neval_episodes = 1\ncheckpoint_every = 0\n'
-                   "[ddpg]\nlearning_starts = 40\nbuffer_size = 500\n")
-    out = tmp_path / "b"
-    assert main(["train", "--config", str(cfg), "--seeds", "4,2", "--steps", "60", "--out", str(out), "--quiet"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["s2", "s4"]
-    assert main(["train", "--seeds", "4,2", "--steps", "80", "--out", str(out), "--resume", "--quiet"]) == 0
-    assert [r["env_steps"] for r in _rows(out / "s2" / "eval.csv")] == ["60", "80"]
+    cfg.write_text('env_id = "Pendulum-v1"\neval_every = 50\neval_episodes = 1\ncheckpoint_every = 0\n'
+                   "[ddpg]\nlearning_starts = 40\nbuffer_size = 500\nhidden = [16, 16]\naction_hidden = 16\n")
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    assert main(["train", "--config", str(cfg), "--seeds", "4,2", "--steps", "150", "--out", str(whole), "--quiet"]) == 0
+    assert sorted(p.name for p in whole.iterdir()) == ["s2", "s4"]
+    # SIGINT at env step 70 of the batch: both seeds saved, one line, exit 130; --resume ends as the whole run.
+    poll = InlineSource.poll
+
+    def poll_then_signal(self, max_items, timeout=0.0):
+        polled = poll(self, max_items, timeout)
+        if self.env_steps == 70 and self.seed == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+        return polled
+
+    monkeypatch.setattr(InlineSource, "poll", poll_then_signal)
+    capsys.readouterr()
+    assert main(["train", "--config", str(cfg), "--seeds", "4,2", "--steps", "150", "--out", str(split), "--quiet"]) == 130
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--resume" in err, err
+    monkeypatch.setattr(InlineSource, "poll", poll)
+    assert all((seed_dir(split, s) / "resume.pt").is_file() for s in (2, 4))
+    assert main(["train", "--seeds", "4,2", "--steps", "150", "--out", str(split), "--resume", "--quiet"]) == 0
+    for s in (2, 4):
+        for name in ("episodes.csv", "eval.csv"):
+            assert _rows(seed_dir(split, s) / name) == _rows(seed_dir(whole, s) / name), (s, name)
