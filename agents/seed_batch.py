@@ -21,8 +21,8 @@ Seed k's numbers equal those of the same seed trained alone up to float32 roundi
 may sum a product's terms in a different order (``tests/test_seed_batch.py`` compares with a tolerance;
 on this machine's MKL they came out bit-identical). The per-seed :class:`~agents.ddpg.DDPG` agents stay the
 truth for everything outside the update (acting, evaluation, checkpoints, resume): :meth:`BatchedDDPG.sync`
-copies the stacked state into them (done lazily by :class:`SeedAgent`, the view of one seed the
-:class:`~agents.trainer.Trainer` holds), :meth:`BatchedDDPG.restack` reads them back after a load.
+copies the stacked state into them (done lazily by :class:`agents.seed_batch_run.SeedAgent`, the view of one
+seed the :class:`~agents.trainer.Trainer` holds), :meth:`BatchedDDPG.restack` reads them back after a load.
 Only the configuration the project trains is batched: the TD3+BC actor loss (``bc_alpha``, A17) keeps
 autograd per seed and is refused here, as are actor and critic with different action bounds (never so).
 """
@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.base import Batch, OffPolicyAgent
+from agents.base import Batch
 from agents.clipping import clip_where_needed_no_grad_
 from agents.ddpg import DDPG
 from agents.manual_grad import relu_backward, tanh_backward
@@ -254,8 +254,7 @@ class BatchedDDPG:
         self.head = {name: tuple(s[name].stacked(p) for p in ("action_path.weight", "action_path.bias", "out.weight",
                                                                "out.bias")) for name in ("critic", "critic_target")}
         cg = s["critic"]
-        self.critic_state_g = s["critic"].layers("state_path", a0.critic.state_path, cg.grad)
-        self.critic_state_g = [(w, b) for w, b, _ in self.critic_state_g]
+        self.critic_state_g = [(w, b) for w, b, _ in cg.layers("state_path", a0.critic.state_path, cg.grad)]
         self.critic_head_g = tuple(cg.stacked(p, cg.grad) for p in ("action_path.weight", "action_path.bias",
                                                                    "out.weight", "out.bias"))
         self.actor_g = [(w, b) for w, b, _ in s["actor"].layers("body", a0.actor.body, s["actor"].grad)]
@@ -383,43 +382,3 @@ class BatchedDDPG:
         """Per seed and per parameter "l2norm" clipping (L2 already folded in), then Adam for all seeds."""
         clip_where_needed_no_grad_(stack.grad_slots, self.config.grad_threshold)
         stack.adam_step(getattr(self.agents[0], f"{name}_opt"))
-
-
-class SeedAgent(OffPolicyAgent):
-    """Seed k of a :class:`BatchedDDPG` as the :class:`~agents.trainer.Trainer` sees its agent.
-
-    Everything but :meth:`update` is the seed's own :class:`~agents.ddpg.DDPG` (attributes too), read after
-    :meth:`BatchedDDPG.sync`; a load goes into the seed's agent and is read back into the stack.
-    """
-
-    def __init__(self, learner: BatchedDDPG, k: int) -> None:
-        self.learner, self.k = learner, k
-        self.agent = learner.agents[k]
-        self.algo = self.agent.algo
-
-    def __getattr__(self, name: str) -> Any:  # obs_space, action_space, seed, actor, config, ...
-        self.learner.sync(self.k)
-        return getattr(self.agent, name)
-
-    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        self.learner.sync(self.k)
-        return self.agent.predict(obs, deterministic)
-
-    def make_explorer(self, seed: int) -> Any:
-        self.learner.sync(self.k)
-        return self.agent.make_explorer(seed)
-
-    def actor_state(self) -> dict[str, torch.Tensor]:
-        self.learner.sync(self.k, actor_only=True)
-        return self.agent.actor_state()
-
-    def update(self, batch: Batch) -> dict[str, float]:
-        raise RuntimeError("a seed of a batch is updated by its BatchedDDPG (all seeds at once)")
-
-    def state_dict(self) -> dict[str, Any]:
-        self.learner.sync(self.k)
-        return self.agent.state_dict()
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.agent.load_state_dict(state)
-        self.learner.restack([self.k])

@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.base import Batch
+from agents.base import Batch, OffPolicyAgent
 from agents.io import output_lock
 from agents.replay import ReplayBuffer
 from agents.run_config import ConfigError, TrainConfig
-from agents.seed_batch import BatchedDDPG, NetStack, SeedAgent
+from agents.seed_batch import BatchedDDPG, NetStack
 from agents.trainer import (RESUME_FILE, ResumeError, Trainer, TrainingInterrupted, _Interrupt, _Progress, _StopSignals,
                             build_trainer, progress_log_interval)
 
@@ -86,6 +86,46 @@ class StackedReplay:
             idx.append(b.rng.choice(b.size, size=batch_size, replace=False))  # = ReplayBuffer.sample's draw
         rows, cols = self.rows, np.stack(idx)
         return Batch(*(torch.from_numpy(self.stacked[name][rows, cols]) for name in self.FIELDS))
+
+
+class SeedAgent(OffPolicyAgent):
+    """Seed k of a :class:`BatchedDDPG` as the :class:`~agents.trainer.Trainer` sees its agent.
+
+    Everything but :meth:`update` is the seed's own :class:`~agents.ddpg.DDPG` (attributes too), read after
+    :meth:`BatchedDDPG.sync`; a load goes into the seed's agent and is read back into the stack.
+    """
+
+    def __init__(self, learner: BatchedDDPG, k: int) -> None:
+        self.learner, self.k = learner, k
+        self.agent = learner.agents[k]
+        self.algo = self.agent.algo
+
+    def __getattr__(self, name: str) -> Any:  # obs_space, action_space, seed, actor, config, ...
+        self.learner.sync(self.k)
+        return getattr(self.agent, name)
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        self.learner.sync(self.k)
+        return self.agent.predict(obs, deterministic)
+
+    def make_explorer(self, seed: int) -> Any:
+        self.learner.sync(self.k)
+        return self.agent.make_explorer(seed)
+
+    def actor_state(self) -> dict[str, torch.Tensor]:
+        self.learner.sync(self.k, actor_only=True)
+        return self.agent.actor_state()
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        raise RuntimeError("a seed of a batch is updated by its BatchedDDPG (all seeds at once)")
+
+    def state_dict(self) -> dict[str, Any]:
+        self.learner.sync(self.k)
+        return self.agent.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.agent.load_state_dict(state)
+        self.learner.restack([self.k])
 
 
 class _PresetMu:

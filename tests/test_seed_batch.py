@@ -30,8 +30,8 @@ from agents.ddpg import DDPG
 from agents.parallel import InlineSource
 from agents.replay import ReplayBuffer
 from agents.run_config import ConfigError, make_config
-from agents.seed_batch import NETS, BatchedDDPG, SeedAgent
-from agents.seed_batch_run import SeedBatch, StackedReplay, check_batchable, seed_dir
+from agents.seed_batch import NETS, BatchedDDPG
+from agents.seed_batch_run import SeedAgent, SeedBatch, StackedReplay, check_batchable, seed_dir
 from agents.trainer import build_trainer
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -210,6 +210,18 @@ def test_batch_rerun_is_identical_and_resume_continues_exactly(batch_run, tmp_pa
         b = torch.load(seed_dir(split, s) / "resume.pt", weights_only=False)["agent"]
         for net in NETS:
             assert all(torch.equal(a[net][key], b[net][key]) for key in a[net])
+
+
+def test_a_batch_resumes_only_in_lockstep(batch_run, tmp_path):
+    """A seed folder continued on its own is at another env step than its batch: --resume refuses the batch."""
+    from agents.trainer import ResumeError
+
+    out = tmp_path / "b"
+    _batch(out, 150)
+    build_trainer(make_config(overrides={**TINY, "steps": 200, "seed": SEEDS[0]}), seed_dir(out, SEEDS[0]), resume=True,
+                  quiet=True).run()  # a solo --resume of one seed of the batch
+    with pytest.raises(ResumeError, match=r"different env steps \(s0: 200, s3: 150\)"):
+        _batch(out, 300, resume=True)
 
 
 def test_a_seed_that_reaches_its_episode_budget_leaves_the_batch(tmp_path):
