@@ -72,6 +72,9 @@ class Episode:
         self._eval_cache: tuple | None = None
         self._snap: tuple | None = None  #: the world's float readout of the current state
         self._state_obj = None  #: the current WorldState, built from _snap on first use
+        from sim2d import kernel  # built or loaded now rather than in the first reset (cached per process)
+
+        kernel.load()
 
     # ------------------------------------------------------------------ reset
     def _draw_wind(self, rng: np.random.Generator) -> WindSpec:
@@ -194,15 +197,45 @@ class Episode:
             points, tool_left, tool_angle = geometry.arm_chain(q, state.platform, robot)
             if start == "free" and (abs(points[3][0]) > wrist_box or abs(points[3][1]) > wrist_box):
                 continue
-            if not geometry.chain_collides(points, tool_left, tool_angle, scene, robot, margin=0.01,
-                                           coax_tol=th.engage_coax_tol, ang_tol=th.engage_ang_tol):
+            (bx, by), (sx, sy), (ex, ey), (wx, wy), (tx, ty) = points  # geometry.chain_collides's capsules
+            lx, ly = tool_left
+            r = robot.link_radius
+            caps = {"base_link": (bx, by, sx, sy, r), "upper_arm": (sx, sy, ex, ey, r), "forearm": (ex, ey, wx, wy, r),
+                    "wrist_link": (wx, wy, lx, ly, r), "tool": (lx, ly, tx, ty, robot.tool_radius)}
+            if not self._collides(caps, tool_angle, scene, 0.01):
                 return q
         raise RuntimeError(f"no collision-free start of kind {start!r} found (target {scene.target})")
 
     def _start_collides(self, state) -> bool:
-        th = self.params.thresholds
-        return geometry.collides(state.pose, self.world.scene_geometry(state, self.progress), self.params.robot,
-                                 margin=0.002, coax_tol=th.engage_coax_tol, ang_tol=th.engage_ang_tol)
+        robot = self.params.robot
+        return self._collides(geometry._float_capsules(state.pose, robot), float(state.pose.tool_angle),
+                              self.world.scene_geometry(state, self.progress), 0.002)
+
+    def _collides(self, caps: dict, tool_angle: float, scene: geometry.SceneGeometry, margin: float) -> bool:
+        """``geometry.chain_collides`` / ``geometry.collides`` with the engagement tolerances of the thresholds,
+        decided by the compiled ``plmr_collides`` when it is available (the same float operations)."""
+        robot, th = self.params.robot, self.params.thresholds
+        from sim2d import kernel
+
+        k = kernel.load()
+        if k is None:
+            return bool(geometry._collisions(caps, tool_angle, scene, robot, margin, th.engage_coax_tol,
+                                             th.engage_ang_tol, True))
+        dmp = scene.target_damper()  # as geometry._collisions decides the socket's engagement
+        tlx, tly, tipx, tipy, _ = caps["tool"]
+        bh, axis = dmp.bolt_head, dmp.axis_out
+        engaged = geometry.socket_engaged(tlx, tly, tipx, tipy, tool_angle, float(bh[0]), float(bh[1]),
+                                          float(axis[0]), float(axis[1]), scene.bolt_progress * dmp.travel,
+                                          robot.tool_length, th.engage_coax_tol, th.engage_ang_tol)
+        packed = scene.__dict__.setdefault("_packed", {})
+        obs = packed.get(engaged)
+        if obs is None:
+            obstacles = geometry._scene_obstacles_cached(scene, robot)
+            flat = kernel.pack_obstacles(obstacles, f"bolt{dmp.conductor}", engaged)
+            obs = packed[engaged] = (k.ffi.new("double[]", flat), len(obstacles))
+        c0, c1, c2, c3, c4 = caps["base_link"], caps["upper_arm"], caps["forearm"], caps["wrist_link"], caps["tool"]
+        flat_caps = k.ffi.new("double[]", [*c0, *c1, *c2, *c3, *c4])
+        return bool(k.collides(flat_caps, obs[0], obs[1], margin))
 
     # ------------------------------------------------------------------ step
     def step(self, u: np.ndarray, spin: float = 0.0) -> StepReport:
@@ -242,12 +275,12 @@ class Episode:
                                           self.progress * dmp.travel, self.params.robot.tool_length,
                                           th.engage_coax_tol, th.engage_ang_tol)
         if engaged:
-            damper = world.damper_now(target)
-            depth = float((damper.bolt_head - np.array((tipx, tipy))) @ damper.axis_out)
+            # (damper_now(target).bolt_head - tip) @ axis_out: the moved head is (bhx, bhy), numpy's dot kept
+            depth = float(np.array((bhx - tipx, bhy - tipy)) @ dmp.axis_out)
             if self._seated:  # the pressed socket's spin turns the bolt in (A26)
-                self._turn(spin, depth - self.progress * damper.travel, damper.travel)
+                self._turn(spin, depth - self.progress * dmp.travel, dmp.travel)
             else:  # the socket feeds along the axis: the bolt advances (planar stand-in for turning)
-                self.progress = min(1.0, max(self.progress, depth / damper.travel))
+                self.progress = min(1.0, max(self.progress, depth / dmp.travel))
         lx, ly = self._last_tip
         self.path_length += float(math.hypot(tipx - lx, tipy - ly))
         self._last_tip = (tipx, tipy)

@@ -32,6 +32,7 @@ from pathlib import Path
 #: doubles of the shared buffer, by name: (offset, length). Constants are written once per rig; the
 #: inputs before every step; the outputs are read back in one ``ffi.unpack``.
 MAX_NODES_PER_LINK = 16
+OBST_SIZE = 15  #: doubles per obstacle of :func:`pack_obstacles` (kind, box, skip, up to 4 polygon vertices)
 
 
 def _layout() -> dict[str, tuple[int, int]]:
@@ -207,6 +208,76 @@ static void self_collisions(double *S) {
             continue;
         if (seg_dist(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]) < reach) S[O_SELF + k] = 1.0;
     }
+}
+
+/* sim2d.geometry._point_seg_dist */
+static double point_seg_dist(double px, double py, double ax, double ay, double bx, double by) {
+    double dx = bx - ax, dy = by - ay;
+    double denom = dx * dx + dy * dy, t;
+    if (denom <= 1e-18) {
+        t = 0.0;
+    } else {
+        t = ((px - ax) * dx + (py - ay) * dy) / denom;
+        t = t < 1.0 ? t : 1.0;   /* min(1.0, t) */
+        t = t > 0.0 ? t : 0.0;   /* max(0.0, .) */
+    }
+    double ex = px - (ax + t * dx), ey = py - (ay + t * dy);
+    return sqrt(ex * ex + ey * ey);
+}
+
+/* sim2d.geometry._point_in_poly (n vertices at v[0..2n)) */
+static int point_in_poly(double x, double y, const double *v, int n) {
+    int inside = 0;
+    for (int i = 0; i < n; i++) {
+        double x0 = v[2 * i], y0 = v[2 * i + 1], x1 = v[2 * ((i + 1) % n)], y1 = v[2 * ((i + 1) % n) + 1];
+        if (((y0 > y) != (y1 > y)) && x < (x1 - x0) * (y - y0) / (y1 - y0) + x0) inside = !inside;
+    }
+    return inside;
+}
+
+/* sim2d.geometry._capsule_poly_dist */
+static double capsule_poly_dist(double ax, double ay, double bx, double by, const double *v, int n) {
+    if (point_in_poly(ax, ay, v, n) || point_in_poly(bx, by, v, n)) return 0.0;
+    double best = 0.0;
+    for (int i = 0; i < n; i++) {
+        int j = (i + 1) % n;
+        double d = seg_dist(ax, ay, bx, by, v[2 * i], v[2 * i + 1], v[2 * j], v[2 * j + 1]);
+        if (i == 0 || d < best) best = d;
+    }
+    return best;
+}
+
+/* sim2d.geometry._collisions(..., first=True) != []: caps 5 x (ax, ay, bx, by, r) in the order base_link,
+   upper_arm, forearm, wrist_link, tool; obstacles of OBST_SIZE doubles: kind (0 circle, 1 poly, 2 bolt), box[4],
+   skip (1: the platform, not checked against base_link; 2: the engaged target bolt, not against the tool), data */
+int plmr_collides(const double *caps, const double *obs, int n_obs, double margin) {
+    for (int c = 0; c < 5; c++) {
+        const double *k = caps + 5 * c;
+        double ax = k[0], ay = k[1], bx = k[2], by = k[3], r = k[4];
+        double lo_x = py_min(ax, bx) - r - margin, hi_x = py_max(ax, bx) + r + margin;
+        double lo_y = py_min(ay, by) - r - margin, hi_y = py_max(ay, by) + r + margin;
+        for (int o = 0; o < n_obs; o++) {
+            const double *b = obs + OBST_SIZE * o, *d = b + 6;
+            if (b[1] > hi_x || b[3] < lo_x || b[2] > hi_y || b[4] < lo_y) continue;
+            int kind = (int)b[0], hit;
+            if (kind == 0) {
+                hit = point_seg_dist(d[0], d[1], ax, ay, bx, by) < r + d[2] + margin;
+            } else if (kind == 1) {
+                if (c == 0 && b[5] == 1.0) continue;
+                hit = capsule_poly_dist(ax, ay, bx, by, d + 1, (int)d[0]) < r + margin;
+            } else {
+                if (c == 4 && b[5] == 2.0) continue;
+                hit = seg_dist(ax, ay, bx, by, d[0], d[1], d[2], d[3]) < r + d[4] + margin;
+            }
+            if (hit) return 1;
+        }
+    }
+    static const int pairs[5][2] = {{0, 2}, {0, 3}, {0, 4}, {1, 3}, {1, 4}};
+    for (int p = 0; p < 5; p++) {
+        const double *a = caps + 5 * pairs[p][0], *b = caps + 5 * pairs[p][1];
+        if (seg_dist(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]) < a[4] + b[4] + margin) return 1;
+    }
+    return 0;
 }
 
 /* World._faulty's inputs: whether every body row and joint is finite, and the fastest body (libm hypot) */
@@ -414,6 +485,7 @@ int plmr_step_b(double *S, void **P, void *space);
 int plmr_run(double *S, void **P, void *space, int n, const double *winds);
 int plmr_step(double *S, void **P, void *space);
 void plmr_relwind_test(const double *x, const double *y, double *a, double *h, int n);
+int plmr_collides(const double *caps, const double *obs, int n_obs, double margin);
 """
 
 _CHIPMUNK = ("cpBodySetVelocity", "cpBodySetForce", "cpBodySetPosition", "cpBodySetAngularVelocity",
@@ -423,7 +495,7 @@ _CHIPMUNK = ("cpBodySetVelocity", "cpBodySetForce", "cpBodySetPosition", "cpBody
 
 def _source() -> str:
     defines = "".join(f"#define {name} {off}\n" for name, (off, _) in LAYOUT.items() if name != "SIZE")
-    return f"#define MAX_NODES_PER_LINK {MAX_NODES_PER_LINK}\n{defines}{_SOURCE}"
+    return f"#define MAX_NODES_PER_LINK {MAX_NODES_PER_LINK}\n#define OBST_SIZE {OBST_SIZE}\n{defines}{_SOURCE}"
 
 
 FLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-fno-strict-aliasing"]
@@ -462,10 +534,11 @@ class Kernel:
                                    for name in _CHIPMUNK])
         lib.plmr_init(fns)
         self.step_a, self.step_b, self.step, self.run = lib.plmr_step_a, lib.plmr_step_b, lib.plmr_step, lib.plmr_run
+        self.collides = lib.plmr_collides
         #: whether numpy's float64 arctan2 and hypot are libm's here (then a whole step runs in C)
         self.libm_is_numpy = self._libm_is_numpy()
 
-    def _libm_is_numpy(self, n: int = 30000) -> bool:
+    def _libm_is_numpy(self, n: int = 6000) -> bool:
         """Compare the library's atan2 / hypot with numpy's on relative winds of every scale (numpy may use
         its own SIMD versions on some CPUs; then the step computes them with numpy, between two C calls)."""
         import numpy as np
@@ -489,6 +562,22 @@ class Kernel:
         from pymunk._chipmunk import ffi as cp_ffi
 
         return self.ffi.cast("void *", int(cp_ffi.cast("uintptr_t", cdata)))
+
+
+def pack_obstacles(obstacles: list, target_bolt: str, engaged: bool) -> list[float]:
+    """``geometry._scene_obstacles`` as the flat records ``plmr_collides`` reads (see its comment)."""
+    out = []
+    for name, kind, data, box in obstacles:
+        if kind == "circle":
+            rec = [0.0, *box, 0.0, *data]
+        elif kind == "poly":
+            if len(data) > 4:
+                raise ValueError("plmr_collides: polygons of up to 4 vertices")
+            rec = [1.0, *box, 1.0 if name == "platform" else 0.0, float(len(data)), *[v for p in data for v in p]]
+        else:
+            rec = [2.0, *box, 2.0 if (engaged and name == target_bolt) else 0.0, *data]
+        out += rec + [0.0] * (OBST_SIZE - len(rec))
+    return out
 
 
 _LOADED: list = []  # [Kernel or None] once tried

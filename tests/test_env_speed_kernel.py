@@ -86,3 +86,34 @@ def test_the_libm_check_compares_with_numpy():
     k = kernel.load()
     assert isinstance(k.libm_is_numpy, bool)
     assert k._libm_is_numpy(1000) == k.libm_is_numpy
+
+
+@needs_kernel
+@pytest.mark.parametrize("policy", ["global", "tighten"])
+def test_compiled_collision_check_agrees_with_geometry(policy):
+    """The start sampler's compiled collision check decides as geometry._collisions, hits and misses alike."""
+    from sim2d import geometry
+
+    env = sim2d.make_env(policy, damper="FDZ-5F", difficulty="high", wind=5.4)
+    rng = np.random.default_rng(0)
+    outcomes = set()
+    for seed in range(4):
+        env.reset(seed=seed)
+        ep = env.unwrapped.episode
+        robot, th = ep.params.robot, ep.params.thresholds
+        scene = ep.scene()
+        for _ in range(300):
+            q = ep.state.q + rng.normal(0.0, 0.6, 4)
+            points, tool_left, tool_angle = geometry.arm_chain(q, ep.state.platform, robot)
+            for margin in (0.0, 0.01):
+                expected = geometry.chain_collides(points, tool_left, tool_angle, scene, robot, margin=margin,
+                                                   coax_tol=th.engage_coax_tol, ang_tol=th.engage_ang_tol)
+                (bx, by), (sx, sy), (ex, ey), (wx, wy), (tx, ty) = points
+                lx, ly = tool_left
+                r = robot.link_radius
+                caps = {"base_link": (bx, by, sx, sy, r), "upper_arm": (sx, sy, ex, ey, r),
+                        "forearm": (ex, ey, wx, wy, r), "wrist_link": (wx, wy, lx, ly, r),
+                        "tool": (lx, ly, tx, ty, robot.tool_radius)}
+                assert ep._collides(caps, tool_angle, scene, margin) == expected
+                outcomes.add(expected)
+    assert outcomes == {True, False}
