@@ -25,6 +25,7 @@ copies the stacked state into them (done lazily by :class:`agents.seed_batch_run
 seed the :class:`~agents.trainer.Trainer` holds), :meth:`BatchedDDPG.restack` reads them back after a load.
 Only the configuration the project trains is batched: the TD3+BC actor loss (``bc_alpha``, A17) keeps
 autograd per seed and is refused here, as are actor and critic with different action bounds (never so).
+:class:`SeedStack` is the part every batched learner shares (:mod:`agents.seed_batch_dqn` for the master).
 """
 from __future__ import annotations
 
@@ -41,7 +42,7 @@ from agents.ddpg import DDPG
 from agents.manual_grad import relu_backward, tanh_backward
 from agents.networks import normalise, obs_norm_of
 
-NETS = ("actor", "critic", "actor_target", "critic_target")
+NETS = ("actor", "critic", "actor_target", "critic_target")  #: the networks of a DDPG agent
 
 
 # ---- batched Linear/ReLU stacks (agents.fused.linear_stack / agents.manual_grad, with a seed axis) -------
@@ -218,33 +219,108 @@ class NetStack:
         torch._foreach_lerp_(self.rows, online.rows, tau)
 
 
-def _stack_buffer(agents: Sequence[DDPG], get: Any) -> torch.Tensor:
+def _stack_buffer(agents: Sequence[Any], get: Any) -> torch.Tensor:
     """A per-seed constant (action bounds, input normalisation) as ``[K, 1, dim]``."""
     return torch.stack([get(a).detach().reshape(1, -1) for a in agents])
 
 
-class BatchedDDPG:
+class SeedStack:
+    """What every seed-batched learner shares: the K seeds' own agents, one :class:`NetStack` per network, the
+    copy in (:meth:`restack`) and out (:meth:`sync`) of their networks and Adam states, and the lockstep check.
+
+    ``OPTS`` maps each network attribute of the agent to its optimiser attribute (None for a target network);
+    ``ACTOR`` is the network a worker acts with (what :meth:`sync` writes alone with ``actor_only``).
+    """
+
+    OPTS: dict[str, str | None] = {}
+    ACTOR = ""
+
+    def __init__(self, agents: Sequence[Any]) -> None:
+        if not agents:
+            raise ValueError("seed batching needs at least one agent")
+        self.agents = list(agents)
+        self.config = agents[0].config
+        if any(a.config != self.config for a in agents):
+            raise ValueError("seed batching needs agents of one config (only the seed differs)")
+        self.k = len(agents)
+        self.stacks = {name: NetStack([getattr(a, name) for a in agents]) for name in self.OPTS}
+        self.dirty = [False] * self.k
+
+    @property
+    def n_updates(self) -> int:
+        return self.agents[0].n_updates
+
+    def _opt(self, agent: Any, name: str) -> torch.optim.Optimizer | None:
+        attr = self.OPTS[name]
+        return None if attr is None else getattr(agent, attr)
+
+    @torch.no_grad()
+    def restack(self, seeds: Sequence[int] | None = None) -> None:
+        """Read the seeds' own agents (all, or ``seeds``) into the stacked buffers, e.g. after a load."""
+        for k in range(self.k) if seeds is None else seeds:
+            a = self.agents[k]
+            for name in self.OPTS:
+                step = self.stacks[name].read(k, getattr(a, name), self._opt(a, name))
+                if step is not None:
+                    self.stacks[name].steps.fill_(step)  # lockstep: equal for every seed (check_lockstep)
+            self.dirty[k] = False
+        self._read_constants()
+
+    def _read_constants(self) -> None:
+        """Per-seed constants of the update (buffers that are not parameters), after a (re)stack."""
+
+    def check_lockstep(self) -> None:
+        """A ``ValueError`` unless every seed is at the same update count (and Adam step counts)."""
+        def counts(a: Any) -> tuple[float, ...]:
+            opts = [(n, self._opt(a, n)) for n in self.OPTS if self.OPTS[n] is not None]
+            return (a.n_updates, *(float(o.state[next(iter(getattr(a, n).parameters()))].get("step", 0)) for n, o in opts))
+        found = {counts(a) for a in self.agents}
+        if len(found) != 1:
+            raise ValueError(f"seed batching needs every seed at the same update count, found (updates, Adam steps) "
+                             f"{sorted(found)}")
+
+    @torch.no_grad()
+    def sync(self, k: int, actor_only: bool = False) -> None:
+        """Write seed k's stacked state into its own agent (the acting network alone with ``actor_only``)."""
+        if not self.dirty[k]:
+            return
+        a = self.agents[k]
+        for name in (self.ACTOR,) if actor_only else self.OPTS:
+            self.stacks[name].write(k, getattr(a, name), None if actor_only else self._opt(a, name))
+        if not actor_only:
+            self.dirty[k] = False
+
+    def sync_all(self) -> None:
+        for k in range(self.k):
+            self.sync(k)
+
+    def _updated(self) -> None:
+        for a in self.agents:
+            a.n_updates += 1
+        self.dirty = [True] * self.k
+
+
+class BatchedDDPG(SeedStack):
     """K :class:`~agents.ddpg.DDPG` learners of one config (seeds differ) updated as one (module doc).
 
     ``agents`` are the seeds' own agents: their networks and optimisers are read in here (:meth:`restack`)
     and written back by :meth:`sync`; in between, :meth:`update` changes only the stacked copy.
     """
 
+    OPTS = {"actor": "actor_opt", "critic": "critic_opt", "actor_target": None, "critic_target": None}
+    ACTOR = "actor"
+
     def __init__(self, agents: Sequence[DDPG]) -> None:
-        if not agents:
-            raise ValueError("seed batching needs at least one agent")
-        self.agents = list(agents)
-        c = self.config = agents[0].config
+        super().__init__(agents)
+        c = self.config
         for a in agents:
-            if a.config != c or a.obs_dim != agents[0].obs_dim or a.act_dim != agents[0].act_dim:
-                raise ValueError("seed batching needs agents of one config and one env interface (only the seed differs)")
+            if a.obs_dim != agents[0].obs_dim or a.act_dim != agents[0].act_dim:
+                raise ValueError("seed batching needs agents of one env interface (only the seed differs)")
             if not (torch.equal(a.actor.action_scale, a.critic.action_scale)
                     and torch.equal(a.actor.action_bias, a.critic.action_bias)):
                 raise ValueError("seed batching needs actor and critic with the same action bounds")
         if c.bc_alpha > 0:
             raise ValueError("seed batching does not implement ddpg.bc_alpha > 0 (TD3+BC, A17): train those seeds one by one")
-        self.k = len(agents)
-        self.stacks = {name: NetStack([getattr(a, name) for a in agents]) for name in NETS}
         s = self.stacks
         a0 = agents[0]
         self.actor_layers = s["actor"].layers("body", a0.actor.body)
@@ -258,26 +334,11 @@ class BatchedDDPG:
         self.critic_head_g = tuple(cg.stacked(p, cg.grad) for p in ("action_path.weight", "action_path.bias",
                                                                    "out.weight", "out.bias"))
         self.actor_g = [(w, b) for w, b, _ in s["actor"].layers("body", a0.actor.body, s["actor"].grad)]
-        self.dirty = [False] * self.k
         self.restack()
         self.check_lockstep()
 
-    @property
-    def n_updates(self) -> int:
-        return self.agents[0].n_updates
-
-    @torch.no_grad()
-    def restack(self, seeds: Sequence[int] | None = None) -> None:
-        """Read the seeds' own agents (all, or ``seeds``) into the stacked buffers, e.g. after a load."""
-        for k in range(self.k) if seeds is None else seeds:
-            a = self.agents[k]
-            for name in NETS:
-                opt = getattr(a, f"{name}_opt", None)
-                step = self.stacks[name].read(k, getattr(a, name), opt)
-                if step is not None:
-                    self.stacks[name].steps.fill_(step)  # lockstep: equal for every seed (checked below)
-            self.dirty[k] = False
-        a = self.agents[0]  # constants: equal in online and target networks, read per seed
+    def _read_constants(self) -> None:
+        a = self.agents[0]  # equal in online and target networks, read per seed
         self.norm = None
         if obs_norm_of(a.actor) is not None:
             self.norm = (_stack_buffer(self.agents, lambda x: x.actor.obs_offset),
@@ -286,29 +347,6 @@ class BatchedDDPG:
         self.a_bias = _stack_buffer(self.agents, lambda x: x.actor.action_bias)
         self.a_inv = 1.0 / self.a_scale
         self.a_shift = -self.a_bias * self.a_inv
-
-    def check_lockstep(self) -> None:
-        """A ``ValueError`` unless every seed is at the same update count (and Adam step counts)."""
-        counts = {(a.n_updates, *(float(getattr(a, f"{n}_opt").state[next(iter(getattr(a, n).parameters()))]
-                                        .get("step", 0)) for n in ("actor", "critic"))) for a in self.agents}
-        if len(counts) != 1:
-            raise ValueError("seed batching needs every seed at the same update count, found (updates, actor steps, "
-                             f"critic steps) {sorted(counts)}")
-
-    @torch.no_grad()
-    def sync(self, k: int, actor_only: bool = False) -> None:
-        """Write seed k's stacked state into its own agent (the actor alone with ``actor_only``)."""
-        if not self.dirty[k]:
-            return
-        a = self.agents[k]
-        for name in ("actor",) if actor_only else NETS:
-            self.stacks[name].write(k, getattr(a, name), None if actor_only else getattr(a, f"{name}_opt", None))
-        if not actor_only:
-            self.dirty[k] = False
-
-    def sync_all(self) -> None:
-        for k in range(self.k):
-            self.sync(k)
 
     # ---- acting -------------------------------------------------------------------------------------
     @torch.no_grad()
@@ -326,9 +364,7 @@ class BatchedDDPG:
             out = batched_ddpg_update(self, batch)
         else:
             out = self._fast_update(batch)
-        for a in self.agents:
-            a.n_updates += 1
-        self.dirty = [True] * self.k
+        self._updated()
         return out
 
     def _targets(self, next_obs: torch.Tensor, rewards: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:

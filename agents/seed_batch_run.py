@@ -13,8 +13,8 @@ from its seed's buffer with that buffer's own generator (:class:`StackedReplay`)
 The seeds advance in lockstep (same env steps, same update count): a budget in episodes is allowed, a
 seed that reaches it leaves the batch and the others go on. A batch resumes (``--resume``) when every
 seed's folder holds a checkpoint at the same env step, as an interrupted batch leaves them. One in-process
-worker per seed only (``workers = 1``: exact, as a single run) and DDPG only (the master's DQN/DDQN
-trains seed by seed).
+worker per seed only (``workers = 1``: exact, as a single run). The master's DQN/DDQN batches too
+(:class:`agents.seed_batch_dqn.BatchedDQN`), its epsilon-greedy acting per seed.
 """
 from __future__ import annotations
 
@@ -32,7 +32,8 @@ from agents.base import Batch, OffPolicyAgent
 from agents.io import output_lock
 from agents.replay import ReplayBuffer
 from agents.run_config import ConfigError, TrainConfig
-from agents.seed_batch import BatchedDDPG, NetStack
+from agents.seed_batch import BatchedDDPG, NetStack, SeedStack
+from agents.seed_batch_dqn import BatchedDQN
 from agents.trainer import (RESUME_FILE, ResumeError, Trainer, TrainingInterrupted, _Interrupt, _Progress, _StopSignals,
                             build_trainer, progress_log_interval)
 
@@ -46,12 +47,12 @@ def check_batchable(config: TrainConfig, seeds: Sequence[int]) -> None:
     """A one-line :class:`ConfigError` for a config or seed list seed batching does not train."""
     if len(seeds) < 1 or len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds {list(seeds)}: allowed distinct seeds")
-    if config.algo != "ddpg":
-        raise ConfigError(f"seed batching trains DDPG only, this run is {config.algo!r}: train its seeds one by one")
+    if config.algo != "ddpg" and config.dqn.update != "fast":
+        raise ConfigError("seed batching of DQN/DDQN implements dqn.update = 'fast' only: train its seeds one by one")
     if config.workers != 1:
         raise ConfigError(f"seed batching runs one in-process worker per seed, got workers = {config.workers}: "
                           "allowed workers = 1")
-    if config.ddpg.bc_alpha > 0:
+    if config.algo == "ddpg" and config.ddpg.bc_alpha > 0:
         raise ConfigError("seed batching does not implement ddpg.bc_alpha > 0 (TD3+BC, A17): train those seeds one by one")
 
 
@@ -89,13 +90,13 @@ class StackedReplay:
 
 
 class SeedAgent(OffPolicyAgent):
-    """Seed k of a :class:`BatchedDDPG` as the :class:`~agents.trainer.Trainer` sees its agent.
+    """Seed k of a batched learner (:class:`~agents.seed_batch.SeedStack`) as the Trainer sees its agent.
 
-    Everything but :meth:`update` is the seed's own :class:`~agents.ddpg.DDPG` (attributes too), read after
-    :meth:`BatchedDDPG.sync`; a load goes into the seed's agent and is read back into the stack.
+    Everything but :meth:`update` is the seed's own agent (attributes too), read after
+    :meth:`SeedStack.sync`; a load goes into the seed's agent and is read back into the stack.
     """
 
-    def __init__(self, learner: BatchedDDPG, k: int) -> None:
+    def __init__(self, learner: SeedStack, k: int) -> None:
         self.learner, self.k = learner, k
         self.agent = learner.agents[k]
         self.algo = self.agent.algo
@@ -117,7 +118,7 @@ class SeedAgent(OffPolicyAgent):
         return self.agent.actor_state()
 
     def update(self, batch: Batch) -> dict[str, float]:
-        raise RuntimeError("a seed of a batch is updated by its BatchedDDPG (all seeds at once)")
+        raise RuntimeError("a seed of a batch is updated by its batched learner (all seeds at once)")
 
     def state_dict(self) -> dict[str, Any]:
         self.learner.sync(self.k)
@@ -266,8 +267,9 @@ class SeedBatch:
             t.source.agent = t.agent
         if not active:
             return
+        learner = BatchedDDPG if self.config.algo == "ddpg" else BatchedDQN
         try:
-            self.learner = BatchedDDPG([self.trainers[k].agent for k in active])
+            self.learner = learner([self.trainers[k].agent for k in active])
         except ValueError as exc:
             raise ResumeError(str(exc)) from None
         for i, k in enumerate(active):
@@ -276,7 +278,11 @@ class SeedBatch:
         self.replay = StackedReplay([self.trainers[k].buffer for k in active])
 
     def _stack_explorers(self, active: list[int]) -> None:
-        """The active seeds' explorer actors (as of their last broadcast) stacked for one forward."""
+        """The active seeds' explorer actors (as of their last broadcast) stacked for one forward (DDPG; a DQN
+        explorer's epsilon draw decides whether it evaluates its network, so it acts on its own)."""
+        self.explorers = None
+        if not isinstance(self.learner, BatchedDDPG):
+            return
         actors = [self.trainers[k].source.rollout.explorer.actor for k in active]
         self.explorers = NetStack(actors)
         for i, a in enumerate(actors):
@@ -284,7 +290,7 @@ class SeedBatch:
         self.explorer_layers = self.explorers.layers("body", actors[0].body)
 
     def _loop(self, active: list[int], progress: _Progress, stop: _StopSignals) -> None:
-        batch_size = self.config.ddpg.batch_size
+        batch_size = self.config.agent_config.batch_size
         last_progress = time.perf_counter()
         while active and stop.signum is None:
             trainers = [self.trainers[k] for k in active]
@@ -293,15 +299,18 @@ class SeedBatch:
             for r in rollouts:
                 if r.obs is None:  # a new episode: its reset (and noise reset) before the batched forward
                     r._begin()
-            mu = self.learner.act_stacked(self.explorer_layers, np.stack([r.obs for r in rollouts]))
             new = []
-            for i, (t, r) in enumerate(zip(trainers, rollouts)):
-                explorer = r.explorer
-                r.explorer = _PresetMu(explorer, mu[i])
-                try:
-                    new.append(t._collect(1))
-                finally:
-                    r.explorer = explorer
+            if self.explorers is None:
+                new = [t._collect(1) for t in trainers]
+            else:
+                mu = self.learner.act_stacked(self.explorer_layers, np.stack([r.obs for r in rollouts]))
+                for i, (t, r) in enumerate(zip(trainers, rollouts)):
+                    explorer = r.explorer
+                    r.explorer = _PresetMu(explorer, mu[i])
+                    try:
+                        new.append(t._collect(1))
+                    finally:
+                        r.explorer = explorer
             due = {t._updates_due(n) for t, n in zip(trainers, new)}
             if len(due) != 1:
                 raise RuntimeError(f"seeds out of lockstep: updates due {sorted(due)}")
@@ -314,7 +323,7 @@ class SeedBatch:
                 rare = t.env_steps >= t.next_eval or t.env_steps >= t.next_checkpoint
                 with g.active() if rare else contextlib.nullcontext():
                     t._after_step()
-                if t.last_broadcast != before:  # the explorer took the actor: so does its stacked copy
+                if t.last_broadcast != before and self.explorers is not None:  # so does the stacked copy
                     self.explorers.read(i, t.source.rollout.explorer.actor, None)
             if any(t._done() for t in trainers):
                 active = [k for k in active if not self.trainers[k]._done()]

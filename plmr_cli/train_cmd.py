@@ -105,7 +105,7 @@ def train(
     workers: int | None = typer.Option(None, "--workers", min=1, max=64, help="Parallel workers (1 = in-process, deterministic)."),
     seed: int | None = typer.Option(None, "--seed", min=0, help="Run seed (default 0)."),
     seeds: str | None = typer.Option(None, "--seeds", metavar="S1,S2,...", help="Train these seeds of one config "
-                                     "in one process, one batched learner (DDPG, 1 worker); seed S is written to "
+                                     "in one process, one batched learner (1 worker each); seed S is written to "
                                      "OUT/sS as --seed S --out OUT/sS would write it (docs/seed_batch.md)."),
     config: Path | None = typer.Option(None, "--config", help="TOML run config; command-line options override it."),
     out: Path | None = typer.Option(None, "--out", help="Output folder (default runs/<policy>-<damper>-<difficulty>-s<seed>)."),

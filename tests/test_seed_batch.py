@@ -90,6 +90,34 @@ def test_batched_update_equals_solo_updates(space, config, obs_norm):
         _assert_agents_close(solo[k], learner.agents[k])
 
 
+@pytest.mark.parametrize("double", [True, False])
+def test_batched_dqn_update_equals_solo_updates(double):
+    from agents.config import DQNConfig
+    from agents.dqn import DQN
+    from agents.seed_batch_dqn import BatchedDQN
+
+    master = gym.spaces.Discrete(3, start=-1)
+    make = lambda: [DQN(OBS, master, DQNConfig(double=double), seed=20 + k) for k in range(K)]  # noqa: E731
+    solo, learner = make(), BatchedDQN(make())
+    g = torch.Generator().manual_seed(4)
+    for _ in range(N_UPDATES):
+        b = Batch(torch.rand(K, B, 25, generator=g) * 2 - 1, torch.randint(-1, 2, (K, B), generator=g),
+                  torch.randn(K, B, generator=g) * 5, torch.rand(K, B, 25, generator=g) * 2 - 1,
+                  (torch.rand(K, B, generator=g) < 0.1).float())
+        out = learner.update(b)
+        for k, agent in enumerate(solo):
+            assert out["q_loss"][k] == pytest.approx(agent.update(Batch(*(t[k] for t in b)))["q_loss"], rel=1e-5)
+    learner.sync_all()
+    for k in range(K):
+        a, b = solo[k].state_dict(), learner.agents[k].state_dict()
+        for net in ("qnet", "qnet_target"):
+            for key in a[net]:
+                torch.testing.assert_close(a[net][key], b[net][key], rtol=0, atol=ATOL)
+        for i, st in a["opt"]["state"].items():
+            assert float(st["step"]) == float(b["opt"]["state"][i]["step"]) == N_UPDATES
+            torch.testing.assert_close(st["exp_avg_sq"], b["opt"]["state"][i]["exp_avg_sq"], rtol=0, atol=ATOL)
+
+
 def test_batched_reference_path_equals_batched_fast_path():
     fast = BatchedDDPG(_agents(DDPGConfig(actor_warmup_updates=2), BOX))
     ref = BatchedDDPG(_agents(DDPGConfig(actor_warmup_updates=2, update="reference"), BOX))
@@ -123,7 +151,7 @@ def test_seed_agent_reads_synced_state_and_loads_back_into_the_stack():
     fresh.sync_all()
     for k in range(K):
         _assert_agents_close(learner.agents[k], fresh.agents[k], atol=0.0)
-    with pytest.raises(RuntimeError, match="BatchedDDPG"):
+    with pytest.raises(RuntimeError, match="batched learner"):
         view.update(batches[0])
 
 
@@ -242,6 +270,29 @@ def test_a_seed_that_reaches_its_episode_budget_leaves_the_batch(tmp_path):
         assert (summary["env_steps"], summary["updates"]) == (solo["env_steps"], solo["updates"])
         _assert_rows_close(_rows(seed_dir(tmp_path / "batch", s) / "episodes.csv"), _rows(tmp_path / f"s{s}" / "episodes.csv"))
     assert len({s["env_steps"] for s in summaries}) == 2  # they did end apart
+
+
+def test_a_master_batch_equals_its_solo_runs(tmp_path):
+    """DDQN masters on frozen sub-policies (sim2d), two seeds batched against each alone."""
+    try:
+        import sim2d
+
+        sim2d.make_env("global").close()
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"sim2d cannot build its envs ({type(exc).__name__}: {exc})")
+    paths = {}
+    for name in ("global", "approach", "tighten"):
+        cfg = make_config(overrides={"policy": name, "steps": 5, "eval_every": 0, "eval_episodes": 0,
+                                     "ddpg": {"learning_starts": 1000, "buffer_size": 1000}})
+        paths[name] = build_trainer(cfg, tmp_path / name, quiet=True).run()["agent_checkpoint"]
+    cfg = make_config(overrides={"policy": "master", "steps": 24, "eval_every": 12, "eval_episodes": 1,
+                                 "sub_policies": paths, "dqn": {"learning_starts": 8, "batch_size": 8, "buffer_size": 100}})
+    summaries = SeedBatch(cfg, [0, 1], tmp_path / "batch", quiet=True).run()
+    for s, summary in zip([0, 1], summaries):
+        solo = build_trainer(cfg.model_copy(update={"seed": s}), tmp_path / f"m{s}", quiet=True).run()
+        assert summary["algo"] == "ddqn" and summary["updates"] == solo["updates"] > 0
+        for name in ("episodes.csv", "eval.csv"):
+            _assert_rows_close(_rows(seed_dir(tmp_path / "batch", s) / name), _rows(tmp_path / f"m{s}" / name))
 
 
 # ---- the command line ---------------------------------------------------------------------------------
