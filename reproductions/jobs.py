@@ -94,6 +94,30 @@ def _hms(s: float) -> str:
 BACKENDS = ("local", "ray")
 
 
+def release(pending: list[str], by_key: dict[str, Job], results: dict[str, Any], failed: dict[str, str],
+            finish: Callable[[Job, dict[str, Any] | None, str], None], start: Callable[[Job], None],
+            can_start: Callable[[Job], bool] = lambda job: True) -> bool:
+    """One pass of a scheduler over ``pending`` (job keys, in plan order), shared by both backends.
+
+    A job one of whose deps failed leaves ``pending`` and is finished with the error ``needs <dep>``; a job
+    whose deps are all in ``results`` leaves ``pending`` and goes to ``start`` if ``can_start(job)`` (else it
+    waits for the next pass); the rest wait. True if any job left ``pending``."""
+    progressed = False
+    for key in list(pending):
+        job = by_key[key]
+        if any(d in failed for d in job.deps):
+            pending.remove(key)
+            finish(job, None, f"needs {next(d for d in job.deps if d in failed)}")
+            progressed = True
+            continue
+        if not all(d in results for d in job.deps) or not can_start(job):
+            continue
+        pending.remove(key)
+        start(job)
+        progressed = True
+    return progressed
+
+
 def execute(jobs: list[Job], workers: int, progress: Progress, *, backend: str = "local", address: str | None = None,
             resume: bool = False) -> dict[str, dict[str, Any]]:
     """Run ``jobs`` respecting their deps; cached ones in-process, the rest on ``workers`` processes.
@@ -139,26 +163,18 @@ def execute(jobs: list[Job], workers: int, progress: Progress, *, backend: str =
         else:
             finish(job, result)
 
+    def can_start(job: Job) -> bool:  # cached jobs and the in-process mode always; the pool when a worker is free
+        return job.ready or pool is None or len(running) < workers
+
+    def start(job: Job) -> None:
+        if job.ready or pool is None:
+            settle(job, lambda: _call(job.fn, job.kwargs))
+        else:
+            running[pool.submit(_call, job.fn, job.kwargs)] = job
+
     try:
         while pending or running:
-            progressed = False
-            for key in list(pending):
-                job = by_key[key]
-                if any(d in failed for d in job.deps):
-                    pending.remove(key)
-                    finish(job, None, f"needs {next(d for d in job.deps if d in failed)}")
-                    progressed = True
-                    continue
-                if not all(d in results for d in job.deps):
-                    continue
-                if job.ready or pool is None:
-                    pending.remove(key)
-                    settle(job, lambda job=job: _call(job.fn, job.kwargs))
-                    progressed = True
-                elif len(running) < workers:
-                    pending.remove(key)
-                    running[pool.submit(_call, job.fn, job.kwargs)] = job
-                    progressed = True
+            progressed = release(pending, by_key, results, failed, finish, start, can_start)
             if running and not progressed:
                 done, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for fut in done:
@@ -173,4 +189,4 @@ def execute(jobs: list[Job], workers: int, progress: Progress, *, backend: str =
     return results
 
 
-__all__ = ["BACKENDS", "Job", "Progress", "ReproduceError", "execute"]
+__all__ = ["BACKENDS", "Job", "Progress", "ReproduceError", "execute", "release"]

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.ray_source import INSTALL_HINT
-from reproductions.jobs import Job, Progress, ReproduceError, _call
+from reproductions.jobs import Job, Progress, ReproduceError, _call, release
 
 #: file names written last into a training folder (their presence marks the run finished)
 _LAST = ("agent.pt", "summary.json")
@@ -285,33 +285,24 @@ def _execute(ray: Any, jobs: list[Job], progress: Progress, resume: bool) -> dic
         write_outputs(job_outputs(job), out["files"])
         return out["result"]
 
+    def start(job: Job) -> None:
+        """A cached job in the driver; any other as one Ray task asking for its CPU need (Ray queues it)."""
+        if job.ready:
+            settle(job, lambda: _call(job.fn, job.kwargs))
+            return
+        need = cpu_need(job)
+        if need > total_cpus:
+            if need not in clamped:
+                progress.say(f"note: jobs with {need} APCE workers ask for {total_cpus} CPU(s), all the cluster has")
+                clamped.add(need)
+            need = total_cpus
+        ref = remote_fn.options(num_cpus=need, name=job.label[:60]).remote(
+            job.fn, job.kwargs, job_inputs(job, resume), job_outputs(job), env, driver_node, os.getcwd(), force_remote)
+        running[ref] = job
+
     try:
         while pending or running:
-            progressed = False
-            for key in list(pending):
-                job = by_key[key]
-                if any(d in failed for d in job.deps):
-                    pending.remove(key)
-                    finish(job, None, f"needs {next(d for d in job.deps if d in failed)}")
-                    progressed = True
-                    continue
-                if not all(d in results for d in job.deps):
-                    continue
-                pending.remove(key)
-                progressed = True
-                if job.ready:
-                    settle(job, lambda job=job: _call(job.fn, job.kwargs))
-                    continue
-                need = cpu_need(job)
-                if need > total_cpus:
-                    if need not in clamped:
-                        progress.say(f"note: jobs with {need} APCE workers ask for {total_cpus} CPU(s), all the cluster has")
-                        clamped.add(need)
-                    need = total_cpus
-                ref = remote_fn.options(num_cpus=need, name=job.label[:60]).remote(
-                    job.fn, job.kwargs, job_inputs(job, resume), job_outputs(job), env, driver_node, os.getcwd(),
-                    force_remote)
-                running[ref] = job
+            progressed = release(pending, by_key, results, failed, finish, start)
             if running and not progressed:
                 done = _wait(ray, list(running))
                 for ref in done:

@@ -108,6 +108,27 @@ def test_cpu_need_is_the_apce_worker_count():
     assert cpu_need(Job("k", "l", "eval", "m:f", {"out_csv": "x.csv"})) == 1
 
 
+def test_release_is_the_dependency_scan_of_both_backends():
+    from reproductions.jobs import Job, release
+
+    jobs = [Job("a", "a", "train", "m:f", {}), Job("b", "b", "eval", "m:f", {}, deps=("a",)),
+            Job("c", "c", "eval", "m:f", {}, deps=("x",)), Job("d", "d", "train", "m:f", {})]
+    by_key = {j.key: j for j in jobs}
+    pending, results, failed, started, finished = list(by_key), {}, {"x": "boom"}, [], []
+
+    def finish(job, result, error=""):
+        finished.append((job.key, error))
+
+    # c's dep failed: finished with "needs x"; a starts; b waits for a; d waits for room (one slot)
+    assert release(pending, by_key, results, failed, finish, lambda j: started.append(j.key),
+                   can_start=lambda j: len(started) < 1)
+    assert (started, finished, pending) == (["a"], [("c", "needs x")], ["b", "d"])
+    results["a"] = {}
+    assert release(pending, by_key, results, failed, finish, lambda j: started.append(j.key))
+    assert (started, pending) == (["a", "b", "d"], [])
+    assert not release(pending, by_key, results, failed, finish, lambda j: started.append(j.key))
+
+
 def test_without_ray_the_backend_says_how_to_install(monkeypatch, tmp_path, capsys):
     monkeypatch.setitem(__import__("sys").modules, "ray", None)  # `import ray` raises ImportError
     code = main(["reproduce", "all", "--preset", "smoke", "--out", str(tmp_path / "r"), "--backend", "ray"])
