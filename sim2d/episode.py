@@ -170,6 +170,7 @@ class Episode:
                 centre = t.standoff_tip + (standoff - th.standoff) * t.axis_out
                 scale = standoff / th.standoff
                 spread = 0.015 * scale
+        platform = tuple(state.platform.tolist())  # read as floats by inverse_kinematics and arm_chain
         for attempt in range(5000):
             if start == "free":  # tool anywhere between the four cables (Sect. 4.2), any posture
                 tip_x, tip_y, ang, base = [lo + span * u for lo, span, u in zip(lows, spans, rng.random(4).tolist())]
@@ -190,11 +191,11 @@ class Episode:
                     tip = t.head + t.axis_out * rng.uniform(0.0, 0.004) + rng.normal(0.0, 0.0008, 2)
                     ang = t.tool_angle + rng.normal(0.0, 0.02)
                 base = float(rng.uniform(lo0, hi0))
-            sols = geometry.inverse_kinematics(tip, ang, state.platform, robot, base)
+            sols = geometry.inverse_kinematics(tip, ang, platform, robot, base)
             if not sols:
                 continue
             q = sols[int(rng.integers(len(sols)))]
-            points, tool_left, tool_angle = geometry.arm_chain(q, state.platform, robot)
+            points, tool_left, tool_angle = geometry.arm_chain(q, platform, robot)
             if start == "free" and (abs(points[3][0]) > wrist_box or abs(points[3][1]) > wrist_box):
                 continue
             (bx, by), (sx, sy), (ex, ey), (wx, wy), (tx, ty) = points  # geometry.chain_collides's capsules

@@ -97,16 +97,21 @@ def inverse_kinematics(
     if abs(cos_e) > 1.0:
         return []
     dx, dy = d.tolist()
-    lo, hi = robot.joint_lower, robot.joint_upper
+    lo0, lo1, lo2, lo3 = robot.joint_lower
+    hi0, hi1, hi2, hi3 = robot.joint_upper
+    if not (base_angle >= lo0 - 1e-9 and base_angle <= hi0 + 1e-9):  # the same for both branches
+        return []
+    heading = math.atan2(dy, dx)
+    acos_e = math.acos(cos_e)
     sols = []
     for sign in (1.0, -1.0):
-        q2 = sign * math.acos(cos_e)
-        a1 = math.atan2(dy, dx) - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
+        q2 = sign * acos_e
+        a1 = heading - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
         q1 = _wrap(a1 - a0)
         q3 = _wrap(tool_angle - a1 - q2)
-        q = (base_angle, q1, q2, q3)
-        if all(v >= low - 1e-9 for v, low in zip(q, lo)) and all(v <= up + 1e-9 for v, up in zip(q, hi)):
-            sols.append(np.array(q))
+        if (q1 >= lo1 - 1e-9 and q2 >= lo2 - 1e-9 and q3 >= lo3 - 1e-9
+                and q1 <= hi1 + 1e-9 and q2 <= hi2 + 1e-9 and q3 <= hi3 + 1e-9):
+            sols.append(np.array((base_angle, q1, q2, q3)))
     return sols
 
 

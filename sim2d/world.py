@@ -28,8 +28,7 @@ from pymunk._chipmunk import lib as _lib
 from sim2d import geometry
 from sim2d.params import (AIR_DENSITY, CONTROL_DT, GRAVITY, NODE_SPRING_LENGTH, PHYSICS_SUBSTEPS, DamperModel,
                            SceneParams)
-from sim2d.wind import (PLATE_CD_MIN, PLATE_CD_RISE, PLATE_CL_AMP, PLATFORM_CD, WindField, aero_forces,
-                        conductor_coefficients, plate_coefficients)
+from sim2d.wind import PLATE_CD_MIN, PLATE_CD_RISE, PLATE_CL_AMP, PLATFORM_CD, WindField, plate_coefficients
 
 # collision categories (bit masks); the pairs mirror geometry.collisions
 CONDUCTOR, DAMPER, BOLT, PLATFORM, BASEL, UPPER, FORE, WRISTL, TOOL = (1 << i for i in range(9))
@@ -354,12 +353,14 @@ class World:
         kx, ky = rig.kx, rig.ky
         self.conductors: list[pymunk.Body] = rig.conductors
         # the initial static deflection under the mean wind, so the episode starts near equilibrium
-        w0 = self.wind.velocity()
-        area = np.full(4, b.conductor_diameter * b.effective_length)
-        cd, cl = conductor_coefficients(np.zeros(4), b.drag_coefficient, 0.0)
-        f0 = aero_forces(np.tile(w0, (4, 1)), area, cd, cl)
+        # aero_forces(tile(w0, (4, 1)), area, *conductor_coefficients(zeros(4), C_d, 0)) on floats: the same
+        # force on every node (C_l = 0 * sin(0)), the same operations
+        wx, wy = self.wind._velocity_f()
+        q = 0.5 * AIR_DENSITY * (b.conductor_diameter * b.effective_length) * float(np.hypot(wx, wy))
+        qd_, ql = q * float(b.drag_coefficient), q * (0.0 * 0.0)
+        fx, fy = qd_ * wx + ql * -wy, qd_ * wy + ql * wx
         for i, (x0, y0) in enumerate(b.rest_positions()):
-            self._place_body(self.conductors[i], (x0 + f0[i, 0] / kx, y0 + f0[i, 1] / ky))
+            self._place_body(self.conductors[i], (x0 + fx / kx, y0 + fy / ky))
             rig.use_bolt(i, self.heads[i])
         get_p, set_rest = _lib.cpBodyGetPosition, _lib.cpDampedSpringSetRestLength
         pos = [get_p(c._body) for c in self.conductors]

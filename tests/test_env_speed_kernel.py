@@ -117,3 +117,51 @@ def test_compiled_collision_check_agrees_with_geometry(policy):
                 assert ep._collides(caps, tool_angle, scene, margin) == expected
                 outcomes.add(expected)
     assert outcomes == {True, False}
+
+
+def _inverse_kinematics_before(tip, tool_angle, platform, robot, base_angle):
+    """sim2d.geometry.inverse_kinematics as it was before issue #17 (the reference of the leaner one)."""
+    import math
+
+    from sim2d.geometry import _wrap
+
+    l0, l1, l2, l3 = robot.link_lengths
+    px, py, pa = float(platform[0]), float(platform[1]), float(platform[2])
+    base_angle, tool_angle = float(base_angle), float(tool_angle)
+    wx, wy = float(tip[0]) - l3 * math.cos(tool_angle), float(tip[1]) - l3 * math.sin(tool_angle)
+    a0 = pa + base_angle
+    bm = robot.base_mount
+    sx, sy = (px - math.sin(pa) * bm) + l0 * math.cos(a0), (py + math.cos(pa) * bm) + l0 * math.sin(a0)
+    d = np.array((wx - sx, wy - sy))
+    r2 = float(d @ d)
+    cos_e = (r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+    if abs(cos_e) > 1.0:
+        return []
+    dx, dy = d.tolist()
+    lo, hi = robot.joint_lower, robot.joint_upper
+    sols = []
+    for sign in (1.0, -1.0):
+        q2 = sign * math.acos(cos_e)
+        a1 = math.atan2(dy, dx) - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
+        q = (base_angle, _wrap(a1 - a0), q2, _wrap(tool_angle - a1 - q2))
+        if all(v >= low - 1e-9 for v, low in zip(q, lo)) and all(v <= up + 1e-9 for v, up in zip(q, hi)):
+            sols.append(np.array(q))
+    return sols
+
+
+def test_inverse_kinematics_gives_the_same_solutions_as_before():
+    from sim2d import geometry
+    from sim2d.params import SceneParams
+
+    robot = SceneParams().robot
+    rng = np.random.default_rng(1)
+    found = 0
+    for _ in range(5000):
+        tip = rng.uniform(-0.3, 0.3, 2)
+        platform = np.array([rng.normal(0, 0.01), rng.normal(-0.2, 0.05), rng.normal(0, 0.05)])
+        ang, base = rng.uniform(-4, 4), rng.uniform(-3.5, 0.5)
+        new = geometry.inverse_kinematics(tip, ang, platform, robot, base)
+        old = _inverse_kinematics_before(tip, ang, platform, robot, base)
+        assert len(new) == len(old) and all(np.array_equal(a, b) for a, b in zip(new, old))
+        found += len(new)
+    assert found > 500
