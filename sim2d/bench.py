@@ -5,7 +5,12 @@ Each env is built with ``gymnasium.make`` (so with its registered wrappers), win
 ``reset`` is measured separately: excluded from ``steps_per_s``, included in
 ``steps_per_s_with_resets`` (what a training loop sees). The bare rate steps the same
 pymunk space (same bodies, constraints, sub-steps) with no wind, actuation, sensing or rewards,
-so ``overhead_ratio = bare_steps_per_s / steps_per_s`` is what our Python layer costs.
+through pymunk's public ``Space.step``, so ``overhead_ratio = bare_steps_per_s / steps_per_s`` is
+what our layer costs over a plain pymunk loop of the scene.
+
+``reset_ms`` is the mean of the resets after the first, at least :data:`MIN_TIMED_RESETS` of them
+(more are made after the stepping if the episodes were too few: the master env has about 4 in 300
+decisions); ``first_reset_ms`` is the first, which also builds the env's pymunk scene once.
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ import numpy as np
 
 BENCH_ENVS = ("global", "approach", "tighten", "single", "master")
 WIND = 5.4  # m/s
+MIN_TIMED_RESETS = 20  #: resets timed after the first, per env
 
 
 class _ZeroPolicy:
@@ -32,7 +38,8 @@ def _bench_one(policy: str, steps: int, seed: int) -> dict:
     env.action_space.seed(seed)
     t0 = time.perf_counter()
     env.reset(seed=seed)
-    reset_time, resets = time.perf_counter() - t0, 1
+    first_reset = time.perf_counter() - t0
+    reset_time, resets = first_reset, 1
     per_step = 10 if policy == "master" else 1  # a master decision runs 10 control steps
     n_actions = max(1, steps // per_step)
     step_time = 0.0
@@ -55,6 +62,12 @@ def _bench_one(policy: str, steps: int, seed: int) -> dict:
     for _ in range(control_steps):
         world.step_bare()
     bare = control_steps / (time.perf_counter() - t)
+    timed, timed_resets = reset_time - first_reset, resets - 1
+    while timed_resets < MIN_TIMED_RESETS:  # after the bare steps, which keep the run's last state
+        t = time.perf_counter()
+        env.reset()
+        timed += time.perf_counter() - t
+        timed_resets += 1
     ours = control_steps / step_time
     env.close()
     return {
@@ -63,7 +76,8 @@ def _bench_one(policy: str, steps: int, seed: int) -> dict:
         "steps_per_s_with_resets": round(control_steps / (step_time + reset_time), 1),
         "bare_steps_per_s": round(bare, 1),
         "overhead_ratio": round(bare / ours, 2), "resets": resets,
-        "reset_ms": round(1e3 * reset_time / resets, 2),
+        "reset_ms": round(1e3 * timed / timed_resets, 2), "timed_resets": timed_resets,
+        "first_reset_ms": round(1e3 * first_reset, 2),
     }
 
 
@@ -77,12 +91,12 @@ def format_env_bench(rows: list[dict]) -> str:
     from rich.table import Table
 
     table = Table(title=f"plmr bench env — wind {WIND} m/s, single process, {platform.processor() or platform.machine()}")
-    for col in ("env", "steps/s", "with resets", "bare pymunk steps/s", "overhead", "reset ms"):
+    for col in ("env", "steps/s", "with resets", "bare pymunk steps/s", "overhead", "reset ms", "first reset ms"):
         table.add_column(col, justify="right" if col != "env" else "left")
     for r in rows:
         table.add_row(r["env"], f"{r['steps_per_s']:.0f}", f"{r['steps_per_s_with_resets']:.0f}",
                       f"{r['bare_steps_per_s']:.0f}",
-                      f"{r['overhead_ratio']:.1f}x", f"{r['reset_ms']:.1f}")
+                      f"{r['overhead_ratio']:.1f}x", f"{r['reset_ms']:.1f}", f"{r['first_reset_ms']:.1f}")
     console = Console(record=True, width=100)
     with console.capture() as cap:
         console.print(table)
