@@ -2,7 +2,7 @@
 
 :class:`BatchedDQN` is :meth:`agents.dqn.DQN._fast_update` for K seeds of one config, on the stacked
 parameters of :class:`agents.seed_batch.SeedStack`: the Q network's Linear/ReLU stack (128-256 units,
-Sect. 2.2.2) is one batched matmul per layer over the seeds (:func:`agents.seed_batch.bstack_forward`), the
+Sect. 2.2.2) is one batched matmul per layer over the seeds (:func:`agents.batched_ops.bstack_forward`), the
 hand-written backward of eq. 2 likewise, then per seed and per parameter the "l2norm" threshold and one
 fused Adam call and one soft target update (tau) for all seeds. Each seed's numbers equal its solo run's
 (``tests/test_seed_batch.py``; bit-identical on the machine this was written on). The workers' epsilon-greedy
@@ -17,7 +17,8 @@ import torch
 from agents.base import Batch
 from agents.clipping import clip_where_needed_no_grad_
 from agents.dqn import DQN
-from agents.seed_batch import SeedStack, bstack_backward, bstack_forward
+from agents.batched_ops import bstack_backward, bstack_forward
+from agents.seed_batch import SeedStack
 
 
 class BatchedDQN(SeedStack):

@@ -3,7 +3,7 @@
 :func:`agents.reference_update.ddpg_update` with a leading seed axis (Zheng & Wu 2021, Sect. 2.1 eq. 2-4,
 MATLAB training options of Sect. 4), on the stacked ``[K, ...]`` parameters of a
 :class:`~agents.seed_batch.BatchedDDPG` (``ddpg.update = "reference"``). Every Linear of the K seeds is one
-batched matmul (:func:`agents.seed_batch.blinear`). The K seeds share no parameter, so the gradient of the
+batched matmul (:func:`agents.batched_ops.blinear`). The K seeds share no parameter, so the gradient of the
 *sum* of the seeds' losses with respect to seed k's parameters is the gradient of seed k's own loss: one
 ``autograd.grad`` call serves all seeds. Then, per seed and per parameter, as for one seed:
 
@@ -23,7 +23,8 @@ import torch
 
 from agents.base import Batch
 from agents.networks import normalise
-from agents.seed_batch import NetStack, blinear, bstack
+from agents.batched_ops import blinear, bstack
+from agents.seed_batch import NetStack
 
 if TYPE_CHECKING:
     from agents.seed_batch import BatchedDDPG
