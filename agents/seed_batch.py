@@ -39,7 +39,7 @@ from torch import nn
 from agents.base import Batch
 from agents.clipping import clip_where_needed_no_grad_
 from agents.ddpg import DDPG
-from agents.batched_ops import bgemm, blinear, bstack, bstack_backward, bstack_forward
+from agents.batched_ops import bgemm, blinear, blinear_backward, bstack, bstack_backward, bstack_forward
 from agents.manual_grad import relu_backward, tanh_backward
 from agents.networks import normalise, obs_norm_of
 
