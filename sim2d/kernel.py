@@ -2,20 +2,26 @@
 
 The control step's arithmetic (joint update, link rates, the nodal wind loads of eq. 6, the platform's
 moment) and its Chipmunk calls (forces, torques, sub-steps, read-out, link placement) run in one small C
-function, compiled on first use with the system C compiler into a per-user cache and loaded through
-cffi (a dependency of pymunk). The C code performs the Python step's floating-point operations one for
-one, in the same order, on IEEE doubles (``-ffp-contract=off``, no fast-math), with the same libm
-``sin``/``cos``; numpy's ``arctan2`` and ``hypot`` of the nodes' relative wind are still computed by
-numpy between the two halves of the step, so the results are bit-identical to the Python step on any
-platform (``tests/test_env_speed_kernel.py`` compares the two).
+function, compiled on first use with the system C compiler into a per-user cache (``PLMR_CACHE_DIR``,
+else ``$XDG_CACHE_HOME`` or ``~/.cache``, under ``plmr/kernel``) and loaded through cffi (a dependency of
+pymunk). The C code performs the Python code's floating-point operations one for one, in the same order,
+on IEEE doubles (``-ffp-contract=off``, no fast-math), with the same libm ``sin``/``cos``. numpy's
+``arctan2`` and ``hypot`` of the nodes' relative wind are computed in C only where a check at load finds
+libm's equal to numpy's (:attr:`Kernel.libm_is_numpy`, true on common x86-64 builds); elsewhere numpy
+computes them between the two halves of the step. The results are bit-identical to the Python step
+(``tests/test_env_speed_kernel.py`` compares the two, and the stored reference rollouts pin both).
+
+The same library also decides, after each step, the self-collision pairs and the inputs of the physics
+fault check (:meth:`sim2d.world.World.self_collisions`, ``World._faulty_now``), and the start sampler's
+collision test (``plmr_collides``: ``geometry._collisions`` with ``first=True``, on packed obstacles).
 
 Chipmunk is called through the function pointers of pymunk's own compiled module (``cpSpaceStep`` etc.),
 so it is the very same library. What pymunk's ``Space.step`` adds around ``cpSpaceStep`` is not needed
 here: the World's bodies are valid Chipmunk bodies by construction, and its collision callbacks only
 record contacts (they never add or remove objects, which ``Space.step`` would defer to after the step).
 
-Without a C compiler, or with ``PLMR_PURE_PYTHON=1`` set, :func:`load` returns None and the World steps
-in Python.
+Without a C compiler, or with ``PLMR_PURE_PYTHON=1`` set, :func:`load` returns None (with a warning if
+the build failed) and everything runs in Python, with the same numbers.
 """
 from __future__ import annotations
 
