@@ -74,7 +74,7 @@ class Episode:
         self._state_obj = None  #: the current WorldState, built from _snap on first use
         from sim2d import kernel  # built or loaded now rather than in the first reset (cached per process)
 
-        kernel.load()
+        self._kernel = kernel.load()  #: the compiled checks (None: in Python)
 
     # ------------------------------------------------------------------ reset
     def _draw_wind(self, rng: np.random.Generator) -> WindSpec:
@@ -216,9 +216,7 @@ class Episode:
         """``geometry.chain_collides`` / ``geometry.collides`` with the engagement tolerances of the thresholds,
         decided by the compiled ``plmr_collides`` when it is available (the same float operations)."""
         robot, th = self.params.robot, self.params.thresholds
-        from sim2d import kernel
-
-        k = kernel.load()
+        k = self._kernel
         if k is None:
             return bool(geometry._collisions(caps, tool_angle, scene, robot, margin, th.engage_coax_tol,
                                              th.engage_ang_tol, True))
@@ -231,6 +229,8 @@ class Episode:
         packed = scene.__dict__.setdefault("_packed", {})
         obs = packed.get(engaged)
         if obs is None:
+            from sim2d import kernel
+
             obstacles = geometry._scene_obstacles_cached(scene, robot)
             flat = kernel.pack_obstacles(obstacles, f"bolt{dmp.conductor}", engaged)
             obs = packed[engaged] = (k.ffi.new("double[]", flat), len(obstacles))
