@@ -75,6 +75,7 @@ class Episode:
         from sim2d import kernel  # built or loaded now rather than in the first reset (cached per process)
 
         self._kernel = kernel.load()  #: the compiled checks (None: in Python)
+        self._packed: tuple | None = None  #: (scene, {engaged: packed obstacles}) of the last start-collision test
 
     # ------------------------------------------------------------------ reset
     def _draw_wind(self, rng: np.random.Generator) -> WindSpec:
@@ -217,7 +218,10 @@ class Episode:
         decided by the compiled ``plmr_collides`` when it is available (the same float operations)."""
         robot, th = self.params.robot, self.params.thresholds
         k = self._kernel
-        if k is None:
+        cache = self._packed
+        if cache is None or cache[0] is not scene:  # the packed obstacles of the last scene tested
+            cache = self._packed = (scene, {})
+        if k is None or cache[1] is None:
             return bool(geometry._collisions(caps, tool_angle, scene, robot, margin, th.engage_coax_tol,
                                              th.engage_ang_tol, True))
         dmp = scene.target_damper()  # as geometry._collisions decides the socket's engagement
@@ -226,13 +230,17 @@ class Episode:
         engaged = geometry.socket_engaged(tlx, tly, tipx, tipy, tool_angle, float(bh[0]), float(bh[1]),
                                           float(axis[0]), float(axis[1]), scene.bolt_progress * dmp.travel,
                                           robot.tool_length, th.engage_coax_tol, th.engage_ang_tol)
-        packed = scene.__dict__.setdefault("_packed", {})
+        packed = cache[1]
         obs = packed.get(engaged)
         if obs is None:
             from sim2d import kernel
 
             obstacles = geometry._scene_obstacles_cached(scene, robot)
-            flat = kernel.pack_obstacles(obstacles, f"bolt{dmp.conductor}", engaged)
+            try:
+                flat = kernel.pack_obstacles(obstacles, f"bolt{dmp.conductor}", engaged)
+            except ValueError:  # a polygon beyond plmr_collides's four vertices: this scene in Python
+                self._packed = (scene, None)
+                return self._collides(caps, tool_angle, scene, margin)
             obs = packed[engaged] = (k.ffi.new("double[]", flat), len(obstacles))
         c0, c1, c2, c3, c4 = caps["base_link"], caps["upper_arm"], caps["forearm"], caps["wrist_link"], caps["tool"]
         flat_caps = k.ffi.new("double[]", [*c0, *c1, *c2, *c3, *c4])
