@@ -62,6 +62,10 @@ class TrainConfig(BaseModel):
     init: Literal["none", "imitation", "scripted"] = Field(
         "none", description="Actor initialisation: imitation of the random-forest expert (global policy only, Sect. 2.2.3), "
                             "or behaviour cloning + DAgger of the scripted controller (any operation or single policy, departure A19).")
+    init_from: str | None = Field(
+        None, description="DDPG operation or single policy: start from the actor of this checkpoint of the same policy "
+                          "and spaces (a trainer's agent.pt or a shipped policy), e.g. one trained on another damper "
+                          "(departure A31); {damper}, {difficulty} and {seed} are filled in from the run.")
     sub_policies: dict[Literal["global", "approach", "tighten"], str] = Field(
         default_factory=dict, description="Master only: checkpoint path of each frozen operation policy.")
     ddpg: DDPGConfig = Field(default_factory=DDPGConfig, description="DDPG hyperparameters (operation policies).")
@@ -105,6 +109,10 @@ class TrainConfig(BaseModel):
                 raise ValueError("init 'scripted' is for a sim2d operation or single policy (the scripted controller drives those)")
             if self.demos != "none":
                 raise ValueError("init 'scripted' already starts from the scripted demonstrations: leave demos = 'none'")
+        if self.init_from is not None and (self.policy == "master" or self.env_id is not None or self.init != "none"
+                                           or self.demos != "none"):
+            raise ValueError(f"init_from {self.init_from!r}: allowed only for a sim2d operation or single policy with "
+                             "init = 'none' and demos = 'none' (it replaces their initial actor)")
         check_sane_hyperparameters(self)
         if self.sub_policies and self.policy != "master":
             raise ValueError(f"sub_policies {sorted(self.sub_policies)} given for policy {self.policy!r}: allowed only "

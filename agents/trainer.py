@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import math
 import os
@@ -61,6 +62,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
@@ -181,14 +183,43 @@ class _StopSignals:
 # --------------------------------------------------------------------------------------------------
 # Env factories (picklable: they travel to worker processes)
 # --------------------------------------------------------------------------------------------------
-def lead_policy_path(template: str, config: TrainConfig) -> str:
-    """A ``lead_policy`` path with ``{damper}``, ``{difficulty}`` and ``{seed}`` filled in from the run's
-    config, so that one recipe names each seed's own lead (e.g. ``results/policies/global/{damper}-{difficulty}-s{seed}.pt``)."""
+def lead_policy_path(template: str, config: TrainConfig, option: str = "lead_policy") -> str:
+    """A ``lead_policy`` (or ``init_from``) path with ``{damper}``, ``{difficulty}`` and ``{seed}`` filled in from
+    the run's config, so that one recipe names each seed's own file (e.g.
+    ``results/policies/global/{damper}-{difficulty}-s{seed}.pt``)."""
     try:
         return template.format(damper=config.damper, difficulty=config.difficulty, seed=config.seed)
     except (KeyError, IndexError, ValueError):
-        raise ValueError(f"lead_policy {template!r}: allowed a path with the fields {{damper}}, {{difficulty}}, "
+        raise ValueError(f"{option} {template!r}: allowed a path with the fields {{damper}}, {{difficulty}}, "
                          "{seed}") from None
+
+
+def _plain_value(value: Any) -> Any:
+    """A config value as a checkpoint's JSON stores it (tuples as lists)."""
+    return list(value) if isinstance(value, tuple) else value
+
+
+def init_from_checkpoint(agent: OffPolicyAgent, config: TrainConfig) -> dict[str, Any]:
+    """``init_from``: the run's actor (and target actor) become those of a trained checkpoint of the same
+    policy and spaces (departure A31: transfer, e.g. of a tightening policy learned on another damper). The
+    critic, the optimisers and the update count start afresh, as after an imitation init (Sect. 2.2.3), so
+    ``ddpg.actor_warmup_updates`` (A16) lets the new critic catch up first. Returns what the manifest records."""
+    from agents.checkpoint import load_agent
+
+    path = lead_policy_path(str(config.init_from), config, "init_from")
+    spaces = SimpleNamespace(observation_space=agent.obs_space, action_space=agent.action_space)
+    source, meta = load_agent(path, expect_policy=config.policy, env=spaces)
+    if meta["algo"] != "ddpg":
+        raise ConfigError(f"init_from {path!r} holds a {meta['algo']} agent: allowed a DDPG checkpoint")
+    mismatch = {k: (v, getattr(config.ddpg, k)) for k, v in meta["config"].items()
+                if k in ("hidden", "action_hidden", "obs_norm") and v != _plain_value(getattr(config.ddpg, k))}
+    if mismatch:
+        raise ConfigError(f"init_from {path!r} has another actor: " + ", ".join(
+            f"ddpg.{k} {src!r} there, {_plain_value(own)!r} here" for k, (src, own) in mismatch.items()) + " (allowed: the same)")
+    agent.load_state_dict({"actor": source.actor.state_dict(), "n_updates": 0})
+    return {"path": path, "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+            "source_damper": (meta.get("env_kwargs") or {}).get("damper"),
+            "source_difficulty": (meta.get("env_kwargs") or {}).get("difficulty")}
 
 
 @dataclass
@@ -907,6 +938,8 @@ def build_trainer(
             demos = transitions
             extra["demos"] = {"source": "scripted", "episodes": config.demo_episodes, "transitions": len(transitions)}
         bc_data = (states, actions)
+    if config.init_from is not None and not resume:
+        extra["init_from"] = init_from_checkpoint(agent, config)
     if wants_bc and bc_data is not None:
         agent.set_bc_data(*bc_data)
     source = make_source(train_factory, agent, config.workers, config.seed, chunk_size=config.chunk_size)
