@@ -14,13 +14,13 @@ What was found about the gap (D of the default config, hash c204c224015c: 35,965
 success 0.866 built at 74a8247 and again now, against 36,462 / 0.8775 in results/expert, committed at
 62ed324). No draw is unseeded: the rollout at HEAD reproduces the cached D episode for episode. The config
 is the same (same hash). The code of 62ed324, given the same inputs (the episode's reset seed, the planner's
-generator, the noise stream advanced past the earlier episodes), gives the same length and outcome as HEAD
-on every episode checked: all 108 failed or >= 150-step episodes of D and episodes 0-24 (130). The other
-670 were not checked (the 62ed324 roll-out is ~20 CPU-minutes). One episode of another length
-shifts the noise stream (4 normals per step) of all later episodes, so a single differing episode would be
-enough to explain the gap. The cache key hashes the config, not the code, so a D built by another working
-tree is reused under the same name ("cached": true in the results JSON); that is the likely source,
-unverified.
+generator, the noise stream advanced past the earlier episodes of today's D), gives today's bytes on every
+episode of D (670 compared byte for byte on 2026-12-17, the other 130 by length and outcome before), and
+so does 98b45da (before fecb617 reused the pymunk space between episodes) on episodes 0-29. One episode of
+another length shifts the noise stream (4 normals per step) of all later episodes, so the published D
+came from code that 62ed324 does not hold: the session's working tree before that commit, reused from the
+cache because the cache key hashes the config, not the code ("cached": true in the results JSON).
+The parallel builder (tests/test_expert_parallel.py) must give these hashes too.
 """
 from __future__ import annotations
 
