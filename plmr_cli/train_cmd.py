@@ -169,7 +169,7 @@ def train(
     if out is None:
         if resume:
             raise UserError("--resume needs --out FOLDER (the run to continue)")
-        out = Path("runs") / f"{cfg.policy}-{cfg.damper}-{cfg.difficulty}" + ("" if seed_list else f"-s{cfg.seed}")
+        out = Path("runs") / (f"{cfg.policy}-{cfg.damper}-{cfg.difficulty}" + ("" if seed_list else f"-s{cfg.seed}"))
     created = not out.exists()
     check_writable(out)
 

@@ -2,8 +2,8 @@
 
 The control step's arithmetic (joint update, link rates, the nodal wind loads of eq. 6, the platform's
 moment) and its Chipmunk calls (forces, torques, sub-steps, read-out, link placement) run in one small C
-function, compiled on first use with the system C compiler into a per-user cache (``PLMR_CACHE_DIR``,
-else ``$XDG_CACHE_HOME`` or ``~/.cache``, under ``plmr/kernel``) and loaded through cffi (a dependency of
+function, compiled on first use with the system C compiler into a per-user cache (``$PLMR_KERNEL_DIR``,
+else ``plmr/kernel`` under ``$XDG_CACHE_HOME`` or ``~/.cache``; never the results cache ``$PLMR_CACHE_DIR``) and loaded through cffi (a dependency of
 pymunk). The C code performs the Python code's floating-point operations one for one, in the same order,
 on IEEE doubles (``-ffp-contract=off``, no fast-math), with the same libm ``sin``/``cos``. numpy's
 ``arctan2`` and ``hypot`` of the nodes' relative wind are computed in C only where a check at load finds
@@ -508,7 +508,12 @@ FLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-fno
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("PLMR_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    """``$PLMR_KERNEL_DIR``, else ``$XDG_CACHE_HOME/plmr/kernel`` or ``~/.cache/plmr/kernel``: not ``$PLMR_CACHE_DIR``,
+    whose contents (the expert's data, trained policies) are results that runs and backends compare."""
+    own = os.environ.get("PLMR_KERNEL_DIR")
+    if own:
+        return Path(own)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "plmr" / "kernel"
 
 

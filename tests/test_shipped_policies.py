@@ -30,8 +30,11 @@ def test_index_has_the_published_columns_and_small_files():
 
 
 @pytest.mark.parametrize("row", ROWS, ids=[r["path"] for r in ROWS])
-def test_shipped_policy_fits_its_env(row):
+def test_shipped_policy_fits_its_env(row, monkeypatch):
     from agents.checkpoint import load_agent, load_policy, trainer_env_factory
+    from agents.trainer import EnvFactory
+
+    monkeypatch.chdir(ROOT)  # a rollout start's lead_policy is a path relative to the repository root (A29)
 
     path = ROOT / row["path"]
     policy = load_policy(path, expect_policy=row["policy"])
@@ -42,7 +45,7 @@ def test_shipped_policy_fits_its_env(row):
         for sub in factory["sub_policies"].values():
             assert not Path(sub).is_absolute() and (ROOT / sub).is_file()
         return
-    env = sim2d.make_env(row["policy"], damper=row["damper"], difficulty=row["difficulty"], **policy.trained_env_kwargs)
+    env = EnvFactory(**factory)()  # as plmr evaluate builds it (a lead_policy path is loaded)
     load_agent(path, env=env)  # raises if the env's spaces differ from the checkpoint's
     obs, _ = env.reset(seed=0)
     action = np.asarray(policy.predict(obs, deterministic=True))
