@@ -148,6 +148,20 @@ static double np_sum(const double *v, int n) {
     return np_sum(v, n2) + np_sum(v + n2, n - n2);
 }
 
+/* the squared distance from P to the segment O + t*U, t in [0, 1]; R = P - O and den = U.U given
+   (sim2d.geometry._point_seg_dist's operations, squared; max(0, min(1, t)) as Python's, NaN included) */
+static double point_seg_d2(double px, double py, double ox, double oy, double ux, double uy, double rx, double ry,
+                           double den) {
+    double t = 0.0;
+    if (!(den <= 1e-18)) {
+        t = (rx * ux + ry * uy) / den;
+        t = t < 1.0 ? t : 1.0;
+        t = t > 0.0 ? t : 0.0;
+    }
+    double ex = px - (ox + t * ux), ey = py - (oy + t * uy);
+    return ex * ex + ey * ey;
+}
+
 /* sim2d.geometry._seg_dist (Python's min/max and comparisons, NaN included) */
 static double seg_dist(double ax, double ay, double bx, double by, double cx, double cy, double dx, double dy) {
     double abx = bx - ax, aby = by - ay, cdx = dx - cx, cdy = dy - cy, acx = cx - ax, acy = cy - ay;
@@ -155,39 +169,14 @@ static double seg_dist(double ax, double ay, double bx, double by, double cx, do
     if ((abx * acy - aby * acx) * (abx * ady - aby * adx) < 0
             && (cdx * cay - cdy * cax) * (cdx * cby - cdy * cbx) < 0)
         return 0.0;
-    double t1, t2, ex, ey, best, d2;
-    double den = abx * abx + aby * aby;
-    if (den <= 1e-18) {
-        t1 = t2 = 0.0;
-    } else {
-        t1 = (acx * abx + acy * aby) / den;
-        t1 = t1 < 1.0 ? t1 : 1.0;
-        t1 = t1 > 0.0 ? t1 : 0.0;
-        t2 = (adx * abx + ady * aby) / den;
-        t2 = t2 < 1.0 ? t2 : 1.0;
-        t2 = t2 > 0.0 ? t2 : 0.0;
-    }
-    ex = cx - (ax + t1 * abx); ey = cy - (ay + t1 * aby);
-    best = ex * ex + ey * ey;
-    ex = dx - (ax + t2 * abx); ey = dy - (ay + t2 * aby);
-    d2 = ex * ex + ey * ey;
+    double den = abx * abx + aby * aby, best, d2;
+    best = point_seg_d2(cx, cy, ax, ay, abx, aby, acx, acy, den);
+    d2 = point_seg_d2(dx, dy, ax, ay, abx, aby, adx, ady, den);
     if (d2 < best) best = d2;
     den = cdx * cdx + cdy * cdy;
-    if (den <= 1e-18) {
-        t1 = t2 = 0.0;
-    } else {
-        t1 = (cax * cdx + cay * cdy) / den;
-        t1 = t1 < 1.0 ? t1 : 1.0;
-        t1 = t1 > 0.0 ? t1 : 0.0;
-        t2 = (cbx * cdx + cby * cdy) / den;
-        t2 = t2 < 1.0 ? t2 : 1.0;
-        t2 = t2 > 0.0 ? t2 : 0.0;
-    }
-    ex = ax - (cx + t1 * cdx); ey = ay - (cy + t1 * cdy);
-    d2 = ex * ex + ey * ey;
+    d2 = point_seg_d2(ax, ay, cx, cy, cdx, cdy, cax, cay, den);
     if (d2 < best) best = d2;
-    ex = bx - (cx + t2 * cdx); ey = by - (cy + t2 * cdy);
-    d2 = ex * ex + ey * ey;
+    d2 = point_seg_d2(bx, by, cx, cy, cdx, cdy, cbx, cby, den);
     if (d2 < best) best = d2;
     return sqrt(best);
 }
