@@ -194,11 +194,6 @@ def lead_policy_path(template: str, config: TrainConfig, option: str = "lead_pol
                          "{seed}") from None
 
 
-def _plain_value(value: Any) -> Any:
-    """A config value as a checkpoint's JSON stores it (tuples as lists)."""
-    return list(value) if isinstance(value, tuple) else value
-
-
 def init_from_checkpoint(agent: OffPolicyAgent, config: TrainConfig) -> dict[str, Any]:
     """``init_from``: the run's actor (and target actor) become those of a trained checkpoint of the same
     policy and spaces (departure A31: transfer, e.g. of a tightening policy learned on another damper). The
@@ -211,11 +206,12 @@ def init_from_checkpoint(agent: OffPolicyAgent, config: TrainConfig) -> dict[str
     source, meta = load_agent(path, expect_policy=config.policy, env=spaces)
     if meta["algo"] != "ddpg":
         raise ConfigError(f"init_from {path!r} holds a {meta['algo']} agent: allowed a DDPG checkpoint")
-    mismatch = {k: (v, getattr(config.ddpg, k)) for k, v in meta["config"].items()
-                if k in ("hidden", "action_hidden", "obs_norm") and v != _plain_value(getattr(config.ddpg, k))}
+    own = config.ddpg.model_dump(mode="json")  # as a checkpoint stores its config
+    mismatch = {k: (meta["config"].get(k), own[k]) for k in ("hidden", "action_hidden", "obs_norm")
+                if meta["config"].get(k) != own[k]}
     if mismatch:
         raise ConfigError(f"init_from {path!r} has another actor: " + ", ".join(
-            f"ddpg.{k} {src!r} there, {_plain_value(own)!r} here" for k, (src, own) in mismatch.items()) + " (allowed: the same)")
+            f"ddpg.{k} {src!r} there, {mine!r} here" for k, (src, mine) in mismatch.items()) + " (allowed: the same)")
     agent.load_state_dict({"actor": source.actor.state_dict(), "n_updates": 0})
     return {"path": path, "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
             "source_damper": (meta.get("env_kwargs") or {}).get("damper"),
