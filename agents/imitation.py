@@ -54,7 +54,15 @@ def expert_dataset(damper: str, difficulty: str, cfg: ImitationConfig, cache_dir
     """D of ``cfg`` for this damper and difficulty: collected once (on ``workers`` processes, see
     :func:`agents.expert.dataset.rollout`), then read from the cache."""
     return collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache_dir,
-                           action_noise=cfg.action_noise, workers=workers, progress=progress)
+                           action_noise=cfg.action_noise, workers=workers, progress=progress, proximity=cfg.proximity)
+
+
+def global_env(damper: str, difficulty: str, cfg: ImitationConfig):
+    """The global policy's env as ``cfg`` sees it (with the proximity features of A32 when ``cfg.proximity``)."""
+    import sim2d
+
+    extra = {"proximity": True} if cfg.proximity else {}
+    return sim2d.make_env("global", damper=damper, difficulty=difficulty, **extra)
 
 
 def cached_forest_metrics(ds: Dataset, cfg: ImitationConfig, cache_dir: str | Path) -> dict[str, Any] | None:
@@ -143,6 +151,38 @@ def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray,
     return losses
 
 
+def mode_seeking_refits(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, cfg: ImitationConfig,
+                        seed: int) -> list[float]:
+    """``cfg.mode_refits`` refits of a cloned ``actor`` towards the labels it already follows (A32).
+
+    The planner's labels are multi-modal: which way round an obstacle its random trees went differs between
+    neighbouring states (11 % of the nearest-neighbour pairs of FD-5 low's D from different episodes have
+    opposite labels), and eq. 5's squared error averages the two ways into one that can run into the
+    obstacle. Each refit redraws the samples (with replacement) with weights
+    w = exp(-|mu(S) - u*|^2 / (2 sigma^2)) (normalised torques, mean over joints): the labels of the other mode
+    get small weights, and the actor is cloned again on the redrawn set (dagger_epochs, lr / 3); a mean-shift
+    step towards the nearer mode. Returns the mean weight of each refit."""
+    if cfg.mode_refits <= 0:
+        return []
+    rng = np.random.default_rng([seed, 41])
+    scale = actor.action_scale.detach().numpy()
+    bias = actor.action_bias.detach().numpy()
+    x = np.asarray(obs, np.float32)
+    y = np.asarray(target, np.float32)
+    means = []
+    for k in range(cfg.mode_refits):
+        with torch.no_grad():
+            pred = actor(torch.as_tensor(x)).numpy()
+        err = np.mean(((pred - bias) / scale - (y - bias) / scale) ** 2, axis=1)
+        w = np.exp(-err / (2.0 * cfg.mode_sigma ** 2))
+        means.append(float(w.mean()))
+        idx = rng.choice(len(x), len(x), p=w / w.sum())
+        behaviour_clone(actor, x[idx], y[idx], epochs=cfg.dagger_epochs, batch_size=cfg.batch_size, lr=cfg.lr / 3,
+                        weight_decay=cfg.weight_decay, seed=seed + k + 1, normalise_inputs=cfg.normalise_inputs,
+                        lr_schedule=cfg.lr_schedule)
+    return means
+
+
 def mc_returns(ds: Dataset, gamma: float) -> np.ndarray:
     """Discounted return from every step to the end of its episode (0 after a truncation)."""
     out = np.zeros(len(ds), np.float32)
@@ -195,7 +235,8 @@ def _dagger_round(actor_policy: Any, damper: str, difficulty: str, cfg: Imitatio
     from agents.expert.dataset import DatasetConfig, rollout
 
     dcfg = DatasetConfig(damper=damper, difficulty=difficulty, episodes=cfg.dagger_episodes,
-                         seed=_dagger_seed(cfg, seed, round_), planner=cfg.planner, tag=f"dagger-{round_}")
+                         seed=_dagger_seed(cfg, seed, round_), planner=cfg.planner, tag=f"dagger-{round_}",
+                         proximity=cfg.proximity)
     return rollout(dcfg, driver=actor_policy, beta=0.0, workers=workers)  # independent episodes: all in parallel
 
 
@@ -207,10 +248,9 @@ def _keep_best_iterate(actor: torch.nn.Module, iterates: list[tuple[dict, float]
     drove; the last iterate is measured here on ``dagger_episodes`` unlabelled roll-outs seeded as the
     next round's would be (never the evaluation seeds). Ties keep the later iterate.
     """
-    import sim2d
     from agents.evaluate import evaluate_policy
 
-    last = evaluate_policy(_ActorPolicy(actor), lambda: sim2d.make_env("global", damper=damper, difficulty=difficulty),
+    last = evaluate_policy(_ActorPolicy(actor), lambda: global_env(damper, difficulty, cfg),
                            cfg.dagger_episodes, _dagger_seed(cfg, seed, len(iterates)))
     candidates = iterates + [(copy.deepcopy(actor.state_dict()), float(last["success_rate"]))]
     best = max(range(len(candidates)), key=lambda k: (candidates[k][1], k))
@@ -290,6 +330,7 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
         losses = behaviour_clone(agent.actor, ds.obs[train], y_all[train], epochs=cfg.epochs,
                                  batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed,
                                  normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)
+        mode_seeking_refits(agent.actor, ds.obs[train], y_all[train], cfg, seed)
         info["eq5_heldout_after_bc"] = eq5_loss(agent.actor, ds.obs[test], y_all[test], scale)
         info["bc_train_loss"] = [losses[0], losses[-1]]
         say(f"imitation: eq. 5 held-out loss {info['eq5_heldout_before']['normalised']:.3f} -> "
@@ -310,6 +351,7 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
             behaviour_clone(agent.actor, np.concatenate(obs_agg), np.concatenate(y_agg), epochs=cfg.dagger_epochs,
                             batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed + r + 1,
                             normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)
+            mode_seeking_refits(agent.actor, np.concatenate(obs_agg), np.concatenate(y_agg), cfg, seed + 100 * (r + 1))
         if iterates:
             info["dagger_kept"] = _keep_best_iterate(agent.actor, iterates, damper, difficulty, cfg, seed)
             say(f"imitation: kept DAgger iterate {info['dagger_kept']['iterate']} "
@@ -356,11 +398,10 @@ def cloned_global_actor(damper: str = "FD-5", difficulty: str = "low", *, seed: 
 
     The clone is cached like every imitation result, so evaluating it after a training run is cheap.
     """
-    import sim2d
     from agents.run_config import TrainConfig
     from agents.trainer import build_agent
 
-    env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
+    env = global_env(damper, difficulty, imitation or ImitationConfig())
     try:
         agent = build_agent(TrainConfig(policy="global", damper=damper, difficulty=difficulty, seed=seed, steps=1), env)
     finally:
@@ -399,9 +440,7 @@ def expert_labels(damper: str, difficulty: str, imitation: ImitationConfig | Non
     cache = Path(cache_dir or default_cache_dir())
     ds = expert_dataset(damper, difficulty, cfg, cache)
     if cfg.label_source == "forest":
-        import sim2d
-
-        env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
+        env = global_env(damper, difficulty, cfg)
         low, high = env.action_space.low, env.action_space.high
         env.close()
         return ds.obs, fit_or_load_forest(ds, low, high, cfg.forest, cache_dir=cache).predict(ds.obs)

@@ -7,7 +7,16 @@ Plain pydantic models, apart from the code that uses them, so that validating a 
 """
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, model_serializer
+
+
+def drop_defaults(data: dict[str, Any], model: BaseModel, names: tuple[str, ...]) -> dict[str, Any]:
+    """``data`` (a dump of ``model``) without the fields ``names`` that hold their default values: settings added
+    after a model's configs were first hashed stay out of the hash until they are used."""
+    fields = type(model).model_fields
+    return {k: v for k, v in data.items() if not (k in names and getattr(model, k) == fields[k].default)}
 
 
 class PlannerConfig(BaseModel):
@@ -83,3 +92,12 @@ class ImitationConfig(BaseModel):
     planner: PlannerConfig = Field(default_factory=lambda: PlannerConfig(goal_order="clearance", goal_shortcut=True),
                                    description="Planner expert settings (default: the imitable variant, docs/departures_expert.md E13).")
     forest: ForestConfig = Field(default_factory=ForestConfig, description="Random-forest settings.")
+    proximity: bool = Field(False, description="The global env senses the arm's clearances (sim2d.proximity, A32): D, DAgger and the clone use the 34-dim observation. A training run sets it from its env.")
+    mode_refits: int = Field(0, ge=0, le=20, description="Mode-seeking refits after every cloning phase (A32): the samples are redrawn with weights exp(-|mu(S) - u*|^2 / (2 mode_sigma^2)) (normalised torques, mean over joints) and cloned again for dagger_epochs at lr / 3, so the actor keeps one way round an obstacle instead of averaging the planner's two.")
+    mode_sigma: float = Field(0.2, gt=0.0, le=10.0, description="Width of the mode-seeking weights (normalised torque units).")
+
+    @model_serializer(mode="wrap")
+    def _hash_stable(self, handler):
+        """Leave the A32 settings out while they are at their defaults, so the cache keys of D and of the clones
+        made before they existed still hold."""
+        return drop_defaults(handler(self), self, ("proximity", "mode_refits", "mode_sigma"))

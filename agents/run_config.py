@@ -265,6 +265,25 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
 
 
+MAX_EXTENDS = 4  #: how deep a chain of ``extends`` may go
+
+
+def read_config_file(path: str | Path, _depth: int = 0) -> dict[str, Any]:
+    """A run-config TOML file as a dict, with ``extends = "other.toml"`` resolved: the named file (relative to
+    this one's folder) is read first and this file's tables are merged over it, so a recipe that differs from
+    another in a few settings says only those (e.g. ``reproductions/recipes/tighten_transfer.toml``)."""
+    path = Path(path)
+    data = read_toml(path)
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str) or not parent.endswith(".toml"):
+        raise ConfigError(f"{path}: extends {parent!r}: allowed the name of another .toml config")
+    if _depth >= MAX_EXTENDS:
+        raise ConfigError(f"{path}: extends {parent!r}: allowed at most {MAX_EXTENDS} levels of extends")
+    return _deep_merge(read_config_file(path.parent / parent, _depth + 1), data)
+
+
 def make_config(
     file: str | Path | None = None,
     overrides: Mapping[str, Any] | None = None,
@@ -279,7 +298,7 @@ def make_config(
     data: dict[str, Any] = dict(base or {})
     source = "config"
     if file is not None:
-        data = _deep_merge(data, read_toml(file))
+        data = _deep_merge(data, read_config_file(file))
         source = str(file)
         try:
             TrainConfig.model_validate(data)

@@ -322,7 +322,12 @@ def build_agent(config: TrainConfig, env: gym.Env) -> OffPolicyAgent:
     return DQN(env.observation_space, env.action_space, config.dqn, config.seed)
 
 
-def init_from_expert(agent: OffPolicyAgent, config: TrainConfig, env_factory: Callable[[], gym.Env],
+def run_imitation_config(config: TrainConfig, env_factory: EnvFactory) -> Any:
+    """The run's ``[imitation]`` settings, seeing what its env sees: ``proximity`` follows the env's (A32)."""
+    return config.imitation.model_copy(update={"proximity": bool(env_factory.env_kwargs.get("proximity", False))})
+
+
+def init_from_expert(agent: OffPolicyAgent, config: TrainConfig, env_factory: EnvFactory,
                      out_dir: Path) -> dict[str, Any] | None:
     """``init = "imitation"``: call ``agents.imitation.init_actor_from_expert`` (Sect. 2.2.3)."""
     try:
@@ -331,7 +336,7 @@ def init_from_expert(agent: OffPolicyAgent, config: TrainConfig, env_factory: Ca
         raise ConfigError("init 'imitation' needs agents.imitation.init_actor_from_expert, which is not "
                           f"available in this installation ({exc})") from None
     return init_actor_from_expert(agent, config, env_factory=env_factory, seed=config.seed, out_dir=out_dir,
-                                  imitation=config.imitation)
+                                  imitation=run_imitation_config(config, env_factory))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -905,12 +910,12 @@ def build_trainer(
             if config.imitation.replay_demos:
                 from agents.imitation import demonstrations
 
-                demos = demonstrations(config.damper, config.difficulty, config.imitation)
+                demos = demonstrations(config.damper, config.difficulty, run_imitation_config(config, factory))
                 extra["imitation"]["replay_demos"] = len(demos)
         if wants_bc:
             from agents.imitation import expert_labels
 
-            bc_data = expert_labels(config.damper, config.difficulty, config.imitation)
+            bc_data = expert_labels(config.damper, config.difficulty, run_imitation_config(config, factory))
     elif expert == "scripted_init":
         from agents.demos import clone_scripted
 

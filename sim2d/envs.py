@@ -24,6 +24,7 @@ from sim2d.bolt_frame import observe_in_bolt_frame
 from sim2d.curriculum import AdaptiveStartDistance
 from sim2d.episode import START_KINDS, Episode
 from sim2d.params import MASTER_PERIOD_STEPS, SceneParams
+from sim2d.proximity import PROXIMITY_POLICIES, PROXIMITY_SIZE, proximity_features
 from sim2d.subpolicy import (LEADS, LOCAL_ACTION_SCALE, PERIODS, SubPolicyDriver, command_space,  # noqa: F401
                              lead_in, sub_policy_command, sub_policy_frame)
 
@@ -67,7 +68,7 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
                  wind_angle: float | None = None, render_mode: str | None = None,
                  params: SceneParams | None = None, frame: str = "joint", tightening: str = "feed",
                  start: str | None = None, lead_policy: Any = None, rollout_share: float = 1.0,
-                 period: str = "fixed") -> None:
+                 period: str = "fixed", proximity: bool = False) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}: allowed None or 'rgb_array'")
         if frame not in self.FRAMES:
@@ -90,7 +91,13 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
         #: indicators observed beyond the policy's Table 1 subset (A26: the bolt-frame tightening's posture error)
         self.extra_indicators = tasks.BOLT_FRAME_EXTRA.get(self.policy, ()) if frame == "bolt" else ()
         self._index = tasks.policy_index(self.policy, self.extra_indicators)
-        n = len(self._index)
+        if not isinstance(proximity, bool):
+            raise ValueError(f"proximity {proximity!r}: allowed True or False")
+        if proximity and self.policy not in PROXIMITY_POLICIES:
+            raise ValueError(f"proximity on {self.policy!r}: allowed only for {', '.join(map(repr, PROXIMITY_POLICIES))}")
+        #: the policy also senses its clearance to the obstacles (:mod:`sim2d.proximity`, A32)
+        self.proximity = proximity
+        n = len(self._index) + (PROXIMITY_SIZE if proximity else 0)
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(n,), dtype=np.float32)
         limits = np.array(self.episode.params.robot.torque_limits, dtype=np.float32) * self.action_scale
         self.torque_bounds = limits.astype(float)
@@ -199,7 +206,8 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
     def _observe(self) -> np.ndarray:
         if self.frame == "bolt":
             return observe_in_bolt_frame(self.episode, self.np_random, self._index)
-        return self.episode.observation(self.np_random, self._index)
+        obs = self.episode.observation(self.np_random, self._index)
+        return np.concatenate([obs, proximity_features(self.episode)]) if self.proximity else obs
 
     def _info(self, success: bool, collision: bool, contacts: list[str], fault: bool = False) -> dict[str, Any]:
         ep = self.episode
@@ -223,7 +231,8 @@ class GlobalAvoidEnv(PlanarLineEnv):
     **Action** ``Box(-u_limit, u_limit, (4,), float32)``: torques (N·m) of base, shoulder, elbow,
     wrist; limits (40, 40, 20, 5). **Observation** ``Box(-10, 10, (25,), float32)``: Table 1 subset
     ``P_m, P_j, C, D, M_wp, M_tp`` (see :data:`sim2d.tasks.INDICATORS` for every index), with a
-    wind-driven Gaussian disturbance.
+    wind-driven Gaussian disturbance; with ``proximity=True`` (34,): then the arm's clearances to the
+    obstacles and their gradient (:mod:`sim2d.proximity`, A32; also offered by the single policy's env).
 
     **Reward** (eq. 13): +100 on the sub-goal, -200 on collision, otherwise
     ``a_g*M_wp + b_g*M_tp`` within 0.15 m of the stand-off point and half of it further away.

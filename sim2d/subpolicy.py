@@ -30,6 +30,7 @@ from sim2d import tasks
 from sim2d.bolt_frame import episode_twist_torques, to_bolt_frame
 from sim2d.episode import Episode
 from sim2d.params import MASTER_PERIOD_STEPS
+from sim2d.proximity import proximity_features
 
 LOCAL_ACTION_SCALE = 0.5  # Sect. 2.2.2: local policies' outputs are scaled to half the global range
 #: per local task: (the lead sub-policy that hands over to it, the lead's start kind, the fallback start kind)
@@ -76,6 +77,11 @@ def sub_policy_frame(policy: Any) -> str:
     return (getattr(policy, "trained_env_kwargs", None) or {}).get("frame", "joint")
 
 
+def sub_policy_senses_proximity(policy: Any) -> bool:
+    """Whether a sub-policy was trained with the proximity features appended to its observation (A32)."""
+    return bool((getattr(policy, "trained_env_kwargs", None) or {}).get("proximity", False))
+
+
 def predict_action(policy: Any, obs: np.ndarray) -> np.ndarray:
     """``policy.predict`` accepting both a bare array and SB3's ``(action, state)`` return."""
     out = policy.predict(obs, deterministic=True)
@@ -119,12 +125,15 @@ class SubPolicyDriver:
         frame = sub_policy_frame(policy)
         spins = name == "tighten" and ep.tightening == "spin"
         index = self._bolt_index[name] if frame == "bolt" else self._index[name]
+        proximity = sub_policy_senses_proximity(policy)
         out = DriveResult(full)
         for _ in range(steps):
             if frame == "bolt":
                 sub_obs = to_bolt_frame(out.full.astype(float), ep.targets().axis_out)[index].astype(np.float32)
             else:
                 sub_obs = out.full[index]
+            if proximity:
+                sub_obs = np.concatenate([sub_obs, proximity_features(ep)])
             action = predict_action(policy, sub_obs)
             if spins and action.size != (4 if frame == "bolt" else 5):
                 raise ValueError(f"tighten sub-policy gives {action.size} actions: a master with tightening='spin' "

@@ -34,7 +34,9 @@ def test_interface_kwargs_per_policy():
     assert interface_kwargs("approach", "paper") == {}
     assert interface_kwargs("tighten", "bolt") == {"frame": "bolt", "tightening": "spin", "period": "subgoal"}
     assert interface_kwargs("master", "bolt") == {"tightening": "spin", "period": "subgoal"}
-    assert interface_kwargs("single", "bolt") == {"tightening": "spin"}
+    assert interface_kwargs("single", "bolt") == {"tightening": "spin", "proximity": True}
+    assert interface_kwargs("global", "bolt") == {"tightening": "spin", "proximity": True}
+    assert interface_kwargs("global", "paper") == {}
     with pytest.raises(ValueError, match="interface 'x'"):
         interface_kwargs("global", "x")
 

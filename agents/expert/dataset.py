@@ -10,7 +10,7 @@ Ross et al. 2011); with ``action_noise`` the executed expert action carries Gaus
 Laskey et al. 2017), so D also covers the states just off the expert's path, labelled by the expert.
 
 Files (``<cache>/expert/dataset-<hash>.npz`` and ``.json``, both written atomically): arrays ``obs``
-(N, 25) float32, ``actions`` (N, 4) float32 (u*, N·m), ``executed`` (N, 4), ``rewards`` (N,),
+(N, 25) float32 ((N, 34) with ``proximity``), ``actions`` (N, 4) float32 (u*, N·m), ``executed`` (N, 4), ``rewards`` (N,),
 ``terminated`` (N,), ``episode`` (N,) int32, ``step`` (N,) int32, and per-episode ``ep_seed``,
 ``ep_success``, ``ep_collision``, ``ep_length``; the JSON is :func:`agents.io.manifest` of the
 config plus summary numbers. The same config (hash of :class:`DatasetConfig`) is loaded, not
@@ -26,9 +26,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_serializer
 
 from agents.expert.planner import PlannerConfig, PlannerExpert, PlannerStats
+from agents.imitation_config import drop_defaults
 from agents.io import atomic_save_npz, atomic_write_json, config_hash, manifest
 
 DATASET_FORMAT = 1
@@ -53,6 +54,12 @@ class DatasetConfig(BaseModel):
     planner: PlannerConfig = Field(default_factory=PlannerConfig, description="Planner expert settings.")
     action_noise: float = Field(0.0, ge=0.0, le=2.0, description="Std of Gaussian noise added to the *executed* expert action, in units of the action half-range (DART-style noise injection, Laskey et al. 2017; the label stays the expert's).")
     tag: str = Field("", description="Free label that separates otherwise equal configs (e.g. a DAgger round).")
+    proximity: bool = Field(False, description="Observations with the proximity features (sim2d.proximity, A32).")
+
+    @model_serializer(mode="wrap")
+    def _hash_stable(self, handler):
+        """Leave ``proximity`` out while it is False: the cache keys of the datasets made before it existed hold."""
+        return drop_defaults(handler(self), self, ("proximity",))
 
 
 @dataclass
@@ -127,7 +134,8 @@ class Dataset:
 def _make_env(cfg: DatasetConfig):
     import sim2d
 
-    return sim2d.make_env("global", damper=cfg.damper, difficulty=cfg.difficulty, wind=cfg.wind)
+    extra = {"proximity": True} if cfg.proximity else {}
+    return sim2d.make_env("global", damper=cfg.damper, difficulty=cfg.difficulty, wind=cfg.wind, **extra)
 
 
 #: the per-step columns of a roll-out and the per-episode ones
@@ -389,7 +397,7 @@ def collect_dataset(damper: str = "FD-5", difficulty: str = "low", episodes: int
                     planner: PlannerConfig | None = None, wind: float | None = None, cache_dir: str | Path | None = None,
                     out: str | Path | None = None, tag: str = "", driver: Any = None, beta: float = 1.0,
                     action_noise: float = 0.0, reuse: bool = True, progress: Any = None,
-                    workers: int | None = None) -> Dataset:
+                    workers: int | None = None, proximity: bool = False) -> Dataset:
     """D for (damper, difficulty): loaded from the cache when the same config was collected before.
 
     ``out`` overrides the file path (its ``.json`` sidecar goes beside it). With a ``driver`` the
@@ -397,7 +405,7 @@ def collect_dataset(damper: str = "FD-5", difficulty: str = "low", episodes: int
     :func:`rollout` (not part of the config: the data do not depend on it).
     """
     cfg = DatasetConfig(damper=damper, difficulty=difficulty, episodes=episodes, seed=seed, wind=wind,
-                        planner=planner or PlannerConfig(), action_noise=action_noise, tag=tag)
+                        planner=planner or PlannerConfig(), action_noise=action_noise, tag=tag, proximity=proximity)
     if driver is not None and not tag:
         raise ValueError("a dataset rolled out with a driver policy needs a tag (the driver is not hashed)")
     path = Path(out) if out is not None else dataset_path(cfg, cache_dir)

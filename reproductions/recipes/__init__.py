@@ -1,10 +1,11 @@
 """Training recipes: run configs (``<name>.toml``, read by :func:`agents.run_config.make_config`) that a
-preset's ``[train] recipes`` table names per policy, and that ``plmr train --config`` runs on their own."""
+preset's ``[train] recipes`` table names per policy, and that ``plmr train --config`` runs on their own. A
+recipe may start from another (``extends = "other.toml"``) and say only what differs."""
 from __future__ import annotations
 
-import tomllib
 from functools import cache
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 
@@ -18,5 +19,6 @@ def load_recipe(name: str) -> dict[str, Any]:
     """The run-config table of recipe ``name`` (ValueError naming the allowed ones)."""
     if name not in recipe_names():
         raise ValueError(f"recipe {name!r}: allowed {', '.join(recipe_names())}")
-    with resources.files(__name__).joinpath(f"{name}.toml").open("rb") as fh:
-        return tomllib.load(fh)
+    from agents.run_config import read_config_file
+
+    return read_config_file(Path(str(resources.files(__name__).joinpath(f"{name}.toml"))))

@@ -1,0 +1,103 @@
+"""Proximity sensing of the global policy (``proximity=True``, departure A32).
+
+The global policy's Table 1 state (P_m, P_j, C, D, M_wp, M_tp) tells it where the obstacles are only
+through the joint angles and the mesh offsets, so a network must learn the geometry of four conductors,
+four dampers and their bolts from them. With ``proximity=True`` the global env appends
+:data:`PROXIMITY_SIZE` numbers, what a potential-field planner (Khatib 1986) reads:
+
+* the clearance of each of the 5 arm capsules (base link, upper arm, forearm, wrist link, tool) to the
+  nearest obstacle (conductor, clamp, weight, bolt, the platform) or non-adjacent link, in metres clipped to
+  ``0..CLIP`` and divided by ``CLIP`` (1 = at least ``CLIP`` clear);
+* the gradient of the smallest clearance with respect to the 4 joint angles (m/rad, central differences
+  of the closest pair's distance with a step of ``STEP`` rad, clipped to +-1; 0 when everything is at least
+  ``CLIP`` clear).
+
+They are read from the true state, without the observation disturbance of Table 1 (an arm-mounted
+range sensor). The collision test itself (:mod:`sim2d.geometry`) is unchanged.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from sim2d import geometry as g
+
+CLIP = 0.10  #: m: clearances beyond it read as "far"
+STEP = 1e-3  #: rad: the finite-difference step of the gradient
+PROXIMITY_SIZE = 9  #: 5 clearances + 4 gradient components
+#: the policies whose envs may sense proximity: the global policy, and the single policy that stands in for it
+PROXIMITY_POLICIES = ("global", "single")
+_LINKS = ("base_link", "upper_arm", "forearm", "wrist_link", "tool")
+
+
+def _capsules(points, tool_left, robot) -> dict[str, tuple[float, float, float, float, float]]:
+    (bx, by), (sx, sy), (ex, ey), (wx, wy), (tx, ty) = points
+    lx, ly = tool_left
+    r = robot.link_radius
+    return {"base_link": (bx, by, sx, sy, r), "upper_arm": (sx, sy, ex, ey, r), "forearm": (ex, ey, wx, wy, r),
+            "wrist_link": (wx, wy, lx, ly, r), "tool": (lx, ly, tx, ty, robot.tool_radius)}
+
+
+def _pair_distance(cap, other) -> float:
+    """Distance between capsule ``cap`` = (ax, ay, bx, by, r) and ``other``: an obstacle (name, kind, data, box)
+    of :func:`sim2d.geometry._scene_obstacles` or another capsule (a 5-tuple)."""
+    ax, ay, bx, by, r = cap
+    if len(other) == 5:
+        return g._seg_dist(ax, ay, bx, by, *other[:4]) - r - other[4]
+    _name, kind, data, _box = other
+    if kind == "circle":
+        cx, cy, rc = data
+        return g._point_seg_dist(cx, cy, ax, ay, bx, by) - r - rc
+    if kind == "poly":
+        return g._capsule_poly_dist(ax, ay, bx, by, data) - r
+    x0, y0, x1, y1, rb = data
+    return g._seg_dist(ax, ay, bx, by, x0, y0, x1, y1) - r - rb
+
+
+def clearances(points, tool_left, scene, robot) -> tuple[np.ndarray, tuple[str, object] | None]:
+    """Per arm capsule, the distance to the nearest obstacle or non-adjacent link (m, at most :data:`CLIP`),
+    and the closest pair overall (link name, obstacle or other link name), None when all are ``CLIP`` clear."""
+    caps = _capsules(points, tool_left, robot)
+    out = dict.fromkeys(_LINKS, CLIP)
+    best, pair = CLIP, None
+    for name in _LINKS:
+        cap = caps[name]
+        for obstacle in g._scene_obstacles_cached(scene, robot):
+            if name == "base_link" and obstacle[0] == "platform":
+                continue
+            d = _pair_distance(cap, obstacle)
+            if d < out[name]:
+                out[name] = d
+                if d < best:
+                    best, pair = d, (name, obstacle)
+    for one, other in g.NON_ADJACENT:
+        d = _pair_distance(caps[one], caps[other])
+        for name in (one, other):
+            out[name] = min(out[name], d)
+        if d < best:
+            best, pair = d, (one, other)
+    return np.clip(np.array([out[n] for n in _LINKS]), 0.0, CLIP), pair
+
+
+def _pair_at(q: np.ndarray, platform, robot, pair) -> float:
+    pts, tl, _ = g.arm_chain(q, platform, robot)
+    caps = _capsules(pts, tl, robot)
+    name, other = pair
+    return _pair_distance(caps[name], caps[other] if isinstance(other, str) else other)
+
+
+def proximity_features(episode) -> np.ndarray:
+    """The :data:`PROXIMITY_SIZE` proximity numbers of ``episode``'s current state (module doc), float32."""
+    st = episode.state
+    robot = episode.params.robot
+    scene = episode.world.scene_geometry(st, episode.progress)
+    platform = tuple(st.platform.tolist())
+    q = np.asarray(st.q, float)
+    pts, tl, _ = g.arm_chain(q, platform, robot)
+    clear, pair = clearances(pts, tl, scene, robot)
+    grad = np.zeros(4)
+    if pair is not None:
+        for i in range(4):
+            dq = np.zeros(4)
+            dq[i] = STEP
+            grad[i] = (_pair_at(q + dq, platform, robot, pair) - _pair_at(q - dq, platform, robot, pair)) / (2 * STEP)
+    return np.concatenate([clear / CLIP, np.clip(grad, -1.0, 1.0)]).astype(np.float32)

@@ -1,0 +1,150 @@
+"""Proximity sensing of the global policy (sim2d.proximity, departure A32), the mode-seeking refits of its clone,
+and recipes that extend other recipes."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import sim2d
+from sim2d import geometry
+from sim2d.proximity import CLIP, PROXIMITY_SIZE, clearances, proximity_features
+
+
+def _rollout(env, seed, steps=8):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        obs, _, term, trunc, _ = env.step(0.3 * env.action_space.high * rng.uniform(-1, 1, 4).astype(np.float32))
+        out.append(obs)
+        if term or trunc:
+            break
+    return out
+
+
+def test_proximity_appends_features_and_leaves_the_table1_state_and_the_episode_unchanged():
+    plain = sim2d.make_env("global", damper="FD-5", difficulty="low")
+    sensed = sim2d.make_env("global", damper="FD-5", difficulty="low", proximity=True)
+    assert sensed.observation_space.shape == (plain.observation_space.shape[0] + PROXIMITY_SIZE,)
+    a, b = _rollout(plain, 5), _rollout(sensed, 5)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert y.shape == (34,)
+        np.testing.assert_array_equal(x, y[:25])
+        assert np.all(y[25:30] >= 0) and np.all(y[25:30] <= 1) and np.all(np.abs(y[30:]) <= 1)
+
+
+def test_a_free_start_reads_at_least_the_start_samplers_margin_clear():
+    env = sim2d.make_env("global", damper="FDZ-5F", difficulty="high", proximity=True)
+    for seed in range(5):
+        obs, _ = env.reset(seed=seed)
+        # the start sampler keeps 1 cm from every obstacle; settling the line may take a little of it
+        assert obs[25:30].min() * CLIP > 0.005
+
+
+def test_moving_along_the_gradient_opens_the_smallest_clearance():
+    env = sim2d.make_env("global", damper="FD-5", difficulty="low", proximity=True)
+    checked = 0
+    for seed in range(30):
+        env.reset(seed=seed)
+        ep = env.unwrapped.episode
+        f = proximity_features(ep)
+        if f[:5].min() >= 1.0 or np.linalg.norm(f[5:]) < 1e-3:
+            continue
+        st, robot = ep.state, ep.params.robot
+        scene = ep.world.scene_geometry(st, ep.progress)
+        platform = tuple(st.platform.tolist())
+        q = np.asarray(st.q, float)
+
+        def smallest(qq):
+            pts, tl, _ = geometry.arm_chain(qq, platform, robot)
+            return clearances(pts, tl, scene, robot)[0].min()
+
+        step = 2e-3 * f[5:] / np.linalg.norm(f[5:])
+        assert smallest(q + step) > smallest(q) > smallest(q - step)
+        checked += 1
+    assert checked >= 5
+
+
+def test_proximity_is_refused_where_it_means_nothing():
+    with pytest.raises(ValueError, match="proximity 'yes'"):
+        sim2d.make_env("global", proximity="yes")
+    with pytest.raises(TypeError, match="proximity"):
+        sim2d.make_env("approach", proximity=True)
+
+
+def test_the_master_feeds_a_proximity_trained_global_policy_its_features():
+    seen = []
+
+    class Probe:
+        trained_env_kwargs = {"proximity": True}
+
+        def predict(self, obs, deterministic=True):
+            seen.append(np.asarray(obs))
+            return np.zeros(4, np.float32)
+
+    env = sim2d.make_env("master", damper="FD-5", difficulty="low",
+                         sub_policies={"global": Probe(), "approach": Probe(), "tighten": Probe()})
+    env.reset(seed=3)
+    at_start = proximity_features(env.unwrapped.episode)
+    env.step(-1)  # eq. 9: -1 is the global policy
+    assert seen and all(o.shape == (34,) for o in seen)
+    np.testing.assert_array_equal(seen[0][25:], at_start)
+
+
+def test_new_settings_at_their_defaults_leave_the_cache_keys_unchanged():
+    from agents.expert.dataset import DatasetConfig
+    from agents.imitation_config import ImitationConfig
+    from agents.io import config_hash
+
+    cfg = ImitationConfig()
+    assert not {"proximity", "mode_refits", "mode_sigma"} & set(cfg.model_dump())
+    ds = DatasetConfig(damper="FD-5", difficulty="low", episodes=800, action_noise=0.2, planner=cfg.planner)
+    assert "proximity" not in ds.model_dump()
+    assert config_hash(ds) != config_hash(ds.model_copy(update={"proximity": True}))
+    assert ImitationConfig(mode_refits=2).model_dump()["mode_refits"] == 2
+
+
+def test_mode_seeking_refits_pick_one_way_round_instead_of_the_average():
+    from agents.imitation import behaviour_clone, mode_seeking_refits
+    from agents.imitation_config import ImitationConfig
+    from agents.networks import Actor
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (2000, 3)).astype(np.float32)
+    # two experts: +0.8 or -0.8 on the first joint for the same states (one way round or the other), 60:40
+    y = np.where(rng.random((2000, 1)) < 0.6, 0.8, -0.8) * np.ones((1, 2))
+    y = y.astype(np.float32)
+    torch.manual_seed(0)
+    actor = Actor(3, 2, [-1, -1], [1, 1], hidden=(32, 32))
+    behaviour_clone(actor, x, y, epochs=5, batch_size=128, lr=1e-3, seed=0)
+    with torch.no_grad():
+        before = np.abs(actor(torch.as_tensor(x)).numpy()[:, 0]).mean()
+    mode_seeking_refits(actor, x, y, ImitationConfig(mode_refits=4, mode_sigma=0.3, dagger_epochs=5,
+                                                     normalise_inputs=False), seed=0)
+    with torch.no_grad():
+        after = np.abs(actor(torch.as_tensor(x)).numpy()[:, 0]).mean()
+    assert before < 0.4  # eq. 5 alone averages the two ways (0.6 * 0.8 - 0.4 * 0.8 = 0.16)
+    assert after > 0.6  # the refits follow the larger mode
+
+
+def test_a_recipe_extends_another_and_says_only_what_differs(tmp_path):
+    from agents.run_config import ConfigError, make_config
+    from reproductions.recipes import load_recipe
+
+    base, transfer = load_recipe("tighten"), load_recipe("tighten_transfer")
+    assert "extends" not in transfer and transfer["init_from"].endswith("FD-5-low-s{seed}.pt")
+    assert (transfer["damper"], transfer["ddpg"]["actor_lr"], transfer["ddpg"]["actor_warmup_updates"]) == ("FDZ-5F", 1e-4, 5000)
+    assert transfer["steps"] == base["steps"] and transfer["env_kwargs"] == base["env_kwargs"]
+    assert transfer["ddpg"]["gamma"] == base["ddpg"]["gamma"]
+    (tmp_path / "a.toml").write_text('extends = "b.toml"\nsteps = 5\n')
+    (tmp_path / "b.toml").write_text('policy = "global"\nsteps = 9\nseed = 4\n')
+    cfg = make_config(tmp_path / "a.toml")
+    assert (cfg.steps, cfg.seed) == (5, 4)
+    (tmp_path / "loop.toml").write_text('extends = "loop.toml"\n')
+    with pytest.raises(ConfigError, match="levels of extends"):
+        make_config(tmp_path / "loop.toml")
+    (tmp_path / "bad.toml").write_text("extends = 3\n")
+    with pytest.raises(ConfigError, match="extends 3"):
+        make_config(tmp_path / "bad.toml")
