@@ -9,11 +9,12 @@ held-out episodes), from a start at least 1 cm clear of everything: the first mo
 The features are sim2d.proximity's (departure A32): the clearance of each of the 5 arm capsules to the
 nearest obstacle or non-adjacent link and the gradient of the smallest with respect to the 4 joint angles.
 
-D's episodes are replayed (reset with their seed, the executed actions stepped; the world is
-deterministic, checked against D's stored observations) to compute the features for every sample.
+The features come from a D collected with ``proximity = true`` (its last 9 columns; the first 25 are
+bit-identical to the D without), or D's episodes are replayed (reset with their seed, the executed actions
+stepped; the world is deterministic, checked against D's stored observations) to compute them.
 
-    python experiments/global_proximity/proximity.py --dataset cache/expert/dataset-c204c224015c.npz \
-        --damper FD-5 --difficulty low --seeds 0 1 --episodes 100
+    python experiments/global_proximity/proximity.py --dataset cache/expert/dataset-a0b16a52bf54.npz \
+        --damper FD-5 --difficulty low --seeds 0 1 2 --arms none prox --reweight 3 --out ab.csv
 """
 from __future__ import annotations
 
@@ -115,9 +116,12 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     ds = Dataset.load(a.dataset)
     t0 = time.time()
-    cache = a.dataset.with_suffix(".a32.npy")
-    feats = np.load(cache) if cache.is_file() else replay_features(ds, a.damper, a.difficulty)
-    np.save(cache, feats)
+    if ds.obs.shape[1] == 25 + PROXIMITY_SIZE:  # a D collected with proximity = true: its last columns
+        ds.obs, feats = ds.obs[:, :25], ds.obs[:, 25:]
+    else:
+        cache = a.dataset.with_suffix(".a32.npy")
+        feats = np.load(cache) if cache.is_file() else replay_features(ds, a.damper, a.difficulty)
+        np.save(cache, feats)
     print(f"features of {len(ds)} samples in {time.time() - t0:.0f} s; share with clearance < 2 cm: "
           f"{float(np.mean(feats[:, :5].min(1) < 0.2)):.2f}", flush=True)
     import sim2d
