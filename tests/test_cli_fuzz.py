@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,6 +20,16 @@ from hypothesis import strategies as st
 from plmr_cli.main import main
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _in_a_scratch_folder(tmp_path_factory):
+    """Every example runs in a scratch folder: a fuzzed ``--out`` such as ``0`` or ``a=b`` is a valid folder name,
+    which the command creates before its work starts (it used to litter the repository root)."""
+    here = os.getcwd()
+    os.chdir(tmp_path_factory.mktemp("fuzz_cwd"))
+    yield
+    os.chdir(here)
 
 
 class _WorkStarts(BaseException):
