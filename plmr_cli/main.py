@@ -5,6 +5,7 @@ values, bad config files, unwritable folders) into one line on stderr and exit c
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -45,7 +46,28 @@ def _register() -> None:
 _register()
 
 
-def _raise_stopped(signum: int, frame: object) -> None:
+#: where cffi enters Python from C for pymunk (collision handlers, sim2d.world): an exception raised in there
+#: is printed and swallowed by cffi instead of reaching the command
+_C_CALLBACK_FILE = os.path.join("pymunk", "_callbacks.py")
+RESEND_DELAY_S = 0.01  #: how soon a signal that arrived inside such a callback is sent again
+
+
+def _inside_c_callback(frame) -> bool:
+    while frame is not None:
+        if frame.f_code.co_filename.endswith(_C_CALLBACK_FILE):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _raise_stopped(signum: int, frame) -> None:
+    """Raise :class:`Stopped`; inside a pymunk callback, where cffi would swallow it (and the Ctrl-C would be
+    lost), send the signal again a moment later instead, when the world step has returned."""
+    if _inside_c_callback(frame):
+        timer = threading.Timer(RESEND_DELAY_S, os.kill, (os.getpid(), signum))
+        timer.daemon = True
+        timer.start()
+        return
     raise Stopped(signum)
 
 

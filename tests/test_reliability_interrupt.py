@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from agents.parallel import InlineSource
+from plmr_cli.errors import Stopped
 from plmr_cli.main import main
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -285,3 +286,37 @@ def test_a_training_interrupt_from_another_command_is_one_line(tmp_path, capsys,
     assert main(["reproduce", "fig4", "--preset", "smoke", "--out", str(tmp_path / "results")]) == 143
     err = _one_line(capsys)
     assert "SIGTERM at 5/50 steps" in err and "resume.pt" in err
+
+
+def test_a_signal_inside_a_pymunk_callback_is_not_lost():
+    """cffi prints and swallows an exception raised inside a callback from C, and pymunk's collision handlers
+    are such callbacks: a Ctrl-C that arrived while one ran used to vanish (``plmr scripted`` ran on). The
+    handler now sends the signal again once the world step has returned."""
+    import sim2d
+    from plmr_cli import main as cli
+
+    env = sim2d.make_env("global", damper="FD-5", difficulty="low")
+    previous = signal.signal(signal.SIGINT, cli._raise_stopped)
+    calls = {"n": 0}
+    try:
+        with pytest.raises(Stopped):
+            for episode in range(30):
+                env.reset(seed=episode)
+                world = env.unwrapped.episode.world
+                begin = world._on_begin
+
+                def signal_inside(*args, _begin=begin, **kwargs):
+                    calls["n"] += 1
+                    if calls["n"] == 1:
+                        os.kill(os.getpid(), signal.SIGINT)  # handled while Python runs inside the callback
+                    return _begin(*args, **kwargs)
+
+                world.space.on_collision(None, None, begin=signal_inside, separate=world._on_separate)
+                for _ in range(200):
+                    if any(env.step(env.action_space.high)[2:4]):
+                        break
+                if calls["n"]:
+                    time.sleep(0.5)  # the signal comes again within RESEND_DELAY_S
+        assert calls["n"] >= 1
+    finally:
+        signal.signal(signal.SIGINT, previous)
