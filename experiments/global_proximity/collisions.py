@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     print(f"{a.policy}, {a.episodes} episodes from seed {a.seed}: {dict(ends)}")
     print("contacts:", ", ".join(f"{k} {v}" for k, v in contacts.most_common()))
     print("collision step (0.1 s):", sorted(steps))
-    print(f"within 0.7 s of the start: {sum(s <= 7 for s in steps)} of {len(steps)}")
+    print(f"within 0.8 s (8 control steps) of the start: {sum(s <= 8 for s in steps)} of {len(steps)}")
     print("tool to stand-off point at the collision (m):", np.round(sorted(dist), 3).tolist())
     return 0
 

@@ -3,7 +3,7 @@ planner expert? (An A/B on the same expert data D, no DAgger, no DDPG.)
 
 The global policy's Table 1 state (P_m, P_j, C, D, M_wp, M_tp_g) carries the obstacles only implicitly: the
 net must learn where the conductors, clamps, weights and bolts are from the joint angles and the mesh
-offsets. 9 of 20 collisions of the shipped FD-5 low seed-0 policy happen within 0.7 s of the start (60
+offsets. 9 of 20 collisions of the shipped FD-5 low seed-0 policy happen within 0.8 s of the start (60
 held-out episodes), from a start at least 1 cm clear of everything: the first moves go the wrong way.
 
 The features are sim2d.proximity's (departure A32): the clearance of each of the 5 arm capsules to the
