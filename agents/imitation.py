@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.expert.dataset import Dataset, collect_dataset, default_cache_dir
+from agents.expert.dataset import Dataset, collect_dataset, default_cache_dir, global_env
 from agents.expert.forest import fit_or_load_forest
 from agents.imitation_config import ForestConfig, ImitationConfig, PlannerConfig  # noqa: F401  (re-exported)
 from agents.io import atomic_write_bytes, atomic_write_json, config_hash, manifest
@@ -56,13 +56,6 @@ def expert_dataset(damper: str, difficulty: str, cfg: ImitationConfig, cache_dir
     return collect_dataset(damper, difficulty, cfg.episodes, cfg.data_seed, planner=cfg.planner, cache_dir=cache_dir,
                            action_noise=cfg.action_noise, workers=workers, progress=progress, proximity=cfg.proximity)
 
-
-def global_env(damper: str, difficulty: str, cfg: ImitationConfig):
-    """The global policy's env as ``cfg`` sees it (with the proximity features of A32 when ``cfg.proximity``)."""
-    import sim2d
-
-    extra = {"proximity": True} if cfg.proximity else {}
-    return sim2d.make_env("global", damper=damper, difficulty=difficulty, **extra)
 
 
 def cached_forest_metrics(ds: Dataset, cfg: ImitationConfig, cache_dir: str | Path) -> dict[str, Any] | None:
@@ -250,7 +243,7 @@ def _keep_best_iterate(actor: torch.nn.Module, iterates: list[tuple[dict, float]
     """
     from agents.evaluate import evaluate_policy
 
-    last = evaluate_policy(_ActorPolicy(actor), lambda: global_env(damper, difficulty, cfg),
+    last = evaluate_policy(_ActorPolicy(actor), lambda: global_env(damper, difficulty, proximity=cfg.proximity),
                            cfg.dagger_episodes, _dagger_seed(cfg, seed, len(iterates)))
     candidates = iterates + [(copy.deepcopy(actor.state_dict()), float(last["success_rate"]))]
     best = max(range(len(candidates)), key=lambda k: (candidates[k][1], k))
@@ -348,10 +341,11 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
                 iterates.append((copy.deepcopy(agent.actor.state_dict()), part.success_rate))
             obs_agg.append(part.obs)
             y_agg.append(labels(part.obs, part.actions))
-            behaviour_clone(agent.actor, np.concatenate(obs_agg), np.concatenate(y_agg), epochs=cfg.dagger_epochs,
+            x_all, y_all_agg = np.concatenate(obs_agg), np.concatenate(y_agg)
+            behaviour_clone(agent.actor, x_all, y_all_agg, epochs=cfg.dagger_epochs,
                             batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed + r + 1,
                             normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)
-            mode_seeking_refits(agent.actor, np.concatenate(obs_agg), np.concatenate(y_agg), cfg, seed + 100 * (r + 1))
+            mode_seeking_refits(agent.actor, x_all, y_all_agg, cfg, seed + 100 * (r + 1))
         if iterates:
             info["dagger_kept"] = _keep_best_iterate(agent.actor, iterates, damper, difficulty, cfg, seed)
             say(f"imitation: kept DAgger iterate {info['dagger_kept']['iterate']} "
@@ -401,7 +395,7 @@ def cloned_global_actor(damper: str = "FD-5", difficulty: str = "low", *, seed: 
     from agents.run_config import TrainConfig
     from agents.trainer import build_agent
 
-    env = global_env(damper, difficulty, imitation or ImitationConfig())
+    env = global_env(damper, difficulty, proximity=(imitation or ImitationConfig()).proximity)
     try:
         agent = build_agent(TrainConfig(policy="global", damper=damper, difficulty=difficulty, seed=seed, steps=1), env)
     finally:
@@ -440,7 +434,7 @@ def expert_labels(damper: str, difficulty: str, imitation: ImitationConfig | Non
     cache = Path(cache_dir or default_cache_dir())
     ds = expert_dataset(damper, difficulty, cfg, cache)
     if cfg.label_source == "forest":
-        env = global_env(damper, difficulty, cfg)
+        env = global_env(damper, difficulty, proximity=cfg.proximity)
         low, high = env.action_space.low, env.action_space.high
         env.close()
         return ds.obs, fit_or_load_forest(ds, low, high, cfg.forest, cache_dir=cache).predict(ds.obs)

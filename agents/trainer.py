@@ -904,18 +904,19 @@ def build_trainer(
     wants_bc = config.algo == "ddpg" and config.ddpg.bc_alpha > 0
     bc_data: tuple[np.ndarray, np.ndarray] | None = None  # the bc_alpha term's (states, actions), from `expert`
     if expert == "imitation":
+        imitation = run_imitation_config(config, factory)
         if not resume:
             info = init_from_expert(agent, config, factory, Path(out_dir))
             extra["imitation"] = info if isinstance(info, dict) else {}
             if config.imitation.replay_demos:
                 from agents.imitation import demonstrations
 
-                demos = demonstrations(config.damper, config.difficulty, run_imitation_config(config, factory))
+                demos = demonstrations(config.damper, config.difficulty, imitation)
                 extra["imitation"]["replay_demos"] = len(demos)
         if wants_bc:
             from agents.imitation import expert_labels
 
-            bc_data = expert_labels(config.damper, config.difficulty, run_imitation_config(config, factory))
+            bc_data = expert_labels(config.damper, config.difficulty, imitation)
     elif expert == "scripted_init":
         from agents.demos import clone_scripted
 

@@ -131,11 +131,15 @@ class Dataset:
                        {"parts": [p.config for p in parts]})
 
 
-def _make_env(cfg: DatasetConfig):
+def global_env(damper: str, difficulty: str, *, wind: float | None = None, proximity: bool = False):
+    """The global policy's env, with the proximity features of A32 when ``proximity``."""
     import sim2d
 
-    extra = {"proximity": True} if cfg.proximity else {}
-    return sim2d.make_env("global", damper=cfg.damper, difficulty=cfg.difficulty, wind=cfg.wind, **extra)
+    return sim2d.make_env("global", damper=damper, difficulty=difficulty, wind=wind, proximity=proximity)
+
+
+def _make_env(cfg: DatasetConfig):
+    return global_env(cfg.damper, cfg.difficulty, wind=cfg.wind, proximity=cfg.proximity)
 
 
 #: the per-step columns of a roll-out and the per-episode ones
