@@ -59,9 +59,16 @@ def clearances(points, tool_left, scene, robot) -> tuple[np.ndarray, tuple[str, 
     caps = _capsules(points, tool_left, robot)
     out = dict.fromkeys(_LINKS, CLIP)
     best, pair = CLIP, None
+    obstacles = g._scene_obstacles_cached(scene, robot)
     for name in _LINKS:
         cap = caps[name]
-        for obstacle in g._scene_obstacles_cached(scene, robot):
+        ax, ay, bx, by, r = cap
+        reach = r + CLIP  # an obstacle whose bounding box is farther than this on one axis is > CLIP away
+        lo_x, hi_x, lo_y, hi_y = min(ax, bx) - reach, max(ax, bx) + reach, min(ay, by) - reach, max(ay, by) + reach
+        for obstacle in obstacles:
+            box = obstacle[3]
+            if box[0] > hi_x or box[2] < lo_x or box[1] > hi_y or box[3] < lo_y:
+                continue  # it could not lower out[name] (<= CLIP): the result is the same as without the cull
             if name == "base_link" and obstacle[0] == "platform":
                 continue
             d = _pair_distance(cap, obstacle)

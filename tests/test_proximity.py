@@ -67,6 +67,42 @@ def test_moving_along_the_gradient_opens_the_smallest_clearance():
     assert checked >= 5
 
 
+def _clearances_without_the_cull(points, tool_left, scene, robot):
+    """The per-capsule clearances by testing every pair (the definition that the bounding-box cull speeds up)."""
+    from sim2d.proximity import _LINKS, _capsules, _pair_distance
+
+    caps = _capsules(points, tool_left, robot)
+    out = dict.fromkeys(_LINKS, CLIP)
+    for name in _LINKS:
+        for obstacle in geometry._scene_obstacles_cached(scene, robot):
+            if not (name == "base_link" and obstacle[0] == "platform"):
+                out[name] = min(out[name], _pair_distance(caps[name], obstacle))
+    for one, other in geometry.NON_ADJACENT:
+        d = _pair_distance(caps[one], caps[other])
+        out[one], out[other] = min(out[one], d), min(out[other], d)
+    return np.clip(np.array([out[n] for n in _LINKS]), 0.0, CLIP)
+
+
+def test_the_bounding_box_cull_gives_the_clearances_of_every_pair():
+    rng = np.random.default_rng(0)
+    near = 0
+    for damper, difficulty in (("FD-5", "low"), ("FDZ-5F", "high")):
+        env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
+        for seed in range(12):
+            env.reset(seed=seed)
+            ep = env.unwrapped.episode
+            st, robot = ep.state, ep.params.robot
+            scene = ep.world.scene_geometry(st, ep.progress)
+            platform = tuple(st.platform.tolist())
+            for _ in range(20):
+                q = np.asarray(st.q, float) + rng.normal(0.0, 0.4, 4)
+                pts, tl, _ = geometry.arm_chain(q, platform, robot)
+                got = clearances(pts, tl, scene, robot)[0]
+                np.testing.assert_array_equal(got, _clearances_without_the_cull(pts, tl, scene, robot))
+                near += int(got.min() < CLIP)
+    assert near > 50  # the poses come close to obstacles, where the cull must not drop the nearest one
+
+
 def test_proximity_is_refused_where_it_means_nothing():
     with pytest.raises(ValueError, match="proximity 'yes'"):
         sim2d.make_env("global", proximity="yes")
