@@ -56,14 +56,17 @@ def _check_table() -> None:
             raise RuntimeError(f"INDICATOR_SCALES[{name!r}] has {len(INDICATOR_SCALES[name])} entries, the indicator {size}")
 
 
-def policy_obs_scale(policy: str, extra: tuple[str, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+def policy_obs_scale(policy: str, extra: tuple[str, ...] = (), proximity: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """``(offset, scale)`` float32 vectors for the observation of sim2d policy ``policy`` (Table 1 subset),
-    followed by the ``extra`` indicators its env observes (``env.unwrapped.extra_indicators``)."""
+    followed by the ``extra`` indicators its env observes (``env.unwrapped.extra_indicators``), and with
+    ``proximity`` by the proximity features (A32; scale 1: they are already in 0..1 and -1..1)."""
+    from sim2d.proximity import PROXIMITY_SIZE
     from sim2d.tasks import POLICY_INDICATORS
 
     _check_table()
     if policy not in POLICY_INDICATORS:
         raise ValueError(f"unknown policy {policy!r}: allowed {', '.join(POLICY_INDICATORS)}")
     names = POLICY_INDICATORS[policy] + tuple(extra)
-    scale = np.concatenate([np.asarray(INDICATOR_SCALES[n], dtype=np.float32) for n in names])
+    scale = np.concatenate([np.asarray(INDICATOR_SCALES[n], dtype=np.float32) for n in names]
+                           + [np.ones(PROXIMITY_SIZE if proximity else 0, np.float32)])
     return np.zeros_like(scale), scale

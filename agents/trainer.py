@@ -310,7 +310,8 @@ def build_agent(config: TrainConfig, env: gym.Env) -> OffPolicyAgent:
         if config.ddpg.obs_norm == "indicators":  # Table 1 typical magnitudes of the policy's indicators (A14)
             from agents.obsnorm import policy_obs_scale
 
-            obs_norm = policy_obs_scale(config.policy, getattr(env.unwrapped, "extra_indicators", ()))
+            obs_norm = policy_obs_scale(config.policy, getattr(env.unwrapped, "extra_indicators", ()),
+                                        bool(getattr(env.unwrapped, "proximity", False)))
             if obs_norm[1].shape != env.observation_space.shape:
                 raise ConfigError(f"ddpg.obs_norm 'indicators': policy {config.policy!r} has {obs_norm[1].size} "
                                   f"indicator entries, the env observes {env.observation_space.shape}")

@@ -205,8 +205,9 @@ class PlanarLineEnv(_SceneRendering, gym.Env):
 
     def _observe(self) -> np.ndarray:
         if self.frame == "bolt":
-            return observe_in_bolt_frame(self.episode, self.np_random, self._index)
-        obs = self.episode.observation(self.np_random, self._index)
+            obs = observe_in_bolt_frame(self.episode, self.np_random, self._index)
+        else:
+            obs = self.episode.observation(self.np_random, self._index)
         return np.concatenate([obs, proximity_features(self.episode)]) if self.proximity else obs
 
     def _info(self, success: bool, collision: bool, contacts: list[str], fault: bool = False) -> dict[str, Any]:
@@ -267,7 +268,8 @@ class LocalApproachEnv(PlanarLineEnv):
     ``frame="bolt"``: observe the tool error in the bolt's frame and act by a tool twist
     ``Box(-1, 1, (3,))`` (along the bolt axis towards the head, across it, turn rate) that a
     resolved-rate layer turns into the same joint torques (:mod:`sim2d.bolt_frame`, departure A22);
-    ``frame="joint"`` (default) is the paper's interface above. **Version** v0.
+    ``frame="joint"`` (default) is the paper's interface above; ``proximity=True``: also observe the arm's
+    clearances to the obstacles (9 more numbers, :mod:`sim2d.proximity`, departure A32). **Version** v0.
     """
 
     task = policy = "approach"
@@ -280,9 +282,9 @@ class LocalApproachEnv(PlanarLineEnv):
                  params: SceneParams | None = None, start_distance: tuple[float, float] | str | None = None,
                  frame: str = "joint", tightening: str = "feed", start: str | None = None,
                  lead_policy: Any = None, rollout_share: float = 1.0,
-                 period: str = "fixed") -> None:
+                 period: str = "fixed", proximity: bool = False) -> None:
         super().__init__(damper, difficulty, wind, wind_angle, render_mode, params, frame, tightening, start,
-                         lead_policy, rollout_share, period)
+                         lead_policy, rollout_share, period, proximity)
         if start_distance == "adaptive":
             self.curriculum = AdaptiveStartDistance(d_cap=self.episode.params.thresholds.standoff)
             self.start_distance = None

@@ -24,8 +24,9 @@ from sim2d import geometry as g
 CLIP = 0.10  #: m: clearances beyond it read as "far"
 STEP = 1e-3  #: rad: the finite-difference step of the gradient
 PROXIMITY_SIZE = 9  #: 5 clearances + 4 gradient components
-#: the policies whose envs may sense proximity: the global policy, and the single policy that stands in for it
-PROXIMITY_POLICIES = ("global", "single")
+#: the policies whose envs may sense proximity: the global policy, the local approach (whose arm links pass the
+#: damper's clamp and bolt) and the single policy that stands in for them
+PROXIMITY_POLICIES = ("global", "approach", "single")
 _LINKS = ("base_link", "upper_arm", "forearm", "wrist_link", "tool")
 
 

@@ -107,7 +107,22 @@ def test_proximity_is_refused_where_it_means_nothing():
     with pytest.raises(ValueError, match="proximity 'yes'"):
         sim2d.make_env("global", proximity="yes")
     with pytest.raises(TypeError, match="proximity"):
-        sim2d.make_env("approach", proximity=True)
+        sim2d.make_env("tighten", proximity=True)
+
+
+def test_the_bolt_frame_approach_senses_proximity_after_its_own_observation():
+    plain = sim2d.make_env("approach", frame="bolt", tightening="spin")
+    sensed = sim2d.make_env("approach", frame="bolt", tightening="spin", proximity=True)
+    assert sensed.observation_space.shape == (plain.observation_space.shape[0] + PROXIMITY_SIZE,)
+    for seed in range(3):
+        a, _ = plain.reset(seed=seed)
+        b, _ = sensed.reset(seed=seed)
+        np.testing.assert_array_equal(a, b[:a.size])
+        np.testing.assert_array_equal(b[a.size:], proximity_features(sensed.unwrapped.episode))
+    from agents.obsnorm import policy_obs_scale
+
+    _, scale = policy_obs_scale("approach", sensed.unwrapped.extra_indicators, proximity=True)
+    assert scale.shape == sensed.observation_space.shape and np.all(scale[-PROXIMITY_SIZE:] == 1.0)
 
 
 def test_the_master_feeds_a_proximity_trained_global_policy_its_features():
