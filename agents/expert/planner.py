@@ -527,8 +527,8 @@ class PlannerExpert:
     def episode_state(self) -> dict[str, Any]:
         """What this expert carries within the current episode (planner with its generator, plan,
         counters), to continue the episode in another process with :meth:`resume_episode`."""
-        return {"episodes": self._episodes, "planner": self.planner, "plan": self.plan,
-                "retry_in": self._retry_in, "since_check": self._since_check}
+        return {"episodes": self._episodes, "planners": self.planners, "active": self.planners.index(self.planner),
+                "plan": self.plan, "retry_in": self._retry_in, "since_check": self._since_check}
 
     def resume_episode(self, state: dict[str, Any]) -> None:
         """Continue an episode another expert began on an equal env (same reset seed, same steps taken):
@@ -536,11 +536,12 @@ class PlannerExpert:
         ep = self.episode
         self._world_id = id(ep.world)
         self._episodes = int(state["episodes"])
-        planner = state["planner"]
-        planner.robot, planner.th = ep.params.robot, ep.params.thresholds
-        self.stats.merge(planner.stats)
-        planner.stats = self.stats
-        self.planner, self.plan = planner, state["plan"]
+        self.planners = state["planners"]
+        self.stats.merge(self.planners[0].stats)  # one stats object, shared by the planners
+        for planner in self.planners:
+            planner.robot, planner.th = ep.params.robot, ep.params.thresholds
+            planner.stats = self.stats
+        self.planner, self.plan = self.planners[state["active"]], state["plan"]
         self._retry_in, self._since_check = state["retry_in"], state["since_check"]
 
     # ------------------------------------------------------------------ internals
@@ -551,8 +552,12 @@ class PlannerExpert:
             self._episodes += 1
             ep = self.episode
             rng = np.random.default_rng([self.seed, self._episodes])
-            self.planner = RRTForestPlanner(ep.params.robot, ep.params.thresholds, self.config, rng)
-            self.planner.stats = self.stats
+            #: one planner per margin attempt (PlannerConfig.attempts), sharing the episode's generator
+            self.planners = [RRTForestPlanner(ep.params.robot, ep.params.thresholds, c, rng)
+                             for c in self.config.attempts()]
+            for planner in self.planners:
+                planner.stats = self.stats
+            self.planner = self.planners[0]  #: the planner of the current plan: its margins check the plan
             self.plan: Plan | None = None
             self._retry_in = 0
             self._since_check = 0
@@ -563,14 +568,18 @@ class PlannerExpert:
 
     def _replan(self, q: np.ndarray) -> None:
         scene, approach = self._scenes()
-        self.plan = self.planner.plan(q, scene, approach)
+        for planner in self.planners:  # the wide margins first (PlannerConfig.wide_margins)
+            self.plan = planner.plan(q, scene, approach)
+            if self.plan is not None:
+                self.planner = planner
+                break
         self._since_check = 0
         if self.plan is None:
             self._retry_in = self.config.retry_every
 
     def _monitor(self, q: np.ndarray) -> None:
         """Re-check the remaining path on the current scene; repair or re-plan when blocked."""
-        c = self.config
+        c = self.planner.config  # the margins the plan was made with
         scene, _ = self._scenes()
         checker = self.planner.checker(scene)
         wps = self.plan.waypoints
@@ -605,7 +614,7 @@ class PlannerExpert:
     def _shortcut_to_goal(self, q: np.ndarray) -> None:
         """Go straight for the goal as soon as the straight segment to it is free (checked every step),
         so the expert's action depends on the current state rather than on where the path began."""
-        c = self.config
+        c = self.planner.config
         scene, _ = self._scenes()
         checker = self.planner.checker(scene)
         goal = self.plan.waypoints[-1]
@@ -648,7 +657,7 @@ class PlannerExpert:
     def _segment_free(self, q: np.ndarray, q_next: np.ndarray) -> bool:
         scene, _ = self._scenes()
         checker = self.planner.checker(scene)
-        m0 = self.planner.root_margin(q, checker, self.config.edge_margin)
+        m0 = self.planner.root_margin(q, checker, self.planner.config.edge_margin)
         ok = self.planner._root_edge_free(q, q_next, checker, m0)
         self.stats.checks += checker.n_checked
         return ok
