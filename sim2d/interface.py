@@ -8,8 +8,8 @@ paper     the paper's letter: world-frame Table 1 errors in, joint torques out, 
 bolt      the learnable default: the local policies observe the tool error in the bolt's frame and
           command a tool twist (``frame="bolt"``, A22); the bolt turns only under the socket's own
           spin torque, which only the tightening policy (and the single policy) commands
-          (``tightening="spin"``, A26); the global and single policies keep joint torques and also
-          sense the arm's clearances to the obstacles (``proximity=True``, A32); a master decision ends
+          (``tightening="spin"``, A26); the global and single policies keep joint torques; they and the
+          approach also sense the arm's clearances to the obstacles (``proximity=True``, A32); a master decision ends
           early when the active sub-policy's sub-goal holds (``period="subgoal"``, A30), and so does a
           local policy's lead-in (A29)
 ========  =====================================================================================
@@ -22,7 +22,7 @@ INTERFACES = ("bolt", "paper")
 
 _BOLT: dict[str, dict[str, str | bool]] = {
     "global": {"tightening": "spin", "proximity": True},
-    "approach": {"frame": "bolt", "tightening": "spin", "period": "subgoal"},
+    "approach": {"frame": "bolt", "tightening": "spin", "period": "subgoal", "proximity": True},
     "tighten": {"frame": "bolt", "tightening": "spin", "period": "subgoal"},
     "single": {"tightening": "spin", "proximity": True},
     "master": {"tightening": "spin", "period": "subgoal"},

@@ -49,7 +49,8 @@ def test_train_config_defaults_to_the_bolt_interface():
         {"frame": "bolt", "tightening": "spin", "period": "subgoal"}
     assert EnvFactory.from_config(make_config(overrides={"policy": "tighten", "interface": "paper"})).env_kwargs == {}
     cfg = make_config(overrides={"policy": "approach", "env_kwargs": {"frame": "joint"}})
-    assert EnvFactory.from_config(cfg).env_kwargs == {"frame": "joint", "tightening": "spin", "period": "subgoal"}
+    assert EnvFactory.from_config(cfg).env_kwargs == {"frame": "joint", "tightening": "spin", "period": "subgoal",
+                                                      "proximity": True}
 
 
 def test_bolt_frame_tightening_needs_a_rising_spin_torque():
