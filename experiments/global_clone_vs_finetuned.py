@@ -90,10 +90,16 @@ def main(argv: list[str] | None = None) -> int:
     lo, hi = bootstrap_ci([r.pop("_diff") for r in rows])
     mean = float(np.mean([r["fine_tuned_success"] - r["clone_success"] for r in rows]))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    with args.out.open("w", newline="") as fh:
+    kept = []  # the other settings' rows of an earlier run stay
+    if args.out.is_file():
+        with args.out.open(newline="") as fh:
+            kept = [r for r in csv.DictReader(fh) if (r["damper"], r["difficulty"]) != (args.damper, args.difficulty)]
+    tmp_out = args.out.with_name(args.out.name + ".tmp")
+    with tmp_out.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
         writer.writeheader()
-        writer.writerows(rows)
+        writer.writerows(sorted(kept + rows, key=lambda r: (r["damper"], r["difficulty"] != "low", int(r["seed"]))))
+    tmp_out.replace(args.out)
     for r in rows:
         print(f"seed {r['seed']}: clone {r['clone_success']:.0f} %, fine-tuned {r['fine_tuned_success']:.0f} %")
     print(f"fine-tuned - clone: {mean:+.1f} points, 95 % CI over seeds [{lo:+.1f}, {hi:+.1f}] -> {args.out}")
