@@ -129,8 +129,8 @@ def claim_c1(fig4: dict[str, Any]) -> Claim:
             parts.append(f"the master trained for only {n} episodes per seed (< {SETTLE_MIN_EPISODES}), so settling "
                          "by ~500 episodes cannot be shown")
         if not above:
-            parts.append("DDQN and DQN final returns are not separated beyond the seed-to-seed noise; over sub-policies "
-                         "that rarely succeed both masters see nearly the same returns whatever they choose")
+            parts.append("DDQN and DQN final returns are not separated beyond the seed-to-seed noise ("
+                         "both masters switch between the same frozen sub-policies)")
         cause = "; ".join(parts)
     return Claim("C1", statement, verdict, rule, nums, cause)
 
