@@ -107,7 +107,8 @@ def test_resume_between_episodes_keeps_the_start_curriculum(tmp_path):
     def run(out: Path, steps: int, resume: bool = False) -> None:
         over = {**OVERRIDES, "policy": "approach", "steps": steps, "eval_every": 0, "eval_episodes": 0}
         cfg = make_config("reproductions/recipes/approach.toml", over)
-        cfg = cfg.model_copy(update={"env_kwargs": {"start": "handover"}})  # no shipped global policy to lead in
+        # no shipped global policy to lead in; without proximity (A32) step 170 falls between two episodes
+        cfg = cfg.model_copy(update={"env_kwargs": {"start": "handover", "proximity": False}})
         build_trainer(cfg, out, resume=resume, quiet=True).run()
 
     whole, split = tmp_path / "whole", tmp_path / "split"

@@ -206,7 +206,9 @@ def test_bolt_frame_approach_with_the_adaptive_curriculum_trains_and_logs_its_st
     """The bolt-frame config of results/learning (A22-A24) runs end to end: a 3-D twist agent, training
     starts from the curriculum (within its first 1 cm) logged per episode, evaluation from the stand-off."""
     cfg = make_config(overrides={"policy": "approach", "steps": 120, "eval_every": 0, "eval_episodes": 1,
-                                 "env_kwargs": {"frame": "bolt"}, "train_env_kwargs": {"start_distance": "adaptive"},
+                                 # without proximity (A32) the curriculum's first stage outlasts these 120 steps
+                                 "env_kwargs": {"frame": "bolt", "proximity": False},
+                                 "train_env_kwargs": {"start_distance": "adaptive"},
                                  "ddpg": {"learning_starts": 50, "reward_scale": 0.01, "gamma": 0.8}})
     trainer = build_trainer(cfg, tmp_path / "run", quiet=True)
     summary = trainer.run()
