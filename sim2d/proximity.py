@@ -1,4 +1,4 @@
-"""Proximity sensing of the global policy (``proximity=True``, departure A32).
+"""Proximity sensing of the global policy, and of the local approach and the single policy (``proximity=True``, A32).
 
 The global policy's Table 1 state (P_m, P_j, C, D, M_wp, M_tp) tells it where the obstacles are only
 through the joint angles and the mesh offsets, so a network must learn the geometry of four conductors,
