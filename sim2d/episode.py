@@ -199,11 +199,7 @@ class Episode:
             points, tool_left, tool_angle = geometry.arm_chain(q, platform, robot)
             if start == "free" and (abs(points[3][0]) > wrist_box or abs(points[3][1]) > wrist_box):
                 continue
-            (bx, by), (sx, sy), (ex, ey), (wx, wy), (tx, ty) = points  # geometry.chain_collides's capsules
-            lx, ly = tool_left
-            r = robot.link_radius
-            caps = {"base_link": (bx, by, sx, sy, r), "upper_arm": (sx, sy, ex, ey, r), "forearm": (ex, ey, wx, wy, r),
-                    "wrist_link": (wx, wy, lx, ly, r), "tool": (lx, ly, tx, ty, robot.tool_radius)}
+            caps = geometry.chain_capsules(points, tool_left, robot)
             if not self._collides(caps, tool_angle, scene, 0.01):
                 return q
         raise RuntimeError(f"no collision-free start of kind {start!r} found (target {scene.target})")

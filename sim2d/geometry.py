@@ -337,12 +337,19 @@ def chain_collides(points: list[tuple[float, float]], tool_left: tuple[float, fl
                    scene: SceneGeometry, robot: RobotParams, *, margin: float = 0.0, coax_tol: float = 0.006,
                    ang_tol: float = 0.15) -> bool:
     """:func:`collides` for the float chain of :func:`arm_chain` (no ArmPose built)."""
+    return bool(_collisions(chain_capsules(points, tool_left, robot), tool_angle, scene, robot, margin, coax_tol,
+                            ang_tol, True))
+
+
+def chain_capsules(points: list[tuple[float, float]], tool_left: tuple[float, float],
+                   robot: RobotParams) -> dict[str, tuple[float, float, float, float, float]]:
+    """The arm's capsules (ax, ay, bx, by, radius) from the float chain of :func:`arm_chain`, the form
+    :func:`_collisions` reads."""
     (bx, by), (sx, sy), (ex, ey), (wx, wy), (tx, ty) = points
     lx, ly = tool_left
     r = robot.link_radius
-    caps = {"base_link": (bx, by, sx, sy, r), "upper_arm": (sx, sy, ex, ey, r), "forearm": (ex, ey, wx, wy, r),
+    return {"base_link": (bx, by, sx, sy, r), "upper_arm": (sx, sy, ex, ey, r), "forearm": (ex, ey, wx, wy, r),
             "wrist_link": (wx, wy, lx, ly, r), "tool": (lx, ly, tx, ty, robot.tool_radius)}
-    return bool(_collisions(caps, tool_angle, scene, robot, margin, coax_tol, ang_tol, True))
 
 
 def _collisions(caps: dict[str, tuple[float, float, float, float, float]], tool_angle: float,

@@ -30,14 +30,6 @@ PROXIMITY_POLICIES = ("global", "approach", "single")
 _LINKS = ("base_link", "upper_arm", "forearm", "wrist_link", "tool")
 
 
-def _capsules(points, tool_left, robot) -> dict[str, tuple[float, float, float, float, float]]:
-    (bx, by), (sx, sy), (ex, ey), (wx, wy), (tx, ty) = points
-    lx, ly = tool_left
-    r = robot.link_radius
-    return {"base_link": (bx, by, sx, sy, r), "upper_arm": (sx, sy, ex, ey, r), "forearm": (ex, ey, wx, wy, r),
-            "wrist_link": (wx, wy, lx, ly, r), "tool": (lx, ly, tx, ty, robot.tool_radius)}
-
-
 def _pair_distance(cap, other) -> float:
     """Distance between capsule ``cap`` = (ax, ay, bx, by, r) and ``other``: an obstacle (name, kind, data, box)
     of :func:`sim2d.geometry._scene_obstacles` or another capsule (a 5-tuple)."""
@@ -57,7 +49,7 @@ def _pair_distance(cap, other) -> float:
 def clearances(points, tool_left, scene, robot) -> tuple[np.ndarray, tuple[str, object] | None]:
     """Per arm capsule, the distance to the nearest obstacle or non-adjacent link (m, at most :data:`CLIP`),
     and the closest pair overall (link name, obstacle or other link name), None when all are ``CLIP`` clear."""
-    caps = _capsules(points, tool_left, robot)
+    caps = g.chain_capsules(points, tool_left, robot)
     out = dict.fromkeys(_LINKS, CLIP)
     best, pair = CLIP, None
     obstacles = g._scene_obstacles_cached(scene, robot)
@@ -88,7 +80,7 @@ def clearances(points, tool_left, scene, robot) -> tuple[np.ndarray, tuple[str, 
 
 def _pair_at(q: np.ndarray, platform, robot, pair) -> float:
     pts, tl, _ = g.arm_chain(q, platform, robot)
-    caps = _capsules(pts, tl, robot)
+    caps = g.chain_capsules(pts, tl, robot)
     name, other = pair
     return _pair_distance(caps[name], caps[other] if isinstance(other, str) else other)
 

@@ -69,9 +69,9 @@ def test_moving_along_the_gradient_opens_the_smallest_clearance():
 
 def _clearances_without_the_cull(points, tool_left, scene, robot):
     """The per-capsule clearances by testing every pair (the definition that the bounding-box cull speeds up)."""
-    from sim2d.proximity import _LINKS, _capsules, _pair_distance
+    from sim2d.proximity import _LINKS, _pair_distance
 
-    caps = _capsules(points, tool_left, robot)
+    caps = geometry.chain_capsules(points, tool_left, robot)
     out = dict.fromkeys(_LINKS, CLIP)
     for name in _LINKS:
         for obstacle in geometry._scene_obstacles_cached(scene, robot):

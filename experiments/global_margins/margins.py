@@ -26,8 +26,8 @@ def scaled_planner(scale: float):
     from agents.imitation_config import PlannerConfig
     from reproductions.recipes import load_recipe
 
-    d = PlannerConfig(**load_recipe("global")["imitation"]["planner"])  # the recipe's planner, as its D
-    return d.model_copy(update={k: getattr(d, k) * scale for k in ("node_margin", "edge_margin", "recheck_margin")})
+    # the recipe's planner, as its D, with the margins scaled outright (no wide_margins fall-back)
+    return PlannerConfig(**load_recipe("global")["imitation"]["planner"]).margins_scaled(scale)
 
 
 def main(argv=None) -> int:
