@@ -489,8 +489,8 @@ def worker_context(start_method: str | None = None) -> Any:
     return ctx
 
 
-def drain_chunks(source: Any, max_items: int, timeout: float) -> Polled:
-    """The ``poll`` of a source whose workers send chunks (:class:`ProcessSource`, ``agents.ray_source.RaySource``):
+def drain_chunks(source: WorkerPoolSource, max_items: int, timeout: float) -> Polled:
+    """The ``poll`` of a :class:`WorkerPoolSource` (:class:`ProcessSource`, ``agents.ray_source.RaySource``):
     up to ``max_items`` transitions from ``source._pending`` (entries ``[worker, chunk, next row, records]``),
     calling ``source._receive(wait)`` for more until ``timeout`` s have passed or something arrived; a chunk's
     episode records are released with its last row."""
@@ -519,13 +519,84 @@ def drain_chunks(source: Any, max_items: int, timeout: float) -> Polled:
     return Polled(transitions, episodes)
 
 
-class ProcessSource(ExperienceSource):
+class WorkerPoolSource(ExperienceSource):
+    """What the sources of N workers sending packed chunks share (:class:`ProcessSource`,
+    ``agents.ray_source.RaySource``): the checks of ``workers`` and ``chunk_size``, the per-worker
+    counters that :func:`drain_chunks` keeps and the checkpoint state (:meth:`state_dict`).
+
+    A subclass sets :attr:`state_kind`, starts its workers, implements :meth:`_receive` and, in its
+    :meth:`load_state_dict`, checks the state's ``kind`` before :meth:`_load_counters`.
+    """
+
+    #: the ``kind`` that :meth:`state_dict` writes
+    state_kind: str
+
+    def __init__(self, env_factory: EnvFactory, agent: OffPolicyAgent, workers: int, seed: int,
+                 chunk_size: int) -> None:
+        if not 1 <= workers <= 64:
+            raise ValueError(f"workers must be in 1..64, got {workers!r}")
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1, got {chunk_size!r}")
+        self.env_factory = env_factory
+        self.agent = agent
+        self.workers = int(workers)
+        self.seed = int(seed)
+        self.chunk_size = int(chunk_size)
+        self.env_steps = 0
+        self.generation = 0  #: bumped on every resume, so restarted workers get fresh seeds
+        self.next_episode = [0] * self.workers  #: per worker: first episode index not yet used
+        self.worker_steps = [0] * self.workers  #: transitions delivered, per worker
+        #: per worker: its explorer's state at its last finished episode (None until one finished)
+        self.explorer_states: list[dict[str, Any] | None] = [None] * self.workers
+        self._pending: deque[list[Any]] = deque()  # [worker, chunk, next_row, records]
+
+    @property
+    def num_workers(self) -> int:
+        return self.workers
+
+    @abstractmethod
+    def _receive(self, timeout: float) -> bool:
+        """Move one worker's chunk to ``_pending``; False if none arrived in ``timeout`` seconds."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """Counters and each worker's explorer state at its last finished episode.
+
+        On resume the episodes in flight are lost; every worker restarts on episode indices never
+        used before, with an explorer rebuilt from the next ``generation`` of seeds and then loaded
+        with its saved state when the explorer supports ``load_state_dict`` (DDPG: OU state, RNG and
+        decayed std; DQN: epsilon and RNG), so exploration continues instead of starting over.
+        Not bit-identical to an uninterrupted run (worker timing is not reproducible anyway).
+        """
+        return {
+            "kind": self.state_kind,
+            "env_steps": self.env_steps,
+            "workers": self.workers,
+            "generation": self.generation,
+            "next_episode": [n + 1 for n in self.next_episode],  # skip the episode in flight
+            "worker_steps": list(self.worker_steps),
+            "explorer_states": list(self.explorer_states),
+        }
+
+    def _load_counters(self, state: dict[str, Any]) -> None:
+        """The :meth:`load_state_dict` of a state whose ``kind`` the subclass has checked."""
+        if int(state["workers"]) != self.workers:
+            raise ValueError(f"checkpoint was collected with {state['workers']} workers, not {self.workers}")
+        self.env_steps = int(state["env_steps"])
+        self.generation = int(state["generation"]) + 1
+        self.next_episode = [int(n) for n in state["next_episode"]]
+        self.worker_steps = [int(n) for n in state["worker_steps"]]
+        self.explorer_states = list(state.get("explorer_states") or [None] * self.workers)
+
+
+class ProcessSource(WorkerPoolSource):
     """N worker processes streaming experience to this (learner) process.
 
     ``chunk_size`` transitions per message (a finished episode flushes early); ``queue_chunks`` bounds
     the messages in flight (default ``4 * workers``), so workers that run ahead of the learner block
     instead of piling up stale experience.
     """
+
+    state_kind = "process"
 
     def __init__(
         self,
@@ -538,32 +609,13 @@ class ProcessSource(ExperienceSource):
         queue_chunks: int | None = None,
         start_method: str | None = None,
     ) -> None:
-        if not 1 <= workers <= 64:
-            raise ValueError(f"workers must be in 1..64, got {workers!r}")
-        if chunk_size < 1:
-            raise ValueError(f"chunk_size must be >= 1, got {chunk_size!r}")
-        self.env_factory = env_factory
-        self.agent = agent
-        self.workers = int(workers)
-        self.seed = int(seed)
-        self.chunk_size = int(chunk_size)
+        super().__init__(env_factory, agent, workers, seed, chunk_size)
         self.queue_chunks = int(queue_chunks or 4 * workers)
         self.ctx = worker_context(start_method)
-        self.env_steps = 0
-        self.generation = 0  #: bumped on every resume, so restarted workers get fresh seeds
-        self.next_episode = [0] * self.workers  #: per worker: first episode index not yet used
-        self.worker_steps = [0] * self.workers  #: transitions delivered, per worker
-        #: per worker: its explorer's state at its last finished episode (None until one finished)
-        self.explorer_states: list[dict[str, Any] | None] = [None] * self.workers
-        self._pending: deque[list[Any]] = deque()  # [worker, chunk, next_row, records]
         self._procs: list[Any] = []
         self._queue: Any = None
         self._stop: Any = None
         self._params: SharedParams | None = None
-
-    @property
-    def num_workers(self) -> int:
-        return self.workers
 
     def start(self, actor_state: dict[str, torch.Tensor] | None = None) -> None:
         if self._procs:
@@ -639,35 +691,10 @@ class ProcessSource(ExperienceSource):
         self._procs = []
         self._pending.clear()
 
-    def state_dict(self) -> dict[str, Any]:
-        """Counters and each worker's explorer state at its last finished episode.
-
-        On resume the episodes in flight are lost; every worker restarts on episode indices never
-        used before, with an explorer rebuilt from the next ``generation`` of seeds and then loaded
-        with its saved state when the explorer supports ``load_state_dict`` (DDPG: OU state, RNG and
-        decayed std; DQN: epsilon and RNG), so exploration continues instead of starting over.
-        Not bit-identical to an uninterrupted run (worker timing is not reproducible anyway).
-        """
-        return {
-            "kind": "process",
-            "env_steps": self.env_steps,
-            "workers": self.workers,
-            "generation": self.generation,
-            "next_episode": [n + 1 for n in self.next_episode],  # skip the episode in flight
-            "worker_steps": list(self.worker_steps),
-            "explorer_states": list(self.explorer_states),
-        }
-
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("kind") != "process":
             raise ValueError(f"not a ProcessSource state (kind={state.get('kind')!r})")
-        if int(state["workers"]) != self.workers:
-            raise ValueError(f"checkpoint was collected with {state['workers']} workers, not {self.workers}")
-        self.env_steps = int(state["env_steps"])
-        self.generation = int(state["generation"]) + 1
-        self.next_episode = [int(n) for n in state["next_episode"]]
-        self.worker_steps = [int(n) for n in state["worker_steps"]]
-        self.explorer_states = list(state.get("explorer_states") or [None] * self.workers)
+        self._load_counters(state)
 
 
 def make_source(

@@ -26,7 +26,6 @@ process workers), so this file is left out of :func:`reproductions.cache.code_fi
 """
 from __future__ import annotations
 
-from collections import deque
 from typing import Any
 
 import torch
@@ -39,6 +38,7 @@ from agents.parallel import (
     Polled,
     Rollout,
     WorkerError,
+    WorkerPoolSource,
     _explorer_state,
     drain_chunks,
     pack_chunk,
@@ -122,37 +122,25 @@ class _Worker:
         self.rollout.env.close()
 
 
-class RaySource(ExperienceSource):
-    """N Ray actors streaming experience to this (learner) process; see the module doc."""
+class RaySource(WorkerPoolSource):
+    """N Ray actors streaming experience to this (learner) process; see the module doc.
+
+    Its :meth:`state_dict` is that of :class:`~agents.parallel.ProcessSource` (episodes in flight are
+    lost on resume) with ``kind = "ray"``.
+    """
+
+    state_kind = "ray"
 
     def __init__(self, env_factory: EnvFactory, agent: OffPolicyAgent, workers: int, seed: int, *,
                  chunk_size: int = 32, address: str | None = None) -> None:
-        if not 1 <= workers <= 64:
-            raise ValueError(f"workers must be in 1..64, got {workers!r}")
-        if chunk_size < 1:
-            raise ValueError(f"chunk_size must be >= 1, got {chunk_size!r}")
-        self.env_factory = env_factory
-        self.agent = agent
-        self.workers = int(workers)
-        self.seed = int(seed)
-        self.chunk_size = int(chunk_size)
+        super().__init__(env_factory, agent, workers, seed, chunk_size)
         self.address = address
-        self.env_steps = 0
-        self.generation = 0
-        self.next_episode = [0] * self.workers
-        self.worker_steps = [0] * self.workers
-        self.explorer_states: list[dict[str, Any] | None] = [None] * self.workers
-        self._pending: deque[list[Any]] = deque()
         self._actors: list[Any] = []
         self._inflight: dict[Any, int] = {}
         self._params: Any = None
         self._version = 0
         self._started_ray = False
         self._ray: Any = None
-
-    @property
-    def num_workers(self) -> int:
-        return self.workers
 
     def start(self, actor_state: dict[str, torch.Tensor] | None = None) -> None:
         if self._actors:
@@ -225,24 +213,12 @@ class RaySource(ExperienceSource):
             ray.shutdown()
             self._started_ray = False
 
-    def state_dict(self) -> dict[str, Any]:
-        """As :meth:`ProcessSource.state_dict` (episodes in flight are lost on resume), ``kind = "ray"``."""
-        return {"kind": "ray", "env_steps": self.env_steps, "workers": self.workers, "generation": self.generation,
-                "next_episode": [n + 1 for n in self.next_episode], "worker_steps": list(self.worker_steps),
-                "explorer_states": list(self.explorer_states)}
-
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """A :class:`RaySource` or :class:`~agents.parallel.ProcessSource` state (the same fields)."""
         if state.get("kind") not in ("ray", "process"):
             raise ValueError(f"not a Ray or process workers' state (kind={state.get('kind')!r}): resume with the "
                              "workers it was collected with")
-        if int(state["workers"]) != self.workers:
-            raise ValueError(f"checkpoint was collected with {state['workers']} workers, not {self.workers}")
-        self.env_steps = int(state["env_steps"])
-        self.generation = int(state["generation"]) + 1
-        self.next_episode = [int(n) for n in state["next_episode"]]
-        self.worker_steps = [int(n) for n in state["worker_steps"]]
-        self.explorer_states = list(state.get("explorer_states") or [None] * self.workers)
+        self._load_counters(state)
 
 
 def ray_source_like(source: ExperienceSource, address: str | None = None) -> RaySource:
