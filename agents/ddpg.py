@@ -47,7 +47,7 @@ from agents.manual_grad import (FlatGrads, linear_backward, mse_loss_backward, r
                                 stack_forward, tanh_backward)
 from agents.networks import Actor, Critic, normalise, normalise_obs, obs_norm_of, obs_to_tensor
 from agents.noise import OrnsteinUhlenbeckNoise
-from agents.reference_update import ddpg_update, fields_unknown_to_fast_path
+from agents.reference_update import ddpg_update, refuse_fields_unknown_to_fast_path
 
 #: The DDPGConfig fields the fast update implements or that do not touch the update (exploration, sizes,
 #: trainer-side schedules). A field outside this set with a non-default value is refused by the fast update.
@@ -175,11 +175,7 @@ class DDPG(OffPolicyAgent):
         placeholder, for an agent whose state (and so its buffers) is loaded next. Ignored with "none"."""
         _check_box(obs_space, "observation")
         _check_box(action_space, "action")
-        unknown = fields_unknown_to_fast_path(config, FAST_PATH_FIELDS) if config.update == "fast" else []
-        if unknown:
-            raise ValueError(f"the fast DDPG update does not implement ddpg.{', ddpg.'.join(unknown)}: set ddpg.update = "
-                             "\"reference\" (agents/reference_update.py), or implement it in agents/ddpg.py and add it "
-                             "to FAST_PATH_FIELDS")
+        refuse_fields_unknown_to_fast_path(config, FAST_PATH_FIELDS, "ddpg")
         self.obs_space = obs_space
         self.action_space = action_space
         self.config = config

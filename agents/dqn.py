@@ -34,7 +34,7 @@ from agents.config import DQNConfig
 from agents.fused import GradStep, flatten_parameters_, is_flat_in, linear_layers, linear_stack
 from agents.manual_grad import FlatGrads, mse_loss_backward, stack_backward, stack_forward
 from agents.networks import QNetwork, obs_to_tensor
-from agents.reference_update import dqn_update, fields_unknown_to_fast_path
+from agents.reference_update import dqn_update, refuse_fields_unknown_to_fast_path
 
 #: The DQNConfig fields the fast update implements or that do not touch the update (exploration, sizes,
 #: trainer-side schedules). A field outside this set with a non-default value is refused by the fast update.
@@ -118,11 +118,7 @@ class DQN(OffPolicyAgent):
 
     def __init__(self, obs_space: gym.spaces.Box, action_space: gym.spaces.Discrete, config: DQNConfig, seed: int) -> None:
         _check_spaces(obs_space, action_space)
-        unknown = fields_unknown_to_fast_path(config, FAST_PATH_FIELDS) if config.update == "fast" else []
-        if unknown:
-            raise ValueError(f"the fast DQN update does not implement dqn.{', dqn.'.join(unknown)}: set dqn.update = "
-                             "\"reference\" (agents/reference_update.py), or implement it in agents/dqn.py and add it "
-                             "to FAST_PATH_FIELDS")
+        refuse_fields_unknown_to_fast_path(config, FAST_PATH_FIELDS, "dqn")
         self.obs_space = obs_space
         self.action_space = action_space
         self.config = config

@@ -18,8 +18,8 @@ Every gradient step (:func:`gradient_step`) follows MATLAB's ``rlOptimizerOption
 After every update the target networks move by the soft update theta' <- tau theta + (1 - tau) theta'.
 
 To add a loss term: give it a config field (default: off) and write it here. The fast update refuses any
-config field it does not know with a non-default value (:func:`fields_unknown_to_fast_path`), naming it,
-until it implements the term.
+config field it does not know with a non-default value (:func:`refuse_fields_unknown_to_fast_path`),
+naming it, until it implements the term.
 """
 from __future__ import annotations
 
@@ -37,6 +37,7 @@ from agents.losses import imitation_loss
 from agents.networks import soft_update_
 
 if TYPE_CHECKING:
+    from agents.config import DDPGConfig, DQNConfig
     from agents.ddpg import DDPG
     from agents.dqn import DQN
 
@@ -128,3 +129,17 @@ def fields_unknown_to_fast_path(config: BaseModel, known: Collection[str]) -> li
     """
     return [f"{name} = {getattr(config, name)!r}" for name, info in type(config).model_fields.items()
             if name not in known and getattr(config, name) != info.get_default(call_default_factory=True)]
+
+
+def refuse_fields_unknown_to_fast_path(config: DDPGConfig | DQNConfig, known: Collection[str], section: str) -> None:
+    """With ``config.update == "fast"``, a ``ValueError`` naming every :func:`fields_unknown_to_fast_path`.
+
+    ``section`` is both the config table and the module of the fast update: "ddpg" (``[ddpg]``,
+    ``agents/ddpg.py``) or "dqn" (``[dqn]``, ``agents/dqn.py``).
+    """
+    unknown = fields_unknown_to_fast_path(config, known) if config.update == "fast" else []
+    if unknown:
+        fields = ", ".join(f"{section}.{field}" for field in unknown)
+        raise ValueError(f"the fast {section.upper()} update does not implement {fields}: "
+                         f"set {section}.update = \"reference\" (agents/reference_update.py), "
+                         f"or implement it in agents/{section}.py and add it to FAST_PATH_FIELDS")
