@@ -41,6 +41,20 @@ import torch
 
 SIM_ENV_ID = "plmr/GlobalAvoid-v0"
 FALLBACK_ENV_ID = "Pendulum-v1"
+#: issue #17's targets: (result key, "min" or "max", bound). ``loop_over_update`` is our time outside the
+#: env per step over the learner's own time for the updates of that step (1.0: the loop adds nothing).
+TARGETS = (("ratio_vs_sb3", "min", 3.0), ("seed_batch_speedup", "min", 2.5),
+           ("matmul_peak_fraction", "min", 0.4), ("loop_over_update", "max", 1.3), ("workers_speedup", "min", 1.6))
+
+
+def check_targets(result: dict[str, Any]) -> dict[str, Any]:
+    """Each target of :data:`TARGETS` with the measured value and whether it is met (NaN: not met)."""
+    out: dict[str, Any] = {}
+    for key, kind, bound in TARGETS:
+        value = float(result.get(key, math.nan))
+        met = value >= bound if kind == "min" else value <= bound
+        out[key] = {kind: bound, "value": value, "met": bool(met and not math.isnan(value))}
+    return out
 
 
 def pick_env() -> tuple[str, str]:
@@ -333,6 +347,8 @@ def run_train_bench(steps: int = 1000, seed: int = 0, repeats: int = 2) -> dict[
         result["matmul_peak_gflops"] = peak / 1e9
         result["learner_gflops"] = result["learner_updates_per_s"] * result["update_flops"] / 1e9
         result["matmul_peak_fraction"] = result["learner_gflops"] * 1e9 / peak
+        update_ms_per_step = 1e3 / result["learner_updates_per_s"] * result["ours_updates"] / steps
+        result["loop_over_update"] = result.get("ours_non_env_ms_per_step", math.nan) / update_ms_per_step
         # Alternate 1 and 2 workers twice and keep the best of each: other load on a shared machine can
         # only slow a run down, so the best run is the least disturbed estimate of both.
         runs: dict[int, list[float]] = {1: [], 2: []}
@@ -341,10 +357,7 @@ def run_train_bench(steps: int = 1000, seed: int = 0, repeats: int = 2) -> dict[
         w1, w2 = max(runs[1]), max(runs[2])
         result.update(workers_1_steps_per_s=w1, workers_2_steps_per_s=w2, workers_speedup=w2 / w1,
                       collection_runs={str(k): v for k, v in runs.items()})
-        result["targets"] = {"ratio_vs_sb3_min": 2.0, "workers_speedup_min": 1.6, "seed_batch_speedup_min": 2.5,
-                             "ratio_vs_sb3_met": bool(result["ratio_vs_sb3"] >= 2.0),
-                             "workers_speedup_met": bool(result["workers_speedup"] >= 1.6),
-                             "seed_batch_speedup_met": bool(result["seed_batch_speedup"] >= 2.5)}
+        result["targets"] = check_targets(result)
         result["machine"] = {"cpus": os.cpu_count(), "platform": platform.platform(),
                              "processor": platform.processor() or platform.machine(), "torch": torch.__version__,
                              "load_avg_1min_start": load_start,
@@ -368,7 +381,7 @@ def format_train_bench(result: dict[str, Any]) -> str:
         ("env", f"{result['env_id']} ({result['env_note']})"),
         ("ours: env steps/s (1 update/step, batch 64)", f(result["ours_steps_per_s"])),
         ("SB3 DDPG: env steps/s (same settings)", f(result["sb3_steps_per_s"])),
-        ("ratio ours / SB3 (target >= 2)", f(result["ratio_vs_sb3"], "x")),
+        ("ratio ours / SB3 (target >= 3)", f(result["ratio_vs_sb3"], "x")),
         ("non-env ms per step: ours / SB3",
          f"{f(result.get('ours_non_env_ms_per_step', math.nan))} / {f(result.get('sb3_non_env_ms_per_step', math.nan))}"
          f" (ratio {f(result.get('ratio_vs_sb3_excluding_env', math.nan), 'x')})"),
@@ -378,7 +391,8 @@ def format_train_bench(result: dict[str, Any]) -> str:
          f"{f(result['learner_updates_per_s'])} / {f(result.get('sb3_learner_updates_per_s', math.nan))}"),
         ("FLOPs per update", f"{f(result['update_flops'] / 1e6)} M ({result['flop_count_method']})"),
         ("learner GFLOP/s / matmul peak GFLOP/s", f"{f(result['learner_gflops'])} / {f(result['matmul_peak_gflops'])}"),
-        ("fraction of matmul peak", f"{100 * result['matmul_peak_fraction']:.2f}%"),
+        ("fraction of matmul peak (target >= 40%)", f"{100 * result['matmul_peak_fraction']:.2f}%"),
+        ("non-env time per step / its updates alone (target <= 1.3)", f(result.get("loop_over_update", math.nan), "x")),
         ("5 seeds one after another: seed-env-steps/s", f(result.get("seed_sequential_steps_per_s", math.nan))),
         ("5 seeds batched (--seeds): seed-env-steps/s", f(result.get("seed_batch_steps_per_s", math.nan))),
         ("batched / one after another (target >= 2.5)", f(result.get("seed_batch_speedup", math.nan), "x")),
@@ -390,9 +404,8 @@ def format_train_bench(result: dict[str, Any]) -> str:
     ]
     t = result.get("targets", {})
     if t:
-        rows.append(("targets", f"ours >= 2x SB3: {'met' if t['ratio_vs_sb3_met'] else 'NOT met'}; "
-                                f"2 workers >= 1.6x: {'met' if t['workers_speedup_met'] else 'NOT met'}; "
-                                f"seed batch >= 2.5x: {'met' if t.get('seed_batch_speedup_met') else 'NOT met'}"))
+        rows.append(("targets", "; ".join(f"{k} {'>=' if 'min' in v else '<='} {v.get('min', v.get('max'))}: "
+                                          f"{'met' if v['met'] else 'NOT met'}" for k, v in t.items())))
     if result.get("machine_busy"):
         rows.append(("WARNING", "other processes were using the CPU: rates are lower bounds, ratios noisy"))
     width = max(len(k) for k, _ in rows)

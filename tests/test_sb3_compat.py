@@ -1,6 +1,8 @@
 """Other libraries can train on our registered envs: Stable-Baselines3 DDPG on plmr/GlobalAvoid-v0."""
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -50,13 +52,25 @@ def test_format_train_bench_names_every_number():
         assert needle in text, text
 
 
+def test_bench_targets_are_issue_17s_and_nan_is_not_met():
+    from agents.bench import check_targets
+
+    t = check_targets({"ratio_vs_sb3": 3.2, "seed_batch_speedup": 2.4, "matmul_peak_fraction": math.nan,
+                       "loop_over_update": 1.2, "workers_speedup": 1.7})
+    assert {k: v["met"] for k, v in t.items()} == {"ratio_vs_sb3": True, "seed_batch_speedup": False,
+                                                   "matmul_peak_fraction": False, "loop_over_update": True,
+                                                   "workers_speedup": True}
+    assert t["ratio_vs_sb3"]["min"] == 3.0 and t["loop_over_update"]["max"] == 1.3
+    assert check_targets({"loop_over_update": 1.31})["loop_over_update"]["met"] is False
+
+
 @pytest.mark.slow
 def test_run_train_bench_keys():
     from agents.bench import run_train_bench
 
     result = run_train_bench(steps=200, seed=0)
     for key in ("ours_steps_per_s", "sb3_steps_per_s", "ratio_vs_sb3", "learner_updates_per_s",
-                "matmul_peak_fraction", "workers_1_steps_per_s", "workers_2_steps_per_s", "env_id", "machine"):
+                "matmul_peak_fraction", "loop_over_update", "targets", "workers_1_steps_per_s", "workers_2_steps_per_s", "env_id", "machine"):
         assert key in result
     assert result["ours_updates"] == result["sb3_updates"]
 
