@@ -232,18 +232,6 @@ class SceneChecker:
         return 1.0 if bad.size == 0 else float(ts[max(bad[0] - 1, 0)])
 
 
-def _point_in_poly(p: np.ndarray, poly: np.ndarray) -> bool:
-    x, y = float(p[0]), float(p[1])
-    inside = False
-    n = len(poly)
-    for i in range(n):
-        x0, y0 = poly[i]
-        x1, y1 = poly[(i + 1) % n]
-        if (y0 > y) != (y1 > y) and x < (x1 - x0) * (y - y0) / (y1 - y0) + x0:
-            inside = not inside
-    return inside
-
-
 def lever_arms(robot: RobotParams) -> np.ndarray:
     """Upper bound on the distance from each joint to any arm point beyond it (m)."""
     lengths = np.asarray(robot.link_lengths, dtype=float)
