@@ -238,7 +238,12 @@ def write_timings(req: Request, planned: Planned, results: dict[str, Any], total
     write_rows(req.out / "timings.csv", ("job", "stage", "units", "unit_kind", "cached", "wall_s", "cpu_s",
                                          "train_wall_s", "failed"), rows)
     rates = _unit_rates(planned.jobs, results)
-    est = {name: estimate(load_preset(name), rates, req.cache_dir) for name in ("quick", "paper")}
+    shipped_rates: dict[str, float] = {}
+    if req.policies is not None:  # nothing was trained: the shipped policies' own runs give the training rates
+        from reproductions.shipped import load_index, train_rates
+
+        shipped_rates = {k: v for k, v in train_rates(load_index(req.policies)).items() if k not in rates}
+    est = {name: estimate(load_preset(name), {**rates, **shipped_rates}, req.cache_dir) for name in ("quick", "paper")}
     lines = [f"# Timings of `plmr reproduce {'/'.join(req.artefacts)} --preset {req.preset.name}`", "",
              f"Machine: {os.cpu_count()} CPUs. Parallel jobs: {req.preset.workers}; APCE workers per training run: "
              f"{req.preset.train.apce_workers}. Total wall-clock: {total_wall:.1f} s.", "",
@@ -247,6 +252,12 @@ def write_timings(req: Request, planned: Planned, results: dict[str, Any], total
     lines += ["", "Measured cost per unit (seconds of one single-threaded job; training runs: their own wall-clock):",
               "", "| Unit | s per unit |", "|---|---|"]
     lines += [f"| {k} | {v:.4f} |" for k, v in sorted(rates.items())]
+    if shipped_rates:
+        lines += ["", f"Training rates of the shipped policies' own runs (`{req.policies}/index.csv`: train wall-clock "
+                  "over env steps or decisions; seeds batched in one process share its wall-clock; those runs went "
+                  "side by side with other jobs, so these costs are on the high side):", "",
+                  "| Unit | s per unit |", "|---|---|"]
+        lines += [f"| {k} | {v:.4f} |" for k, v in sorted(shipped_rates.items())]
     lines += ["", "Estimated wall-clock of `reproduce all` from these rates (training cost per step is "
               "learner-bound and scales linearly; evaluation cost per episode depends on how long the learned "
               "policies' episodes last, so it is the least certain part):", ""]

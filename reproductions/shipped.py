@@ -36,6 +36,26 @@ def rows_for(index: list[dict[str, str]], policy: str, damper: str, difficulty: 
                   key=lambda r: int(r["seed"]))
 
 
+def train_rates(index: list[dict[str, str]]) -> dict[str, float]:
+    """Seconds per training unit (``"<policy> steps"``, ``"master decisions"``) of the shipped policies' own runs.
+
+    Seeds trained in one batched process (``plmr train --seeds``) share its wall-clock: rows of one policy
+    and setting with the same steps and wall-clock count as one batch of that many seeds. The global's
+    wall-clock is its fine-tuning alone (the expert's data set and the cloning come before it).
+    """
+    batches: dict[tuple[str, ...], int] = {}
+    for r in index:
+        if r.get("train_wall_s") and r.get("train_env_steps"):
+            key = (r["policy"], r["damper"], r["difficulty"], r["train_env_steps"], r["train_wall_s"])
+            batches[key] = batches.get(key, 0) + 1
+    totals: dict[str, list[float]] = {}
+    for (policy, _, _, steps, wall), seeds in batches.items():
+        acc = totals.setdefault(f"{policy} {'decisions' if policy == 'master' else 'steps'}", [0.0, 0.0])
+        acc[0] += float(wall)  # one batch's wall-clock trains all its seeds
+        acc[1] += float(steps) * seeds
+    return {kind: secs / units for kind, (secs, units) in totals.items() if units > 0}
+
+
 def master_paths(repo_root: Path, row: dict[str, str]) -> dict[str, str]:
     """``{"master": path, "global": ..., "approach": ..., "tighten": ...}`` of a shipped master."""
     from agents.checkpoint import load_meta, trainer_env_factory

@@ -165,7 +165,24 @@ def test_table2_from_shipped_policies_without_training(smoke, tmp_path, monkeypa
     assert not list((tmp_path / "res").glob("cache/train/*"))  # nothing was trained
     manifest = json.loads((tmp_path / "res" / "table2" / "manifest.json").read_text())
     assert any("no shipped master" in n for n in manifest["notes"])
+    timings = (tmp_path / "res" / "timings.md").read_text()
+    assert "shipped policies' own runs" in timings and "| approach steps |" in timings  # rates for the estimate
     assert (tmp_path / "pol" / "curves" / "c" / "approach" / "FD-5-high-s0.csv").is_file()  # shipped with the policy
     assert main(["reproduce", "fig4", "--preset", "smoke", "--policies", "pol", "--out", "res2", "--quiet"]) == 0
     assert _header(tmp_path / "res2" / "fig4" / "c" / "tighten" / "seed0.csv") == FIG4_COLUMNS
     assert (tmp_path / "res2" / "fig4" / "a" / "dqn" / "UNAVAILABLE.txt").is_file()  # its curve was not shipped
+
+
+def test_shipped_train_rates_count_a_seed_batch_once():
+    """Three seeds batched in one process share its wall-clock; a solo run has its own."""
+    from reproductions.shipped import train_rates
+
+    row = {"policy": "approach", "damper": "FD-5", "difficulty": "high", "train_env_steps": "1000", "train_wall_s": "30"}
+    index = [{**row, "seed": str(s)} for s in range(3)]
+    index.append({**row, "difficulty": "low", "seed": "0", "train_wall_s": "20"})
+    index.append({"policy": "master", "damper": "FD-5", "difficulty": "low", "seed": "0", "train_env_steps": "500",
+                  "train_wall_s": "100"})
+    index.append({"policy": "global", "damper": "FD-5", "difficulty": "low", "seed": "0", "train_env_steps": "",
+                  "train_wall_s": ""})  # no record: no rate
+    rates = train_rates(index)
+    assert rates == {"approach steps": (30 + 20) / 4000, "master decisions": 100 / 500}
