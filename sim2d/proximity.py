@@ -24,6 +24,7 @@ from sim2d import geometry as g
 CLIP = 0.10  #: m: clearances beyond it read as "far"
 STEP = 1e-3  #: rad: the finite-difference step of the gradient
 PROXIMITY_SIZE = 9  #: 5 clearances + 4 gradient components
+CULL_SLACK = 1e-9  #: m: margin of the bounding-box cull in :func:`clearances` over the rounding of its bound
 #: the policies whose envs may sense proximity: the global policy, the local approach (whose arm links pass the
 #: damper's clamp and bolt) and the single policy that stands in for them
 PROXIMITY_POLICIES = ("global", "approach", "single")
@@ -56,12 +57,17 @@ def clearances(points, tool_left, scene, robot) -> tuple[np.ndarray, tuple[str, 
     for name in _LINKS:
         cap = caps[name]
         ax, ay, bx, by, r = cap
-        reach = r + CLIP  # an obstacle whose bounding box is farther than this on one axis is > CLIP away
-        lo_x, hi_x, lo_y, hi_y = min(ax, bx) - reach, max(ax, bx) + reach, min(ay, by) - reach, max(ay, by) + reach
+        lo_x, hi_x, lo_y, hi_y = min(ax, bx), max(ax, bx), min(ay, by), max(ay, by)
         for obstacle in obstacles:
+            # The gap between the capsule's and the obstacle's bounding boxes bounds their distance from below:
+            # an obstacle at least out[name] away cannot lower out[name] (<= CLIP) or ``best`` (<= out[name]),
+            # so skipping it gives the same result as testing it (CULL_SLACK covers the bound's rounding).
             box = obstacle[3]
-            if box[0] > hi_x or box[2] < lo_x or box[1] > hi_y or box[3] < lo_y:
-                continue  # it could not lower out[name] (<= CLIP): the result is the same as without the cull
+            gap_x = max(box[0] - hi_x, lo_x - box[2], 0.0)
+            gap_y = max(box[1] - hi_y, lo_y - box[3], 0.0)
+            reach = out[name] + r + CULL_SLACK
+            if gap_x >= reach or gap_y >= reach or gap_x * gap_x + gap_y * gap_y >= reach * reach:
+                continue
             if name == "base_link" and obstacle[0] == "platform":
                 continue
             d = _pair_distance(cap, obstacle)

@@ -68,19 +68,26 @@ def test_moving_along_the_gradient_opens_the_smallest_clearance():
 
 
 def _clearances_without_the_cull(points, tool_left, scene, robot):
-    """The per-capsule clearances by testing every pair (the definition that the bounding-box cull speeds up)."""
+    """The per-capsule clearances and the closest pair by testing every pair, in the same order (the definition
+    that the bounding-box cull speeds up)."""
     from sim2d.proximity import _LINKS, _pair_distance
 
     caps = geometry.chain_capsules(points, tool_left, robot)
     out = dict.fromkeys(_LINKS, CLIP)
+    best, pair = CLIP, None
     for name in _LINKS:
         for obstacle in geometry._scene_obstacles_cached(scene, robot):
             if not (name == "base_link" and obstacle[0] == "platform"):
-                out[name] = min(out[name], _pair_distance(caps[name], obstacle))
+                d = _pair_distance(caps[name], obstacle)
+                out[name] = min(out[name], d)
+                if d < best:
+                    best, pair = d, (name, obstacle)
     for one, other in geometry.NON_ADJACENT:
         d = _pair_distance(caps[one], caps[other])
         out[one], out[other] = min(out[one], d), min(out[other], d)
-    return np.clip(np.array([out[n] for n in _LINKS]), 0.0, CLIP)
+        if d < best:
+            best, pair = d, (one, other)
+    return np.clip(np.array([out[n] for n in _LINKS]), 0.0, CLIP), pair
 
 
 def test_the_bounding_box_cull_gives_the_clearances_of_every_pair():
@@ -97,8 +104,10 @@ def test_the_bounding_box_cull_gives_the_clearances_of_every_pair():
             for _ in range(20):
                 q = np.asarray(st.q, float) + rng.normal(0.0, 0.4, 4)
                 pts, tl, _ = geometry.arm_chain(q, platform, robot)
-                got = clearances(pts, tl, scene, robot)[0]
-                np.testing.assert_array_equal(got, _clearances_without_the_cull(pts, tl, scene, robot))
+                got, pair = clearances(pts, tl, scene, robot)
+                want, want_pair = _clearances_without_the_cull(pts, tl, scene, robot)
+                np.testing.assert_array_equal(got, want)
+                assert pair == want_pair  # the gradient's pair
                 near += int(got.min() < CLIP)
     assert near > 50  # the poses come close to obstacles, where the cull must not drop the nearest one
 
