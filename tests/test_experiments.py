@@ -59,10 +59,11 @@ def test_soak_smoke(tmp_path):
                           capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     report = json.loads(out.read_text())
-    assert set(report["envs"]) == {"global", "approach", "approach-bolt", "tighten", "tighten-bolt", "single", "master"}
+    assert set(report["envs"]) == {"global", "approach", "approach-bolt", "tighten", "tighten-bolt", "single", "master",
+                                   "global-bolt", "single-bolt", "master-bolt"}
     for name, counts in report["envs"].items():
-        assert counts["steps"] == (12 if name == "master" else 300), name
+        assert counts["steps"] == (12 if name.startswith("master") else 300), name
         assert all(counts[k] == 0 for k in ("exceptions", "non_finite_obs", "obs_outside_space",
                                             "non_finite_rewards", "unrefused_invalid")), (name, counts)
-    assert report["envs"]["master"]["refused"] > 0  # invalid master actions were tried and refused
+    assert report["envs"]["master"]["refused"] > 0 and report["envs"]["master-bolt"]["refused"] > 0  # tried, refused
     assert report["problems"] == 0
