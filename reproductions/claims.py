@@ -271,10 +271,12 @@ def claim_c4(fig5_dir: Path) -> Claim:
     learned = [r for r in rows if r["agent"] == "hierarchical"]
     if not learned:
         return Claim("C4", statement, INCONCLUSIVE, rule, ["no learned-hierarchy trace"])
-    nums, ok = [], True
+    nums, ok, broken = [], True, []
     for r in learned:
         good = r["sequence"] == "global>approach>tighten" and r["success"] in ("1", "True")
         ok &= good
+        if not good:
+            broken.append(_c4_failure(r))
         nums.append(f"Beaufort {r['beaufort']}: sequence {r['sequence'] or '(none)'} starting at "
                     f"{r['switch_times_s'] or '-'} s; success {r['success']}, collision {r['collision']}, "
                     f"ended at {_fmt(float(r['time_s']), 1)} s")
@@ -288,10 +290,23 @@ def claim_c4(fig5_dir: Path) -> Claim:
             nums.append(f"(many tasks, Beaufort {r['beaufort']}: {_fmt(float(r['success_pct']), 0)} % of {r['tasks']} "
                         f"completed, {_fmt(float(r['right_order_pct']), 0)} % completed in the order global > "
                         f"approach > tighten)")
-    cause = "" if ok else ("the learned master does not complete the global → approach → tightening sequence: "
-                           "with sub-policies that rarely reach their sub-goals at this budget, it either stays "
-                           "in one sub-policy until a collision / the time limit, or switches back and forth")
+    cause = "" if ok else "the learned hierarchy breaks the sequence under " + "; ".join(broken)
     return Claim("C4", statement, REPRODUCED if ok else NOT_REPRODUCED, rule, nums, cause)
+
+
+def _c4_failure(row: dict[str, str]) -> str:
+    """How one Fig. 5 run of the learned hierarchy broke C4's rule, e.g. "Beaufort 3: a collision in the global"."""
+    seq = [s for s in row["sequence"].split(">") if s]
+    last = seq[-1] if seq else "no"
+    if row["collision"] in ("1", "True"):
+        how = f"a collision in the {last} policy"
+    elif row["success"] in ("1", "True"):
+        how = f"completed out of order ({' > '.join(seq)})"
+    else:
+        how = f"no completion by {_fmt(float(row['time_s']), 0)} s, last in the {last} policy"
+    if len(seq) > 3:
+        how += f", after {len(seq) - 1} switches"
+    return f"Beaufort {row['beaufort']}: {how}"
 
 
 def claim_c5(fig5_dir: Path) -> Claim:

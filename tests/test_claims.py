@@ -171,7 +171,13 @@ def test_c4_not_reproduced(tmp_path, case):
         _outcomes(tmp_path, {0: ORDER, 2: "global>approach>global>approach>tighten", 3: ORDER})
     else:
         _outcomes(tmp_path, {b: ORDER for b in WINDS}, success=False)
-    assert claim_c4(tmp_path).verdict == NOT_REPRODUCED
+    claim = claim_c4(tmp_path)
+    assert claim.verdict == NOT_REPRODUCED
+    if case == "order broken":  # the cause names the wind that broke it, and how
+        assert claim.cause.endswith("Beaufort 2: completed out of order (global > approach > global > approach > "
+                                    "tighten), after 4 switches"), claim.cause
+    else:
+        assert "Beaufort 0: a collision in the tighten policy" in claim.cause, claim.cause
 
 
 def test_c4_inconclusive_without_a_learned_hierarchy_trace(tmp_path):
