@@ -24,6 +24,7 @@ import math
 import sys
 import time
 
+MASTER_ID = "plmr/Master-v0"  #: stepped by decisions (``--master-steps``), with the master's actions
 #: the envs soaked: (name, id, keyword arguments): the paper's interface and the recipes' bolt interface
 ENVS = [
     ("global", "plmr/GlobalAvoid-v0", {}),
@@ -33,12 +34,12 @@ ENVS = [
     ("tighten", "plmr/LocalTighten-v0", {}),
     ("tighten-bolt", "plmr/LocalTighten-v0", {"frame": "bolt", "tightening": "spin", "start": "seated"}),
     ("single", "plmr/FullTask-v0", {}),
-    ("master", "plmr/Master-v0", {}),  # sub_policies=None: the scripted controller's phases
+    ("master", MASTER_ID, {}),  # sub_policies=None: the scripted controller's phases
     # the bolt interface of the shipped global, single and master policies (sim2d.interface: spin torque,
     # proximity sensing, sub-goal periods)
     ("global-bolt", "plmr/GlobalAvoid-v0", {"tightening": "spin", "proximity": True}),
     ("single-bolt", "plmr/FullTask-v0", {"tightening": "spin", "proximity": True}),
-    ("master-bolt", "plmr/Master-v0", {"tightening": "spin", "period": "subgoal"}),
+    ("master-bolt", MASTER_ID, {"tightening": "spin", "period": "subgoal"}),
 ]
 #: kinds of torque-env actions and their weights
 KINDS = {"random": 0.5, "out_of_range": 0.1, "nan": 0.08, "inf": 0.08, "huge": 0.08, "mixed": 0.1, "float64": 0.06}
@@ -109,7 +110,7 @@ def soak_env(name: str, env_id: str, kwargs: dict, steps: int, seed: int, report
     settings = [(d, f) for d in sim2d.DAMPERS for f in sim2d.DIFFICULTIES]
     counts = {k: 0 for k in PROBLEMS} | {"steps": 0, "episodes": 0, "physics_faults": 0, "refused": 0}
     listed: list[str] = []
-    master = name.startswith("master")
+    master = env_id == MASTER_ID
     kinds, weights = list(KINDS), np.array(list(KINDS.values())) / sum(KINDS.values())
     t0 = last = time.perf_counter()
 
@@ -187,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, env_id, kwargs in ENVS:
         if args.envs is not None and name not in args.envs:
             continue
-        steps = master_steps if name.startswith("master") else args.steps
+        steps = master_steps if env_id == MASTER_ID else args.steps
         counts = soak_env(name, env_id, kwargs, steps, args.seed, args.report_every)
         report["envs"][name] = {"id": env_id, "kwargs": kwargs, **counts}
         print(f"soak {name}: {counts['steps']} steps, {counts['episodes']} episodes, "

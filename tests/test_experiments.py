@@ -66,4 +66,8 @@ def test_soak_smoke(tmp_path):
         assert all(counts[k] == 0 for k in ("exceptions", "non_finite_obs", "obs_outside_space",
                                             "non_finite_rewards", "unrefused_invalid")), (name, counts)
     assert report["envs"]["master"]["refused"] > 0 and report["envs"]["master-bolt"]["refused"] > 0  # tried, refused
+    from sim2d.interface import interface_kwargs
+
+    for policy in ("global", "single", "master"):  # the -bolt entries soak the interface the shipped policies use
+        assert report["envs"][f"{policy}-bolt"]["kwargs"] == interface_kwargs(policy, "bolt"), policy
     assert report["problems"] == 0
