@@ -252,6 +252,11 @@ def claim_c3(fig4: dict[str, Any]) -> Claim:
 
 
 # --------------------------------------------------------------------------------------------------
+def _flag(value: str) -> bool:
+    """A CSV boolean as the reproductions write it ("1"/"0" or "True"/"False")."""
+    return value in ("1", "True")
+
+
 def _read_csv(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
@@ -273,7 +278,7 @@ def claim_c4(fig5_dir: Path) -> Claim:
         return Claim("C4", statement, INCONCLUSIVE, rule, ["no learned-hierarchy trace"])
     nums, ok, broken = [], True, []
     for r in learned:
-        good = r["sequence"] == "global>approach>tighten" and r["success"] in ("1", "True")
+        good = r["sequence"] == "global>approach>tighten" and _flag(r["success"])
         ok &= good
         if not good:
             broken.append(_c4_failure(r))
@@ -298,9 +303,9 @@ def _c4_failure(row: dict[str, str]) -> str:
     """How one Fig. 5 run of the learned hierarchy broke C4's rule, e.g. "Beaufort 3: a collision in the global"."""
     seq = [s for s in row["sequence"].split(">") if s]
     last = seq[-1] if seq else "no"
-    if row["collision"] in ("1", "True"):
+    if _flag(row["collision"]):
         how = f"a collision in the {last} policy"
-    elif row["success"] in ("1", "True"):
+    elif _flag(row["success"]):
         how = f"completed out of order ({' > '.join(seq)})"
     else:
         how = f"no completion by {_fmt(float(row['time_s']), 0)} s, last in the {last} policy"
@@ -340,7 +345,7 @@ def claim_c5(fig5_dir: Path) -> Claim:
         nums.append(f"Beaufort {level}: max-joint RMS deviation from no wind {_fmt(rms, 3)} rad over {_fmt(span, 1)} s")
     outcomes = fig5_dir / "outcomes.csv"
     learned = [r for r in _read_csv(outcomes) if r["agent"] == "hierarchical"] if outcomes.is_file() else []
-    all_succeed = bool(learned) and all(r["success"] in ("1", "True") for r in learned)
+    all_succeed = bool(learned) and all(_flag(r["success"]) for r in learned)
     nums.append(f"learned hierarchy completes the task under {sum(r['success'] in ('1', 'True') for r in learned)} "
                 f"of {len(learned)} winds")
     if short:
