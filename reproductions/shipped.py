@@ -9,6 +9,7 @@ SHA-256, so a re-shipped policy is evaluated again.
 from __future__ import annotations
 
 import hashlib
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -43,11 +44,8 @@ def train_rates(index: list[dict[str, str]]) -> dict[str, float]:
     and setting with the same steps and wall-clock count as one batch of that many seeds. The global's
     wall-clock is its fine-tuning alone (the expert's data set and the cloning come before it).
     """
-    batches: dict[tuple[str, ...], int] = {}
-    for r in index:
-        if r.get("train_wall_s") and r.get("train_env_steps"):
-            key = (r["policy"], r["damper"], r["difficulty"], r["train_env_steps"], r["train_wall_s"])
-            batches[key] = batches.get(key, 0) + 1
+    batches = Counter((r["policy"], r["damper"], r["difficulty"], r["train_env_steps"], r["train_wall_s"])
+                      for r in index if r.get("train_wall_s") and r.get("train_env_steps"))
     totals: dict[str, list[float]] = {}
     for (policy, _, _, steps, wall), seeds in batches.items():
         acc = totals.setdefault(f"{policy} {'decisions' if policy == 'master' else 'steps'}", [0.0, 0.0])

@@ -66,7 +66,7 @@ def clearances(points, tool_left, scene, robot) -> tuple[np.ndarray, tuple[str, 
             gap_x = max(box[0] - hi_x, lo_x - box[2], 0.0)
             gap_y = max(box[1] - hi_y, lo_y - box[3], 0.0)
             reach = out[name] + r + CULL_SLACK
-            if gap_x >= reach or gap_y >= reach or gap_x * gap_x + gap_y * gap_y >= reach * reach:
+            if gap_x * gap_x + gap_y * gap_y >= reach * reach:
                 continue
             if name == "base_link" and obstacle[0] == "platform":
                 continue
