@@ -134,7 +134,8 @@ def evaluate(
     atomic_write_text(index_path, csv_text(INDEX_FIELDS, index))
     from agents.io import git_commit
 
-    atomic_write_text(folder / "README.md", readme_text(index, git_commit() or "unknown"))
+    size = sum((repo_root / r["path"]).stat().st_size for r in index if (repo_root / r["path"]).is_file())
+    atomic_write_text(folder / "README.md", readme_text(index, git_commit() or "unknown", size))
     out.mkdir(parents=True, exist_ok=True)
     evaluated = {r["path"] for r in chosen}
 

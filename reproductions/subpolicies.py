@@ -217,8 +217,12 @@ def read_index(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def readme_text(index: list[dict[str, Any]], commit: str) -> str:
-    """``results/policies/README.md``: what is shipped, how it was made and checked, and the table of ``index``."""
+def readme_text(index: list[dict[str, Any]], commit: str, checkpoint_bytes: int | None = None) -> str:
+    """``results/policies/README.md``: what is shipped, how it was made and checked, and the table of ``index``;
+    ``checkpoint_bytes``, when given, is the checkpoints' total size."""
+    size = (f"The {len(index)} checkpoint{'s' if len(index) != 1 else ''} take{'' if len(index) != 1 else 's'} "
+            f"{checkpoint_bytes / 1e6:.1f} MB in all (the training curves under "
+            "`curves/` come beside them)." if checkpoint_bytes is not None else "")
     lines = [
         "# Shipped policies",
         "",
@@ -232,6 +236,7 @@ def readme_text(index: list[dict[str, Any]], commit: str) -> str:
         "and seed's shipped lead policy really hands over (the global's for the approach, the approach's for the",
         "tightening, A29); `results/subpolicies/heldout.csv` adds its success from the whole hand-over region (A27).",
         f"Table written by `plmr policies evaluate` at commit {commit}.",
+        *([size] if size else []),
         "",
         "| policy | damper | difficulty | seed | actor | held-out episodes | success % | collision % | train env steps | train wall-clock (min) | path |",
         "|---|---|---|---|---|---|---|---|---|---|---|",

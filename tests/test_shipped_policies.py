@@ -115,3 +115,5 @@ def test_policies_evaluate_sweeps_the_masters_wind_without_held_out_rows(tmp_pat
     assert sorted(int(r["beaufort"]) for r in sweep) == [0, 1, 2, 3, 4, 5]
     assert {r["policy"] for r in sweep} == {"master"}
     assert read_index(out / "heldout.csv") == []
+    size = (ROOT / masters[0]["path"]).stat().st_size  # the README states the checkpoints' total size
+    assert f"The 1 checkpoint takes {size / 1e6:.1f} MB in all" in (folder / "README.md").read_text()
