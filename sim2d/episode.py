@@ -16,12 +16,15 @@ from sim2d import geometry, tasks
 from sim2d.params import (CONTROL_DT, DamperModel, Difficulty, SceneParams, get_damper, get_difficulty)
 from sim2d.wind import WindField, WindSpec
 
-START_KINDS = ("free", "standoff", "engaged", "handover", "seated")
+START_KINDS = ("free", "standoff", "engaged", "handover", "seated", "reseat")
 HANDOVER_TIP_RADIUS = 0.04  # m, tip within the global sub-goal's tolerance of the stand-off point (TaskThresholds)
 HANDOVER_ANGLE = 0.25  # rad, tool angle off the bolt axis at a global hand-over (wrist within ~6 cm)
 SEATED_GAP = 0.008  # m, a "seated" start: tip up to the approach sub-goal's 8 mm in front of the head
 SEATED_LATERAL = 0.0015  # m, lateral std of a "seated" start (engagement needs < 6 mm coaxiality)
 SEATED_ANGLE = 0.03  # rad, posture std of a "seated" start (the approach sub-goal allows 0.08)
+#: a "reseat" start (A34) is a "seated" one half of the time, and otherwise a socket slipped off the head:
+#: tip up to 2 cm in front of it and 1 cm off the axis, tool angle up to 0.12 rad off (eq. 11 engages at 6 mm)
+SLIPPED_GAP, SLIPPED_LATERAL, SLIPPED_ANGLE = 0.02, 0.01, 0.12
 TIGHTENING_MODES = ("feed", "spin")  #: how the bolt advances: by axial feed (the paper's reading) or by spin (A26)
 MAX_WIND = 5.4  # m/s, Beaufort 3: the observation disturbance is scaled to it
 
@@ -98,6 +101,9 @@ class Episode:
         to 8 mm in front of the head, close to the axis; tighten, A27). ``standoff`` (m) moves a
         ``standoff`` start along the bolt axis, to that distance in front of the head, with its
         position spread scaled alike (default: the global sub-goal's ``thresholds.standoff``).
+        ``reseat`` (tighten, A34): a ``seated`` start half of the time, otherwise the socket slipped off the
+        head (up to 2 cm in front of it, 1 cm off the axis, 0.12 rad off its posture), from which the
+        tightening policy must seat it again.
         ``progress`` (0..1): the bolt is already turned in this far (a tightening curriculum's start, A28).
         """
         if start not in START_KINDS:
@@ -123,12 +129,13 @@ class Episode:
         self.progress = float(progress)
         self.path_length = 0.0
         self.time = 0.0
+        kind = start if start != "reseat" else ("seated" if rng.random() < 0.5 else "slipped")
         for attempt in range(50):
-            q = self._sample_start(rng, start, self.world.read(), standoff)
+            q = self._sample_start(rng, kind, self.world.read(), standoff)
             self.world.set_q(q)
             self.world.settle()
             if start != "free":  # re-solve on the settled platform, then settle the small change
-                q = self._sample_start(rng, start, self.world.read(), standoff)
+                q = self._sample_start(rng, kind, self.world.read(), standoff)
                 self.world.set_q(q)
                 self.world.settle()
             state = self.world.read()
@@ -188,6 +195,11 @@ class Episode:
                     across = np.array([-t.axis_out[1], t.axis_out[0]])
                     tip = t.head + t.axis_out * rng.uniform(0.0, SEATED_GAP) + across * rng.normal(0.0, SEATED_LATERAL)
                     ang = t.tool_angle + rng.normal(0.0, SEATED_ANGLE)
+                elif start == "slipped":  # the other half of a "reseat" start
+                    across = np.array([-t.axis_out[1], t.axis_out[0]])
+                    tip = (t.head + t.axis_out * rng.uniform(0.0, SLIPPED_GAP)
+                           + across * rng.uniform(-SLIPPED_LATERAL, SLIPPED_LATERAL))
+                    ang = t.tool_angle + rng.uniform(-SLIPPED_ANGLE, SLIPPED_ANGLE)
                 else:
                     tip = t.head + t.axis_out * rng.uniform(0.0, 0.004) + rng.normal(0.0, 0.0008, 2)
                     ang = t.tool_angle + rng.normal(0.0, 0.02)

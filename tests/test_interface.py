@@ -118,6 +118,20 @@ def test_handover_and_seated_starts_cover_the_sub_goal_regions():
         sim2d.make_env("approach", start="nowhere")
 
 
+def test_reseat_starts_mix_seated_and_slipped_sockets():
+    """A34: about half of the "reseat" starts lie beyond the seated region (the socket slipped off the head)."""
+    tig = sim2d.make_env("tighten", start="reseat", frame="bolt", tightening="spin")
+    th = tig.unwrapped.episode.params.thresholds
+    gaps = []
+    for seed in range(24):
+        tig.reset(seed=seed)
+        _, e, _ = tig.unwrapped.episode.errors()
+        gaps.append(e.eps_tp_head)
+        assert e.eps_tp_head < 0.02 + 0.012 and abs(e.e_ta) < 0.12 + 0.05
+    beyond = sum(g > th.approach_pos_tol for g in gaps)
+    assert 3 <= beyond <= 18
+
+
 def test_presets_default_to_the_bolt_interface_and_paper_interface_keeps_the_letter():
     from reproductions.hierarchy import train_config
     from reproductions.preset import load_preset
