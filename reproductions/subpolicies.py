@@ -3,8 +3,10 @@
 Issue-level protocol (DESIGN.md section 7, "every stage measured from what the stage before hands over"):
 
 * **shipping** (:func:`ship_policy`): a trainer's ``agent.pt`` becomes a small policy checkpoint
-  (:func:`agents.export.export_policy`). Which actor ships, the online one or the Polyak-averaged target
-  (A25), is chosen on :data:`VALIDATION_SEED` episodes, never on the held-out ones;
+  (:func:`agents.export.export_policy`). Which network ships is chosen on :data:`VALIDATION_SEED`
+  episodes, never on the held-out ones: for DDPG the online or the Polyak-averaged target actor of the
+  final agent (A25), for the master the final Q-network (``online``) or that of the run's best periodic
+  evaluation (``best``, ``best.pt``);
 * **held-out evaluation** (:func:`heldout_rows`): every shipped policy on ``episodes`` episodes from
   :data:`HELDOUT_SEED` (seeds no training, selection or Table 2 run uses), in the env it was trained on,
   from two start distributions: anywhere the lead policy may hand over (A27's region: the approach after
@@ -98,29 +100,49 @@ def ship_curve(run_dir: str | Path, root: str | Path, damper: str, difficulty: s
 def ship_policy(run_dir: str | Path, root: str | Path, *, policy: str, damper: str, difficulty: str, seed: int,
                 validation_episodes: int = 50, sub_policies: dict[str, str] | None = None,
                 actor: str | None = None) -> dict[str, Any]:
-    """Export ``run_dir/agent.pt`` into ``root`` (the actor that validates best unless ``actor`` is given)."""
+    """Export ``run_dir/agent.pt`` into ``root``: the candidate of :func:`ship_candidates` that validates
+    best (the target actor, then the final network, on a tie), or ``actor`` when given."""
     import json
 
     from agents.export import export_policy
 
     run_dir, root = Path(run_dir), Path(root)
-    src = run_dir / "agent.pt"
     dst = policy_file(root, policy, damper, difficulty, seed)
     dst.parent.mkdir(parents=True, exist_ok=True)
-    choices = [actor] if actor else (["online", "target"] if policy != "master" else ["online"])
+    candidates = ship_candidates(run_dir, policy, actor)
     scores = {}
-    for choice in choices:
-        export_policy(src, dst, actor=choice, sub_policies=sub_policies)
-        scores[choice] = evaluate_file(dst, validation_episodes, VALIDATION_SEED)["success_rate"] \
-            if len(choices) > 1 else math.nan
-    best = max(choices, key=lambda c: (scores[c] if not math.isnan(scores[c]) else -1, c == "target"))
-    if best != choices[-1]:
-        export_policy(src, dst, actor=best, sub_policies=sub_policies)
+    for name, (src, net) in candidates.items():
+        export_policy(src, dst, actor=net, sub_policies=sub_policies)
+        scores[name] = evaluate_file(dst, validation_episodes, VALIDATION_SEED)["success_rate"] \
+            if len(candidates) > 1 else math.nan
+    names = list(candidates)
+    best = max(names, key=lambda c: (scores[c] if not math.isnan(scores[c]) else -1, c == "target",
+                                     c != "best"))
+    if best != names[-1]:
+        src, net = candidates[best]
+        export_policy(src, dst, actor=net, sub_policies=sub_policies)
     ship_curve(run_dir, root, damper, difficulty, seed)
     summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").is_file() else {}
     return {"policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "path": dst,
             "actor": best, "validation_success": scores[best],
             "train_env_steps": summary.get("env_steps", ""), "train_wall_s": summary.get("wall_time_s", "")}
+
+
+def ship_candidates(run_dir: Path, policy: str, actor: str | None = None) -> dict[str, tuple[Path, str]]:
+    """What shipping may pick, by its ``index.csv`` name: (trainer checkpoint, exported network). A DDPG
+    run's final agent offers its ``online`` and ``target`` actors (A25); a master's offers its final
+    Q-network (``online``) and, when the run wrote one, that of its best periodic evaluation (``best``)."""
+    from agents.trainer import BEST_FILE
+
+    final = run_dir / "agent.pt"
+    if actor:
+        return {actor: (final, actor)}
+    if policy != "master":
+        return {"online": (final, "online"), "target": (final, "target")}
+    out = {"online": (final, "online")}
+    if (run_dir / BEST_FILE).is_file():
+        out["best"] = (run_dir / BEST_FILE, "online")
+    return out
 
 
 def start_kwargs(entry: dict[str, Any], shipped: Iterable[dict[str, Any]], repo_root: Path) -> dict[str, dict]:
@@ -229,8 +251,9 @@ def readme_text(index: list[dict[str, Any]], commit: str, checkpoint_bytes: int 
         "Small policy checkpoints (the acting network alone, `agents/export.py`) of the published training runs,",
         "each evaluable as `plmr evaluate PATH --episodes N --seed S --json` from the repository root; a master",
         "names its three sub-policies by paths relative to the root, so `plmr reproduce table2|fig5 --policies",
-        "results/policies` re-evaluates the hierarchy without training. Which actor ships (online, or the",
-        f"Polyak-averaged target actor, A25) was chosen on validation episodes (seeds from {VALIDATION_SEED:,});",
+        "results/policies` re-evaluates the hierarchy without training. Which network ships was chosen on",
+        f"validation episodes (seeds from {VALIDATION_SEED:,}): a DDPG policy's online or Polyak-averaged target",
+        "actor (A25), a master's final (`online`) or best periodically evaluated (`best`) Q-network;",
         f"the held-out columns come from `plmr policies evaluate` on episodes from seed {HELDOUT_SEED:,}, which no",
         "training, selection or Table 2 run uses. A local policy's held-out columns start where the same setting's",
         "and seed's shipped lead policy really hands over (the global's for the approach, the approach's for the",

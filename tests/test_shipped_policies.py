@@ -117,3 +117,18 @@ def test_policies_evaluate_sweeps_the_masters_wind_without_held_out_rows(tmp_pat
     assert read_index(out / "heldout.csv") == []
     size = (ROOT / masters[0]["path"]).stat().st_size  # the README states the checkpoints' total size
     assert f"The 1 checkpoint takes {size / 1e6:.1f} MB in all" in (folder / "README.md").read_text()
+
+
+def test_ship_candidates_offer_the_best_master_and_both_ddpg_actors(tmp_path):
+    """Shipping picks on validation episodes among: a DDPG run's online and target actors (A25), a master's
+    final and best-evaluated Q-networks (best.pt, when the run wrote one), or the one actor asked for."""
+    from reproductions.subpolicies import ship_candidates
+
+    (tmp_path / "agent.pt").write_bytes(b"")
+    assert ship_candidates(tmp_path, "master") == {"online": (tmp_path / "agent.pt", "online")}
+    (tmp_path / "best.pt").write_bytes(b"")
+    assert ship_candidates(tmp_path, "master") == {"online": (tmp_path / "agent.pt", "online"),
+                                                   "best": (tmp_path / "best.pt", "online")}
+    assert ship_candidates(tmp_path, "tighten") == {"online": (tmp_path / "agent.pt", "online"),
+                                                    "target": (tmp_path / "agent.pt", "target")}
+    assert ship_candidates(tmp_path, "global", "target") == {"target": (tmp_path / "agent.pt", "target")}
