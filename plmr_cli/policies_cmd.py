@@ -77,7 +77,17 @@ def ship(
     from agents.io import atomic_write_text
 
     atomic_write_text(index_path, csv_text(INDEX_FIELDS, rows))
+    _write_readme(to, rows, "plmr policies ship")
     typer.echo(f"shipped {entry['path']} ({entry['actor']} actor, validation success {entry['validation_success']})")
+
+
+def _write_readme(folder: Path, index: list[dict[str, str]], written_by: str) -> None:
+    """Rewrite ``folder/README.md`` from ``index`` (paths relative to the current folder, the repository root)."""
+    from agents.io import atomic_write_text, git_commit
+    from reproductions.subpolicies import readme_text
+
+    size = sum(Path(r["path"]).stat().st_size for r in index if Path(r["path"]).is_file())
+    atomic_write_text(folder / "README.md", readme_text(index, git_commit() or "unknown", size, written_by))
 
 
 def _relative_sub_policies(checkpoint: Path) -> dict[str, str]:
@@ -113,7 +123,7 @@ def evaluate(
     from agents.io import atomic_write_json, atomic_write_text, manifest
     from reproductions.subpolicies import (HELDOUT_FIELDS, HELDOUT_SEED, INDEX_FIELDS, SWEEP_FIELDS, csv_text,
                                            headline_rows, heldout_rows, plot_wind_sweep, read_index,
-                                           readme_text, wind_sweep_rows)
+                                           wind_sweep_rows)
 
     index_path = folder / "index.csv"
     if not index_path.is_file():
@@ -132,10 +142,7 @@ def evaluate(
             h = by_path[r["path"]]
             r.update(heldout_episodes=h["episodes"], heldout_success=h["success"], heldout_collision=h["collision"])
     atomic_write_text(index_path, csv_text(INDEX_FIELDS, index))
-    from agents.io import git_commit
-
-    size = sum((repo_root / r["path"]).stat().st_size for r in index if (repo_root / r["path"]).is_file())
-    atomic_write_text(folder / "README.md", readme_text(index, git_commit() or "unknown", size))
+    _write_readme(folder, index, "plmr policies evaluate")
     out.mkdir(parents=True, exist_ok=True)
     evaluated = {r["path"] for r in chosen}
 

@@ -239,9 +239,10 @@ def read_index(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def readme_text(index: list[dict[str, Any]], commit: str, checkpoint_bytes: int | None = None) -> str:
+def readme_text(index: list[dict[str, Any]], commit: str, checkpoint_bytes: int | None = None,
+                written_by: str = "plmr policies evaluate") -> str:
     """``results/policies/README.md``: what is shipped, how it was made and checked, and the table of ``index``;
-    ``checkpoint_bytes``, when given, is the checkpoints' total size."""
+    ``checkpoint_bytes``, when given, is the checkpoints' total size; ``written_by`` the command that wrote it."""
     size = (f"The {len(index)} checkpoint{'s' if len(index) != 1 else ''} take{'' if len(index) != 1 else 's'} "
             f"{checkpoint_bytes / 1e6:.1f} MB in all (the training curves under "
             "`curves/` come beside them)." if checkpoint_bytes is not None else "")
@@ -258,7 +259,9 @@ def readme_text(index: list[dict[str, Any]], commit: str, checkpoint_bytes: int 
         "training, selection or Table 2 run uses. A local policy's held-out columns start where the same setting's",
         "and seed's shipped lead policy really hands over (the global's for the approach, the approach's for the",
         "tightening, A29); `results/subpolicies/heldout.csv` adds its success from the whole hand-over region (A27).",
-        f"Table written by `plmr policies evaluate` at commit {commit}.",
+        f"Table written by `{written_by}` at commit {commit}"
+        + (" (a policy shipped since the last `plmr policies evaluate` has blank held-out columns)."
+           if written_by != "plmr policies evaluate" else "."),
         *([size] if size else []),
         "",
         "| policy | damper | difficulty | seed | actor | held-out episodes | success % | collision % | train env steps | train wall-clock (min) | path |",

@@ -119,17 +119,17 @@ def _num(v: str) -> float:
     return math.nan if v in ("", "nan", "None") else float(v)
 
 
+FLAG_FIELDS = ("success", "collision", "physics_fault", "terminated")  #: the per-episode booleans of EVAL_ROW_FIELDS
+
+
 def read_episode_rows(path: str | Path) -> list[dict[str, Any]]:
     """Per-episode rows written by :func:`eval_job` (typed)."""
     with open(path, newline="") as fh:
         out = []
         for r in csv.DictReader(fh):
             out.append({"episode": int(r["episode"]), "seed": int(r["seed"]), "return": _num(r["return"]),
-                        "length": int(r["length"]), "success": r["success"] in ("1", "True"),
-                        "collision": r["collision"] in ("1", "True"),
-                        "physics_fault": r["physics_fault"] in ("1", "True"),
-                        "tool_path_length": _num(r["tool_path_length"]), "time_s": _num(r["time_s"]),
-                        "terminated": r["terminated"] in ("1", "True")})
+                        "length": int(r["length"]), **{k: _true(r[k]) for k in FLAG_FIELDS},
+                        "tool_path_length": _num(r["tool_path_length"]), "time_s": _num(r["time_s"])})
         return out
 
 

@@ -158,6 +158,8 @@ def test_table2_from_shipped_policies_without_training(smoke, tmp_path, monkeypa
     index = _rows(tmp_path / "pol" / "index.csv")
     assert {r["policy"] for r in index} == {"global", "approach", "tighten", "single", "master"}
     assert all(not Path(r["path"]).is_absolute() for r in index)
+    readme = (tmp_path / "pol" / "README.md").read_text()  # rewritten by every ship
+    assert "`plmr policies ship`" in readme and "| master | FD-5 | high | 0 |" in readme
     assert main(["reproduce", "table2", "--preset", "smoke", "--policies", "pol", "--out", "res", "--quiet"]) == 0
     rows = _rows(tmp_path / "res" / "table2" / "table2.csv")
     assert {(r["damper"], r["difficulty"], r["architecture"]) for r in rows} >= {
