@@ -7,7 +7,6 @@ Plain pydantic models, apart from the code that uses them, so that validating a 
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_serializer
@@ -52,7 +51,7 @@ class PlannerConfig(BaseModel):
     goal_shortcut: bool = Field(False, description="While executing, drop the remaining waypoints as soon as the straight segment to the goal is free (checked every step).")
     waypoint_tol: float = Field(1e-3, gt=0.0, le=0.5, description="Max joint error (rad) at which a waypoint counts as reached.")
     pass_tol: float = Field(0.05, ge=0.0, le=1.0, description="Max joint error (rad) within which a waypoint is passed when the straight segment from the current configuration to the next one is free (an arm pushed off the path, by noise or by another policy under DAgger, still advances).")
-    wide_margins: float = Field(1.0, ge=1.0, le=5.0, description="Every planning call first tries node_margin, edge_margin and recheck_margin times this, and falls back to each whole multiple below it, down to the margins themselves, when it finds no path (A33: paths with room for a clone's tracking error where the scene has it; 1: one try).")
+    wide_margins: float = Field(1.0, ge=1.0, le=5.0, description="Every planning call first tries node_margin, edge_margin and recheck_margin times this, and falls back to them when it finds no path (A33: paths with room for a clone's tracking error where the scene has it; 1: one try).")
 
     @model_serializer(mode="wrap")
     def _hash_stable(self, handler):
@@ -64,13 +63,8 @@ class PlannerConfig(BaseModel):
         return self.model_copy(update={**{k: getattr(self, k) * scale for k in WIDE_MARGINS}, "wide_margins": 1.0})
 
     def attempts(self) -> list[PlannerConfig]:
-        """The configs a planning call tries in turn: the margins times ``wide_margins`` first, then times
-        each whole number below it down to 1 (2: [2x, 1x]; 3: [3x, 2x, 1x]), so a scene too tight for the
-        widest margins still gets the widest that fit (A33)."""
-        if self.wide_margins == 1.0:
-            return [self]
-        scales = [self.wide_margins, *range(math.ceil(self.wide_margins) - 1, 0, -1)]
-        return [self.margins_scaled(float(k)) for k in scales]
+        """The configs a planning call tries in turn: the wide margins first when ``wide_margins`` > 1."""
+        return [self] if self.wide_margins == 1.0 else [self.margins_scaled(self.wide_margins), self.margins_scaled(1.0)]
 
 
 #: the planner margins that ``PlannerConfig.wide_margins`` widens

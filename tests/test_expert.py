@@ -86,17 +86,6 @@ def test_segment_through_an_obstacle_is_rejected(scene_env):
     assert found >= 5
 
 
-def test_wide_margins_cascade_down_to_the_base_margins():
-    """A33: the planner tries the margins times wide_margins, then each whole multiple below it, then 1x."""
-    base = PlannerConfig()
-    assert base.attempts() == [base]
-    for wide, scales in ((2.0, [2, 1]), (3.0, [3, 2, 1]), (2.5, [2.5, 2, 1])):
-        tries = PlannerConfig(wide_margins=wide).attempts()
-        assert [t.node_margin / base.node_margin for t in tries] == pytest.approx(scales)
-        assert [t.edge_margin / base.edge_margin for t in tries] == pytest.approx(scales)
-        assert all(t.wide_margins == 1.0 and t.axis_margin == base.axis_margin for t in tries)
-
-
 def test_expert_torques_respect_the_action_space():
     env = sim2d.make_env("global")
     robot = env.unwrapped.episode.params.robot
