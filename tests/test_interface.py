@@ -151,8 +151,10 @@ def test_recipes_validate_and_a_preset_can_name_them():
     from reproductions.recipes import recipe_names
 
     assert {"approach", "tighten", "master"} <= set(recipe_names())
-    for name in ("approach", "tighten", "master"):
+    for name in recipe_names():
         make_config(f"reproductions/recipes/{name}.toml")
+    reseat = make_config("reproductions/recipes/tighten_reseat.toml")  # the second stage of the tightening (A34)
+    assert reseat.train_env_kwargs == {"start": "reseat"} and reseat.init_from and reseat.steps == 30000
     preset = load_preset("smoke")
     preset = preset.model_copy(update={"train": preset.train.model_copy(update={"recipes": {"approach": "approach"}})})
     cfg = train_config(preset, "approach", "FDZ-5F", "high", 2, 123)
