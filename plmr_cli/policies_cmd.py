@@ -117,6 +117,8 @@ def evaluate(
     sweep_episodes: int = typer.Option(50, "--sweep-episodes", min=0, max=100_000,
                                        help="Episodes per policy and Beaufort level of the wind sweep (0: none)."),
     policy: list[PolicyName] = typer.Option([], "--policy", help="Only these policies (default: all indexed)."),
+    damper: list[Damper] = typer.Option([], "--damper", help="Only these dampers' policies (default: all)."),
+    difficulty: list[Difficulty] = typer.Option([], "--difficulty", help="Only these difficulties' (default: all)."),
 ) -> None:
     """Held-out success and collision of every shipped policy, and its wind sweep (Beaufort 0-5; the masters,
     i.e. the whole hierarchy, in the sweep only: their held-out success is Table 2's)."""
@@ -130,7 +132,9 @@ def evaluate(
         raise UserError(f"invalid --dir {str(folder)!r}: allowed a folder with index.csv (plmr policies ship)")
     index = read_index(index_path)
     wanted = {p.value for p in policy}
-    chosen = [r for r in index if not wanted or r["policy"] in wanted]
+    dampers, difficulties = {d.value for d in damper}, {x.value for x in difficulty}
+    chosen = [r for r in index if (not wanted or r["policy"] in wanted) and (not dampers or r["damper"] in dampers)
+              and (not difficulties or r["difficulty"] in difficulties)]
     masters = [r for r in chosen if r["policy"] == "master"]  # the hierarchy: in the wind sweep only
     chosen = [r for r in chosen if r["policy"] != "master"]  # (its held-out success is Table 2's)
     repo_root = Path(".")
@@ -164,6 +168,7 @@ def evaluate(
         plot_wind_sweep([{**r, "beaufort": int(r["beaufort"]), "success": float(r["success"])} for r in sweep_all],
                         out / "wind_sweep.png")
     atomic_write_json(out / "manifest.json", manifest(
-        {"dir": str(folder), "episodes": episodes, "sweep_episodes": sweep_episodes, "policies": sorted(wanted)},
+        {"dir": str(folder), "episodes": episodes, "sweep_episodes": sweep_episodes, "policies": sorted(wanted),
+         "dampers": sorted(dampers), "difficulties": sorted(difficulties)},
         seeds=[HELDOUT_SEED], wall_clock_s=time.perf_counter() - t0))
     typer.echo(json.dumps({"heldout": len(held), "sweep_rows": len(sweep), "out": str(out)}))

@@ -117,6 +117,11 @@ def test_policies_evaluate_sweeps_the_masters_wind_without_held_out_rows(tmp_pat
     assert read_index(out / "heldout.csv") == []
     size = (ROOT / masters[0]["path"]).stat().st_size  # the README states the checkpoints' total size
     assert f"The 1 checkpoint takes {size / 1e6:.1f} MB in all" in (folder / "README.md").read_text()
+    other = "FDZ-5F" if masters[0]["damper"] == "FD-5" else "FD-5"  # a setting filter leaves the master out
+    assert main(["policies", "evaluate", "--dir", str(folder), "--out", str(tmp_path / "none"), "--episodes", "1",
+                 "--sweep-episodes", "1", "--damper", other]) == 0
+    assert not (tmp_path / "none" / "wind_sweep.csv").exists()
+    assert read_index(tmp_path / "none" / "heldout.csv") == []
 
 
 def test_ship_candidates_offer_the_best_master_and_both_ddpg_actors(tmp_path):
