@@ -173,6 +173,7 @@ class Episode:
         else:
             t = tasks.targets(scene.target_damper(), self.progress, robot, th)
             centre, spread = t.standoff_tip, 0.015
+            across = np.array([-t.axis_out[1], t.axis_out[0]])  # unit normal to the bolt axis
             scale = 1.0
             if standoff is not None:  # another distance in front of the head, spread scaled alike
                 centre = t.standoff_tip + (standoff - th.standoff) * t.axis_out
@@ -192,11 +193,9 @@ class Episode:
                     tip = centre + r * np.array([math.cos(phi), math.sin(phi)])
                     ang = t.tool_angle + HANDOVER_ANGLE * scale * rng.uniform(-1.0, 1.0)
                 elif start == "seated":
-                    across = np.array([-t.axis_out[1], t.axis_out[0]])
                     tip = t.head + t.axis_out * rng.uniform(0.0, SEATED_GAP) + across * rng.normal(0.0, SEATED_LATERAL)
                     ang = t.tool_angle + rng.normal(0.0, SEATED_ANGLE)
                 elif start == "slipped":  # the other half of a "reseat" start
-                    across = np.array([-t.axis_out[1], t.axis_out[0]])
                     tip = (t.head + t.axis_out * rng.uniform(0.0, SLIPPED_GAP)
                            + across * rng.uniform(-SLIPPED_LATERAL, SLIPPED_LATERAL))
                     ang = t.tool_angle + rng.uniform(-SLIPPED_ANGLE, SLIPPED_ANGLE)
