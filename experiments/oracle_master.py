@@ -5,7 +5,7 @@
 ``plmr/Master-v0`` under the chosen interface (``bolt``: spin tightening, sub-goal periods, A26, A30).
 Episode i is reset with seed ``--seed`` + i (default 1,000,000, the validation episodes of
 ``plmr policies ship``), so a candidate sub-policy can be chosen on where the hierarchy takes it, never on the
-held-out (3,000,000) or Table 2 (2,000,000) episodes. Prints the success, collision and time-out rates.
+held-out (3,000,000) or Table 2 (2,000,000) episodes. Prints the success, collision, physics-fault and time-out rates.
 
     python experiments/oracle_master.py GLOBAL.pt APPROACH.pt TIGHTEN.pt EPISODES [--damper FD-5 --difficulty low]
 """
@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None) -> None:
     env = EnvFactory(policy="master", damper=args.damper, difficulty=args.difficulty, sub_policies=subs,
                      env_kwargs=interface_kwargs("master", args.interface))()
     res = evaluate_policy(ScriptedMaster(env), lambda: env, args.episodes, args.seed, max_steps=100)
-    out = {k: res[k] for k in ("success_rate", "collision_rate", "episodes")}
-    out["timeout_rate"] = round(1.0 - out["success_rate"] - out["collision_rate"], 6)
+    out = {k: res[k] for k in ("success_rate", "collision_rate", "physics_fault_rate", "episodes")}
+    out["timeout_rate"] = round(1.0 - out["success_rate"] - out["collision_rate"] - out["physics_fault_rate"], 6)
     print(json.dumps({**vars(args), **out}))
 
 
