@@ -47,6 +47,8 @@ def reproduce(
                                         "of this machine) or ray (Ray tasks; pip install 'plmr[ray]')."),
     address: str | None = typer.Option(None, "--address", help="Ray only: the cluster to join ('auto', or HOST:PORT "
                                        "of `ray start --head`); default: start a local Ray."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print the jobs it would run and their estimated time; "
+                                 "run and write nothing."),
 ) -> None:
     """Reproduce Fig. 4, Fig. 5 and/or Table 2 (and the claims report) with trained, cached policies."""
     from agents.io import OutputLocked
@@ -69,6 +71,15 @@ def reproduce(
             require_ray()
         except ReproduceError as exc:
             raise UserError(str(exc)) from None
+    if dry_run:
+        from reproductions.runner import describe_plan
+
+        try:
+            lines = describe_plan(artefact.value, chosen, out, cache_dir=cache_dir, policies=policies)
+        except ReproduceError as exc:
+            raise UserError(str(exc).splitlines()[0]) from None
+        typer.echo("\n".join(lines))
+        return
     check_mpl_backend()  # the figures
     check_cache_env()  # the imitation expert's cache, when set (it wins over --cache for the expert)
     check_writable(out, "output folder")

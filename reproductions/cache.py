@@ -11,7 +11,7 @@ Layout (default ``<out>/cache/``, i.e. ``results/cache/`` for ``plmr reproduce -
       expert/                         the imitation expert's datasets and forests (PLMR_CACHE_DIR of agents.expert)
 
 ``key`` = :func:`agents.io.config_hash` of: the full :class:`agents.run_config.TrainConfig` (all defaults
-filled in) with the master's sub-policy *paths* replaced by their own keys, plus
+filled in) with the master's sub-policy *paths* (and a stage's ``init_from``) replaced by their own keys, plus
 :func:`code_fingerprint` (the source of the simulator and the learning code). Fig. 4, Fig. 5 and
 Table 2 ask for policies by config, so whatever one artefact trained the others reuse; a change of
 the simulator or the algorithms changes every key, so a stale policy is never reused.
@@ -70,6 +70,8 @@ def train_key(config: dict[str, Any], sub_keys: dict[str, str] | None = None) ->
     """Cache key of a training run (``config`` = ``TrainConfig.model_dump(mode='json')``)."""
     cfg = dict(config)
     cfg.pop("sub_policies", None)
+    if sub_keys and "init_from" in sub_keys:  # the start run's key stands for its folder's path
+        cfg.pop("init_from", None)
     return config_hash({"schema": CACHE_SCHEMA, "code": code_fingerprint(), "train": cfg,
                         "sub_policies": dict(sorted((sub_keys or {}).items()))})
 

@@ -11,7 +11,7 @@ resulting policy: the master's ``predict`` on the full state, with the env carry
 hyperparameters (same :class:`agents.config.DDPGConfig`), all Table 1 indicators as its state, the
 staged Sect. 3.3 reward, and the *same total training budget in environment steps* as the whole
 hierarchy: ``global + approach + tighten + 10 * master decisions``
-(:attr:`reproductions.preset.Budgets.hierarchy_env_steps`; a master decision stands for one second
+(:func:`single_policy_steps`, later stages and transfer sources included; a master decision stands for one second
 = 10 control steps). Not counted on either side: the imitation expert's own planning (it produces a
 dataset, not env steps of the learner) — see docs/reproductions.md.
 
@@ -55,20 +55,28 @@ SCRIPTED_INIT_POLICIES = ("approach", "tighten", "single")
 
 
 def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed: int, steps: int, *,
-                 algo: str | None = None, init: str = "none",
-                 sub_policies: dict[str, str] | None = None) -> dict[str, Any]:
-    """A full :class:`agents.run_config.TrainConfig` (as JSON data) for one run of ``preset``."""
+                 algo: str | None = None, init: str = "none", sub_policies: dict[str, str] | None = None,
+                 recipe: str | None = None, init_from: str | None = None) -> dict[str, Any]:
+    """A full :class:`agents.run_config.TrainConfig` (as JSON data) for one run of ``preset``.
+
+    ``recipe`` replaces the preset's recipe of ``policy`` (a later stage, :class:`reproductions.preset.Stage`),
+    ``init_from`` the recipe's own checkpoint path (a stage starts from the plan's run before it)."""
     from agents.run_config import TrainConfig
 
     t = preset.train
     run = {"policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "steps": int(steps),
            "workers": t.apce_workers, "checkpoint_every": t.checkpoint_every, "interface": t.interface,
            "sub_policies": dict(sub_policies or {})}
-    if policy in t.recipes:  # the recipe's settings, with the preset's setting, seed, budget and interface
+    recipe = recipe or t.recipes.get(policy)
+    if recipe is not None:  # the recipe's settings, with the preset's setting, seed, budget and interface
         from reproductions.recipes import load_recipe
 
-        data = {k: v for k, v in load_recipe(t.recipes[policy]).items() if k not in ("episodes", "seed")}
+        data = {k: v for k, v in load_recipe(recipe).items() if k not in ("episodes", "seed", "init_from")}
         data.update(run)
+        if init_from is not None:
+            data["init_from"] = init_from
+        if policy == "global":  # the hierarchy's arm or Fig. 4b's plain / imitation arm
+            data["init"] = init
         env = dict(data.get("env_kwargs") or {})
         if env.get("start") == "rollout":  # the recipe's lead is a shipped policy, not this plan's: its region (A27)
             from sim2d.subpolicy import LEADS
@@ -102,9 +110,21 @@ def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed
     return TrainConfig.model_validate(data).model_dump(mode="json")
 
 
-def single_policy_steps(preset: Preset) -> int:
-    """The single-policy budget: the hierarchy's total in env steps (master decisions x 10)."""
-    return preset.budgets.hierarchy_env_steps
+def sub_policy_steps(preset: Preset, policy: str, damper: str, difficulty: str) -> int:
+    """Env steps behind a setting's sub-policy: its first run (and a transfer's source run), then its stages."""
+    t = preset.train
+    steps = preset.budgets.by_policy()[policy]
+    transfer = t.transfer.get(policy)
+    if transfer is not None and (damper, difficulty) != transfer.setting:
+        steps += transfer.steps
+    return steps + sum(stage.steps for stage in t.stages.get(policy, ()))
+
+
+def single_policy_steps(preset: Preset, damper: str = "FD-5", difficulty: str = "low") -> int:
+    """The single-policy budget of a trained setting: the hierarchy's total in env steps, its sub-policies'
+    stages and transfer sources included and each master decision counted as 10 env steps."""
+    subs = sum(sub_policy_steps(preset, name, damper, difficulty) for name in SUB_POLICIES)
+    return subs + MASTER_STEP_WEIGHT * preset.budgets.master
 
 
 @dataclass
@@ -190,22 +210,48 @@ def plan_policies(preset: Preset, cache_dir: Path, settings: list[tuple[str, str
 
 
 def _run(role: str, policy: str, damper: str, diff: str, seed: int, cfg: dict[str, Any], cache_dir: Path,
-         subs: dict[str, PolicyRun] | None = None) -> PolicyRun:
+         subs: dict[str, PolicyRun] | None = None, start: PolicyRun | None = None) -> PolicyRun:
+    """A plan's run; ``subs`` are a master's sub-policies, ``start`` the run whose actor it starts from."""
     sub_keys = {name: r.key for name, r in (subs or {}).items()}
+    if start is not None:  # keyed by the start's key, not its folder's path
+        sub_keys["init_from"] = start.key
     key = cache.train_key(cfg, sub_keys)
+    deps = tuple(r.run_id for r in (subs or {}).values()) + ((start.run_id,) if start is not None else ())
     return PolicyRun(run_id(role, damper, diff, seed), role, policy, damper, diff, seed, cfg, key,
-                     cache.train_dir(cache_dir, policy, key), tuple(r.run_id for r in (subs or {}).values()))
+                     cache.train_dir(cache_dir, policy, key), deps)
+
+
+def _plan_sub_policy(plan: Plan, preset: Preset, cache_dir: Path, name: str, damper: str, diff: str,
+                     seed: int) -> PolicyRun:
+    """A setting's sub-policy: its first run (from scratch, or a transfer of the source setting's first run),
+    then the preset's later stages, each from the one before. The last has role ``name``, an earlier one
+    ``name:recipe``."""
+    t = preset.train
+    init = plan.hierarchy_global_init if name == "global" else "none"
+    first_steps = preset.budgets.by_policy()[name]
+    chain: list[tuple[str | None, int]] = [(None, first_steps)]
+    transfer = t.transfer.get(name)
+    start = None
+    if transfer is not None and (damper, diff) != transfer.setting:
+        src_damper, src_diff = transfer.setting
+        cfg = train_config(preset, name, src_damper, src_diff, seed, first_steps)
+        start = plan.add(_run(f"{name}:{t.recipes[name]}", name, src_damper, src_diff, seed, cfg, cache_dir))
+        chain = [(transfer.recipe, transfer.steps)]
+    chain += [(stage.recipe, stage.steps) for stage in t.stages.get(name, ())]
+    for i, (recipe, steps) in enumerate(chain):
+        last = i == len(chain) - 1
+        cfg = train_config(preset, name, damper, diff, seed, steps, init=init, recipe=recipe,
+                           init_from=None if start is None else str(start.agent_path))
+        role = name if last else f"{name}:{recipe or t.recipes[name]}"
+        start = plan.add(_run(role, name, damper, diff, seed, cfg, cache_dir, start=start))
+    assert start is not None
+    return start
 
 
 def _plan_setting(plan: Plan, preset: Preset, cache_dir: Path, damper: str, diff: str, seed: int) -> None:
-    b = preset.budgets
-    subs: dict[str, PolicyRun] = {}
-    for name in SUB_POLICIES:
-        init = plan.hierarchy_global_init if name == "global" else "none"
-        cfg = train_config(preset, name, damper, diff, seed, b.by_policy()[name], init=init)
-        subs[name] = plan.add(_run(name, name, damper, diff, seed, cfg, cache_dir))
+    subs = {name: _plan_sub_policy(plan, preset, cache_dir, name, damper, diff, seed) for name in SUB_POLICIES}
     _add_master(plan, preset, cache_dir, "ddqn", damper, diff, seed, subs)
-    cfg = train_config(preset, "single", damper, diff, seed, single_policy_steps(preset))
+    cfg = train_config(preset, "single", damper, diff, seed, single_policy_steps(preset, damper, diff))
     plan.add(_run("single", "single", damper, diff, seed, cfg, cache_dir))
 
 
@@ -216,12 +262,21 @@ def _add_master(plan: Plan, preset: Preset, cache_dir: Path, algo: str, damper: 
     return plan.add(_run(f"master-{algo}", "master", damper, diff, seed, cfg, cache_dir, subs))
 
 
-def budget_table(preset: Preset) -> dict[str, int]:
-    """Env-step budget of each run kind (master also in decisions) — written into manifests."""
+def budget_table(preset: Preset) -> dict[str, Any]:
+    """Env-step budget of each run kind (master also in decisions) — written into manifests. With stages or a
+    transfer the totals differ by setting: then per setting (DAMPER/DIFFICULTY) as well."""
     b = preset.budgets
-    return {"global": b.global_, "approach": b.approach, "tighten": b.tighten,
-            "master_decisions": b.master, "master_env_steps_counted": MASTER_STEP_WEIGHT * b.master,
-            "hierarchy_total_env_steps": b.hierarchy_env_steps, "single_policy_env_steps": single_policy_steps(preset)}
+    table: dict[str, Any] = {
+        "global": b.global_, "approach": b.approach, "tighten": b.tighten,
+        "master_decisions": b.master, "master_env_steps_counted": MASTER_STEP_WEIGHT * b.master,
+        "hierarchy_total_env_steps": single_policy_steps(preset), "single_policy_env_steps": single_policy_steps(preset)}
+    t = preset.train
+    if t.stages or t.transfer:
+        table["stages"] = {k: [s.model_dump() for s in v] for k, v in t.stages.items()}
+        table["transfer"] = {k: v.model_dump() for k, v in t.transfer.items()}
+        table["single_policy_env_steps_by_setting"] = {
+            f"{d}/{x}": single_policy_steps(preset, d, x) for d in ("FD-5", "FDZ-5F") for x in ("low", "high")}
+    return table
 
 
 # --------------------------------------------------------------------------------------------------

@@ -19,8 +19,9 @@ from reproductions.jobs import Job
 from reproductions.preset import Preset
 
 ARTEFACTS = ("fig4", "fig5", "table2")
-#: initial cost guesses (CPU seconds per unit) for the ETA, replaced by measurements as jobs finish
-COST_PER_STEP = {"global": 0.009, "approach": 0.009, "tighten": 0.009, "single": 0.009, "master": 0.03}
+#: initial cost guesses (CPU seconds per unit) for the ETA, replaced by measurements as jobs finish: the shipped
+#: policies' own training runs on this 2-core machine (results/timings.md; 2-3 runs side by side, so on the high side)
+COST_PER_STEP = {"global": 0.011, "approach": 0.007, "tighten": 0.0155, "single": 0.0085, "master": 0.025}
 COST_PER_EPISODE = {"hierarchical": 0.6, "oracle": 0.6, "single": 0.6, "scripted": 4.0}
 COST_TRACE = {"hierarchical": 1.5, "scripted reference": 6.0}
 IMITATION_EXTRA_S = 240.0  # expert dataset (once per damper), cloning and DAgger (per seed)
@@ -35,6 +36,7 @@ class Request:
     resume: bool = False
     quiet: bool = False
     policies: Path | None = None  #: evaluate these shipped policies (reproductions.shipped) instead of training
+    dry_run: bool = False  #: plan only: write nothing (not even Fig. 5's cached task seed)
 
 
 @dataclass
@@ -221,7 +223,8 @@ def _plan_fig5(req: Request, planned: Planned, paths: dict[str, str], keys: dict
         task_seed = int(json.loads(seed_file.read_text())["episode_seed"])
     else:
         task_seed = common_task_seed(f5.damper, f5.difficulty, list(f5.beaufort), angle, f5.episode_seed)
-        atomic_write_json(seed_file, {"episode_seed": task_seed, **spec})
+        if not req.dry_run:
+            atomic_write_json(seed_file, {"episode_seed": task_seed, **spec})
     planned.fig5_seed = task_seed
     agents = ["hierarchical"] + (["scripted reference"] if f5.scripted_reference else [])
     for agent in agents:

@@ -5,7 +5,8 @@ is refused naming the key). The three shipped presets:
 
 * ``smoke``  — proves the pipeline and the artefact formats in well under 5 minutes (CI);
 * ``quick``  — a meaningful result on a 2-core laptop in at most 30 minutes;
-* ``paper``  — the paper's settings as far as they are known (Sect. 4), at least 5 seeds.
+* ``paper``  — the paper's settings as far as they are known (Sect. 4), at least 5 seeds, trained with the
+  recipes of the shipped policies (``train.recipes``, ``train.stages``, ``train.transfer``).
 
 Budgets are environment steps (10 Hz control steps) per training run; the master's budget is in
 decisions (one per second), and each decision counts as :data:`MASTER_STEP_WEIGHT` env steps when
@@ -41,12 +42,8 @@ class Budgets(_Strict):
     master: int = Field(ge=1, description="Master DDQN/DQN: decisions (each = 10 env steps in the budget match).")
 
     def by_policy(self) -> dict[str, int]:
+        """The first run of each policy (later stages and transfers: :class:`TrainSettings`)."""
         return {"global": self.global_, "approach": self.approach, "tighten": self.tighten, "master": self.master}
-
-    @property
-    def hierarchy_env_steps(self) -> int:
-        """Sub-policies plus master, the master's decisions counted as 10 env steps each."""
-        return self.global_ + self.approach + self.tighten + MASTER_STEP_WEIGHT * self.master
 
 
 def _known_keys(value: dict[str, Any], allowed: set[str], where: str) -> None:
@@ -62,6 +59,48 @@ def _int_at_least(value: dict[str, Any], key: str, minimum: int, where: str) -> 
 
 
 RECIPE_POLICIES = ("global", "approach", "tighten", "single", "master")
+STAGED_POLICIES = ("approach", "tighten")  #: the policies a later stage may continue (``init_from``: DDPG, no expert)
+
+
+def _check_recipe_name(name: str, where: str) -> str:
+    from reproductions.recipes import recipe_names
+
+    if name not in recipe_names():
+        raise ValueError(f"{where} {name!r}: allowed recipes {', '.join(recipe_names())}")
+    return name
+
+
+class Stage(_Strict):
+    """A later training stage of a sub-policy: ``recipe``'s settings for ``steps`` more env steps, starting
+    from the actor of the stage before (``init_from``; e.g. the tightening's reseat stage, A34)."""
+
+    recipe: str = Field(description="Recipe of reproductions/recipes/ of this stage.")
+    steps: int = Field(ge=1, description="Env steps of this stage.")
+
+    @field_validator("recipe")
+    @classmethod
+    def _known(cls, value: str) -> str:
+        return _check_recipe_name(value, "stage recipe")
+
+
+class Transfer(Stage):
+    """A sub-policy of every setting but ``source`` starts from ``source``'s first stage of the same seed
+    (A31: FDZ-5F's tightening from FD-5 low's) and trains ``steps`` env steps with ``recipe``."""
+
+    source: str = Field(description="The setting transferred from, as DAMPER/DIFFICULTY (e.g. FD-5/low).")
+
+    @field_validator("source")
+    @classmethod
+    def _setting(cls, value: str) -> str:
+        damper, _, difficulty = value.partition("/")
+        if damper not in ("FD-5", "FDZ-5F") or difficulty not in ("low", "high"):
+            raise ValueError(f"transfer source {value!r}: allowed FD-5/low, FD-5/high, FDZ-5F/low, FDZ-5F/high")
+        return value
+
+    @property
+    def setting(self) -> tuple[str, str]:
+        damper, _, difficulty = self.source.partition("/")
+        return damper, difficulty
 
 
 class TrainSettings(_Strict):
@@ -74,6 +113,15 @@ class TrainSettings(_Strict):
         default_factory=dict,
         description="Per policy, a recipe of reproductions/recipes/<name>.toml (a run config) that its runs start "
                     "from; the preset then sets damper, difficulty, seed, budget, interface and APCE workers.")
+
+    stages: dict[str, list[Stage]] = Field(
+        default_factory=dict,
+        description="Per policy (approach, tighten), later stages after its first run, each from the one before; "
+                    "the hierarchy uses the last. Needs the policy in recipes.")
+    transfer: dict[str, Transfer] = Field(
+        default_factory=dict,
+        description="Per policy (approach, tighten), its first run in every setting but the source is a transfer "
+                    "from the source's first run of the same seed. Needs the policy in recipes.")
 
     apce_workers: int = Field(1, ge=1, le=64, description="APCE workers inside one training run (paper: 16).")
     global_init: Literal["imitation", "none"] = Field(
@@ -122,6 +170,16 @@ class TrainSettings(_Strict):
         if bad:
             raise ValueError(f"train.recipes {bad}: allowed recipes {', '.join(recipe_names())}")
         return value
+
+    @model_validator(mode="after")
+    def _stages_need_recipes(self) -> TrainSettings:
+        for where, table in (("train.stages", self.stages), ("train.transfer", self.transfer)):
+            _known_keys(table, set(STAGED_POLICIES), where)
+            for policy in table:
+                if policy not in self.recipes:
+                    raise ValueError(f"{where}.{policy} continues a recipe run: name {policy}'s recipe in "
+                                     "train.recipes")
+        return self
 
     @field_validator("operation_policy")
     @classmethod

@@ -86,6 +86,45 @@ def reproduce(artefact: str, preset: Preset, out: str | Path, *, cache_dir: str 
             os.environ.pop("PLMR_CACHE_DIR", None)
 
 
+def describe_plan(artefact: str, preset: Preset, out: str | Path, *, cache_dir: str | Path | None = None,
+                  policies: str | Path | None = None) -> list[str]:
+    """``plmr reproduce --dry-run``: what ``reproduce`` would run, and its first estimate; nothing is written.
+
+    One line per kind of job (count, units, cached ones) and the estimated CPU and wall-clock time from the
+    plan's per-unit costs (:data:`reproductions.planning.COST_PER_STEP`, measured on this 2-core machine)."""
+    artefacts = ARTEFACTS if artefact == "all" else (artefact,)
+    if any(a not in ARTEFACTS for a in artefacts):
+        raise ReproduceError(f"unknown artefact {artefact!r}: allowed fig4, fig5, table2, all")
+    out = Path(out)
+    req = Request(artefacts, preset, out, Path(cache_dir) if cache_dir is not None else out / "cache",
+                  policies=Path(policies) if policies is not None else None, dry_run=True)
+    try:
+        planned = make_plan(req)
+    except ValueError as exc:
+        raise ReproduceError(str(exc)) from None
+    kinds: dict[str, list[float]] = {}
+    for job in planned.jobs:
+        kind = {"train": f"train {job.unit_kind}", "eval": job.unit_kind}.get(job.stage, "Fig. 5 traces")
+        acc = kinds.setdefault(kind, [0, 0, 0, 0.0])
+        acc[0] += 1
+        acc[1] += job.units
+        acc[2] += job.ready
+        acc[3] += 0.0 if job.ready else job.cost
+    cpu = sum(v[3] for v in kinds.values())
+    workers = min(preset.workers, os.cpu_count() or 1)
+    lines = [f"{'/'.join(artefacts)} with preset {preset.name!r}: {len(planned.jobs)} jobs, {preset.seeds} seed(s), "
+             f"{preset.workers} parallel job(s)"]
+    lines += [f"  {k}: {int(n)} job(s)" + (f", {int(u):,} in all" if u else "") + f", {int(c)} cached, ~{_hms(sec)} CPU"
+              for k, (n, u, c, sec) in sorted(kinds.items())]
+    lines.append(f"first estimate: ~{cpu / 3600:.1f} CPU-hours, ~{_hms(cpu / max(1, workers))} wall-clock with "
+                 f"{workers} job(s) at a time (per-unit costs measured on a 2-core machine; nothing was run)")
+    if any(j.stage == "train" and j.kwargs["config"].get("init") == "imitation" and not j.ready for j in planned.jobs):
+        lines.append(f"  not in it: the imitation expert's data set and forest, built once per setting unless cached "
+                     f"(800 planner episodes: ~20-60 CPU-minutes); its cloning and DAgger are ({IMITATION_EXTRA_S:.0f} s "
+                     "per run)")
+    return lines
+
+
 def _reproduce(req: Request, artefacts: tuple[str, ...], t_start: float, backend: str = "local",
                address: str | None = None) -> dict[str, Any]:
     preset, out, cache_dir, resume, quiet = req.preset, req.out, req.cache_dir, req.resume, req.quiet
@@ -145,7 +184,7 @@ def _reproduce(req: Request, artefacts: tuple[str, ...], t_start: float, backend
 
 
 __all__ = [  # this module's own, and those of the modules it is made of (importable from here as before)
-    "reproduce",
+    "reproduce", "describe_plan",
     "ARTEFACTS", "COST_PER_EPISODE", "COST_PER_STEP", "COST_TRACE", "IMITATION_EXTRA_S", "Planned", "Request",
     "add_eval_job", "make_plan", "needed_run_ids", "table2_settings",  # reproductions.planning
     "Job", "Progress", "ReproduceError", "execute",  # reproductions.jobs

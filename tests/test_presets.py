@@ -37,3 +37,90 @@ def test_cli_preset_choices_are_the_shipped_presets():
     from plmr_cli.reproduce_cmd import PresetName
 
     assert [p.value for p in PresetName] == list(PRESET_NAMES)
+
+
+def _plan(preset, cache_dir, settings):
+    from reproductions.hierarchy import plan_policies
+
+    return plan_policies(preset, cache_dir, settings, fig4=False)
+
+
+def test_paper_preset_trains_the_recipes_with_the_tightening_stages(tmp_path):
+    """The paper preset's tightening: FD-5 low's first stage, a transfer of it on FD-5 high, then the reseat stage
+    in both (A31, A34); each stage starts from the one before and is keyed by it, not by the cache's path."""
+    from reproductions.hierarchy import single_policy_steps
+
+    paper = load_preset("paper")
+    settings = [("FD-5", "low"), ("FD-5", "high")]
+    plan = _plan(paper, tmp_path / "a", settings)
+    first = plan.runs["tighten:tighten/FD-5/low/s0"]
+    transfer = plan.runs["tighten:tighten_transfer/FD-5/high/s0"]
+    for damper, diff, before in (("FD-5", "low", first), ("FD-5", "high", transfer)):
+        reseat = plan.runs[f"tighten/{damper}/{diff}/s0"]
+        assert reseat.config["train_env_kwargs"]["start"] == "reseat" and reseat.config["steps"] == 30000
+        assert reseat.config["init_from"] == str(before.agent_path) and reseat.deps == (before.run_id,)
+        assert plan.runs[f"master-ddqn/{damper}/{diff}/s0"].deps[-1] == reseat.run_id  # the hierarchy's is the last
+    assert transfer.config["init_from"] == str(first.agent_path) and first.config.get("init_from") is None
+    assert plan.runs["global/FD-5/low/s0"].config["init"] == "imitation"
+    assert plan.runs["approach/FD-5/low/s0"].config["env_kwargs"]["start"] == "handover"  # not a shipped lead
+    # the single policy: the whole hierarchy of its setting, the transfer's source included
+    assert single_policy_steps(paper, "FD-5", "low") == 8000 + 80000 + 50000 + 30000 + 10 * 8000
+    assert single_policy_steps(paper, "FD-5", "high") == single_policy_steps(paper, "FD-5", "low") + 50000
+    assert plan.runs["single/FD-5/high/s0"].config["steps"] == single_policy_steps(paper, "FD-5", "high")
+    other = _plan(paper, tmp_path / "b", settings)
+    assert {k: r.key for k, r in plan.runs.items()} == {k: r.key for k, r in other.runs.items()}
+
+
+@pytest.mark.parametrize("train, match", [
+    ({"stages": {"global": [{"recipe": "tighten_reseat", "steps": 10}]}}, "train.stages"),
+    ({"stages": {"tighten": [{"recipe": "tighten_reseat", "steps": 10}]}}, "name tighten's recipe"),
+    ({"recipes": {"tighten": "tighten"}, "stages": {"tighten": [{"recipe": "nope", "steps": 10}]}}, "'nope'"),
+    ({"recipes": {"tighten": "tighten"}, "stages": {"tighten": [{"recipe": "tighten_reseat", "steps": 0}]}}, "steps"),
+    ({"recipes": {"tighten": "tighten"},
+      "transfer": {"tighten": {"source": "FD-5/medium", "recipe": "tighten_transfer", "steps": 5}}}, "FD-5/medium"),
+])
+def test_bad_stages_are_refused_in_one_line(train, match):
+    data = load_preset("quick").model_dump(by_alias=True)
+    data["train"].update(train)
+    with pytest.raises(PresetError, match=match) as err:
+        parse_preset(data)
+    assert "\n" not in str(err.value)
+
+
+def test_a_staged_tightening_trains_each_stage_from_the_one_before(tmp_path):
+    """The stage chain runs: FD-5 low's first stage, FD-5 high's transfer of it, then its reseat stage, each
+    starting from the agent.pt of the run before (recorded with its hash), on tiny budgets."""
+    import hashlib
+
+    from agents.checkpoint import load_meta
+    from reproductions.cache import train_cached
+
+    data = load_preset("smoke").model_dump(by_alias=True)
+    data["train"].update({"recipes": {"tighten": "tighten"},
+                          "stages": {"tighten": [{"recipe": "tighten_reseat", "steps": 60}]},
+                          "transfer": {"tighten": {"source": "FD-5/low", "recipe": "tighten_transfer", "steps": 60}},
+                          "train_difficulty": "each"})
+    preset = parse_preset(data)
+    plan = _plan(preset, tmp_path, [("FD-5", "high")])
+    chain = ["tighten:tighten/FD-5/low/s0", "tighten:tighten_transfer/FD-5/high/s0", "tighten/FD-5/high/s0"]
+    assert [r for r in plan.runs if r.startswith("tighten")] == chain
+    for rid in chain:
+        run = plan.runs[rid]
+        cfg = {**run.config, "eval_every": 0, "eval_episodes": 0, "env_kwargs": {}}  # no evaluation episodes here
+        assert train_cached(cfg, run.folder)["env_steps"] == run.config["steps"]
+    for before, after in zip(chain, chain[1:]):
+        meta = load_meta(plan.runs[after].agent_path)["extra"]
+        source = plan.runs[before].agent_path
+        assert meta["init_from"]["path"] == str(source)
+        assert meta["init_from"]["sha256"] == hashlib.sha256(source.read_bytes()).hexdigest()
+
+
+def test_reproduce_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
+    from plmr_cli.main import main
+
+    out = tmp_path / "results"
+    assert main(["reproduce", "all", "--preset", "paper", "--dry-run", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "preset 'paper'" in text and "5 seed(s)" in text and "first estimate" in text
+    assert "train tighten steps: 40 job(s)" in text  # 4 settings x 5 seeds x 2 stages (first/transfer, reseat)
+    assert not out.exists()
