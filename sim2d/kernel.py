@@ -13,7 +13,9 @@ computes them between the two halves of the step. The results are bit-identical 
 
 The same library also decides, after each step, the self-collision pairs and the inputs of the physics
 fault check (:meth:`sim2d.world.World.self_collisions`, ``World._faulty_now``), and the start sampler's
-collision test (``plmr_collides``: ``geometry._collisions`` with ``first=True``, on packed obstacles).
+collision test (``plmr_collides``: ``geometry._collisions`` with ``first=True``, on packed obstacles), and the
+proximity sensor (``plmr_clearances``: :func:`sim2d.proximity.clearances` on the same obstacles;
+``plmr_proximity``: those and the gradient of :func:`sim2d.proximity.proximity_features`).
 
 Chipmunk is called through the function pointers of pymunk's own compiled module (``cpSpaceStep`` etc.),
 so it is the very same library. What pymunk's ``Space.step`` adds around ``cpSpaceStep`` is not needed
@@ -275,6 +277,103 @@ int plmr_collides(const double *caps, const double *obs, int n_obs, double margi
     return 0;
 }
 
+/* sim2d.proximity.clearances on packed obstacles (pack_obstacles, engaged = 0): per capsule the distance to the
+   nearest obstacle (the platform skipped for base_link) or non-adjacent link, at most clip, in out[5]; returns the
+   closest pair: 64 * capsule + obstacle, -(2 + p) for the p-th pair of NON_ADJACENT, -1 when all are clip clear */
+int plmr_clearances(const double *caps, const double *obs, int n_obs, double clip, double slack, double *out) {
+    int pair = -1;
+    double best = clip;
+    for (int c = 0; c < 5; c++) out[c] = clip;
+    for (int c = 0; c < 5; c++) {
+        const double *k = caps + 5 * c;
+        double ax = k[0], ay = k[1], bx = k[2], by = k[3], r = k[4];
+        double lo_x = py_min(ax, bx), hi_x = py_max(ax, bx), lo_y = py_min(ay, by), hi_y = py_max(ay, by);
+        for (int o = 0; o < n_obs; o++) {
+            const double *b = obs + OBST_SIZE * o, *d = b + 6;
+            double gap_x = py_max(py_max(b[1] - hi_x, lo_x - b[3]), 0.0);
+            double gap_y = py_max(py_max(b[2] - hi_y, lo_y - b[4]), 0.0);
+            double reach = out[c] + r + slack;
+            if (gap_x * gap_x + gap_y * gap_y >= reach * reach) continue;
+            int kind = (int)b[0];
+            if (c == 0 && kind == 1 && b[5] == 1.0) continue;
+            double dist;
+            if (kind == 0) dist = point_seg_dist(d[0], d[1], ax, ay, bx, by) - r - d[2];
+            else if (kind == 1) dist = capsule_poly_dist(ax, ay, bx, by, d + 1, (int)d[0]) - r;
+            else dist = seg_dist(ax, ay, bx, by, d[0], d[1], d[2], d[3]) - r - d[4];
+            if (dist < out[c]) {
+                out[c] = dist;
+                if (dist < best) { best = dist; pair = 64 * c + o; }
+            }
+        }
+    }
+    static const int pairs[5][2] = {{0, 2}, {0, 3}, {0, 4}, {1, 3}, {1, 4}};
+    for (int p = 0; p < 5; p++) {
+        int i = pairs[p][0], j = pairs[p][1];
+        const double *a = caps + 5 * i, *b = caps + 5 * j;
+        double dist = seg_dist(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]) - a[4] - b[4];
+        out[i] = py_min(out[i], dist);
+        out[j] = py_min(out[j], dist);
+        if (dist < best) { best = dist; pair = -(2 + p); }
+    }
+    return pair;
+}
+
+/* sim2d.geometry.arm_chain + chain_capsules: caps 5 x (ax, ay, bx, by, r) for joints q; geo = platform x, y, angle,
+   base mount, 4 link lengths, tool length, link radius, tool radius */
+static void arm_capsules(const double *q, const double *geo, double *caps) {
+    double angle = geo[2], bm = geo[3];
+    double x = geo[0] - sin(angle) * bm, y = geo[1] + cos(angle) * bm, pts[10];
+    pts[0] = x; pts[1] = y;
+    for (int k = 0; k < 4; k++) {
+        angle += q[k];
+        double length = geo[4 + k];
+        x = x + length * cos(angle);
+        y = y + length * sin(angle);
+        pts[2 + 2 * k] = x; pts[3 + 2 * k] = y;
+    }
+    double l3 = geo[7], tl = geo[8], r = geo[9];
+    double dx = (pts[8] - pts[6]) / l3, dy = (pts[9] - pts[7]) / l3;
+    double lx = pts[8] - tl * dx, ly = pts[9] - tl * dy;
+    double c[25] = {pts[0], pts[1], pts[2], pts[3], r, pts[2], pts[3], pts[4], pts[5], r,
+                    pts[4], pts[5], pts[6], pts[7], r, pts[6], pts[7], lx, ly, r, lx, ly, pts[8], pts[9], geo[10]};
+    for (int i = 0; i < 25; i++) caps[i] = c[i];
+}
+
+/* sim2d.proximity._pair_distance of the pair plmr_clearances returned (code >= 0 or <= -2) */
+static double pair_distance(const double *caps, const double *obs, int code) {
+    static const int pairs[5][2] = {{0, 2}, {0, 3}, {0, 4}, {1, 3}, {1, 4}};
+    if (code <= -2) {
+        const double *a = caps + 5 * pairs[-2 - code][0], *b = caps + 5 * pairs[-2 - code][1];
+        return seg_dist(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]) - a[4] - b[4];
+    }
+    const double *k = caps + 5 * (code / 64), *b = obs + OBST_SIZE * (code % 64), *d = b + 6;
+    double ax = k[0], ay = k[1], bx = k[2], by = k[3], r = k[4];
+    int kind = (int)b[0];
+    if (kind == 0) return point_seg_dist(d[0], d[1], ax, ay, bx, by) - r - d[2];
+    if (kind == 1) return capsule_poly_dist(ax, ay, bx, by, d + 1, (int)d[0]) - r;
+    return seg_dist(ax, ay, bx, by, d[0], d[1], d[2], d[3]) - r - d[4];
+}
+
+/* sim2d.proximity.proximity_features before its scaling: out[0..5) the clearances of plmr_clearances (unclipped),
+   out[5..9) the central differences (step rad) of the closest pair's distance (0 without a pair); returns the pair */
+int plmr_proximity(const double *q, const double *geo, const double *obs, int n_obs, double clip, double slack,
+                   double step, double *out) {
+    double caps[25], qq[4];
+    arm_capsules(q, geo, caps);
+    int code = plmr_clearances(caps, obs, n_obs, clip, slack, out);
+    for (int i = 0; i < 4; i++) {
+        out[5 + i] = 0.0;
+        if (code == -1) continue;
+        for (int k = 0; k < 4; k++) qq[k] = q[k] + (k == i ? step : 0.0);
+        arm_capsules(qq, geo, caps);
+        double up = pair_distance(caps, obs, code);
+        for (int k = 0; k < 4; k++) qq[k] = q[k] - (k == i ? step : 0.0);
+        arm_capsules(qq, geo, caps);
+        out[5 + i] = (up - pair_distance(caps, obs, code)) / (2.0 * step);
+    }
+    return code;
+}
+
 /* World._faulty's inputs: whether every body row and joint is finite, and the fastest body (libm hypot) */
 static void fault_check(double *S) {
     int finite = 1;
@@ -481,6 +580,9 @@ int plmr_run(double *S, void **P, void *space, int n, const double *winds);
 int plmr_step(double *S, void **P, void *space);
 void plmr_relwind_test(const double *x, const double *y, double *a, double *h, int n);
 int plmr_collides(const double *caps, const double *obs, int n_obs, double margin);
+int plmr_clearances(const double *caps, const double *obs, int n_obs, double clip, double slack, double *out);
+int plmr_proximity(const double *q, const double *geo, const double *obs, int n_obs, double clip, double slack,
+                   double step, double *out);
 """
 
 _CHIPMUNK = ("cpBodySetVelocity", "cpBodySetForce", "cpBodySetPosition", "cpBodySetAngularVelocity",
@@ -535,6 +637,7 @@ class Kernel:
         lib.plmr_init(fns)
         self.step_a, self.step_b, self.step, self.run = lib.plmr_step_a, lib.plmr_step_b, lib.plmr_step, lib.plmr_run
         self.collides = lib.plmr_collides
+        self.clearances, self.proximity = lib.plmr_clearances, lib.plmr_proximity
         #: whether numpy's float64 arctan2 and hypot are libm's here (then a whole step runs in C)
         self.libm_is_numpy = self._libm_is_numpy()
 

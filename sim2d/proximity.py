@@ -47,13 +47,42 @@ def _pair_distance(cap, other) -> float:
     return g._seg_dist(ax, ay, bx, by, x0, y0, x1, y1) - r - rb
 
 
-def clearances(points, tool_left, scene, robot) -> tuple[np.ndarray, tuple[str, object] | None]:
+_PACKED: list = [None, None]  # obstacles, their packed records for the compiled clearances (None: in Python)
+
+
+def _packed_obstacles(kernel, obstacles: list):
+    """``obstacles`` packed for ``plmr_clearances`` (cached for the last list), None when a polygon is too big."""
+    if _PACKED[0] is not obstacles:
+        from sim2d.kernel import pack_obstacles
+
+        try:  # no engaged bolt: the sensor sees every bolt
+            flat = kernel.ffi.new("double[]", pack_obstacles(obstacles, "", False)) if len(obstacles) < 64 else None
+        except ValueError:  # a polygon beyond the kernel's four vertices: this scene in Python
+            flat = None
+        _PACKED[0], _PACKED[1] = obstacles, flat
+    return _PACKED[1]
+
+
+def clearances(points, tool_left, scene, robot, kernel=None) -> tuple[np.ndarray, tuple[str, object] | None]:
     """Per arm capsule, the distance to the nearest obstacle or non-adjacent link (m, at most :data:`CLIP`),
-    and the closest pair overall (link name, obstacle or other link name), None when all are ``CLIP`` clear."""
+    and the closest pair overall (link name, obstacle or other link name), None when all are ``CLIP`` clear.
+    With ``kernel`` (:func:`sim2d.kernel.load`) it is computed by ``plmr_clearances``: the same operations."""
     caps = g.chain_capsules(points, tool_left, robot)
+    obstacles = g._scene_obstacles_cached(scene, robot)
+    packed = _packed_obstacles(kernel, obstacles) if kernel is not None else None
+    if packed is not None:
+        ffi = kernel.ffi
+        flat = ffi.new("double[]", [v for name in _LINKS for v in caps[name]])
+        out5 = ffi.new("double[5]")
+        code = kernel.clearances(flat, packed, len(obstacles), CLIP, CULL_SLACK, out5)
+        pair = None
+        if code >= 0:
+            pair = (_LINKS[code // 64], obstacles[code % 64])
+        elif code <= -2:
+            pair = g.NON_ADJACENT[-2 - code]
+        return np.clip(np.array(ffi.unpack(out5, 5)), 0.0, CLIP), pair
     out = dict.fromkeys(_LINKS, CLIP)
     best, pair = CLIP, None
-    obstacles = g._scene_obstacles_cached(scene, robot)
     for name in _LINKS:
         cap = caps[name]
         ax, ay, bx, by, r = cap
@@ -98,6 +127,17 @@ def proximity_features(episode) -> np.ndarray:
     scene = episode.world.scene_geometry(st, episode.progress)
     platform = tuple(st.platform.tolist())
     q = np.asarray(st.q, float)
+    k = episode._kernel
+    packed = _packed_obstacles(k, g._scene_obstacles_cached(scene, robot)) if k is not None else None
+    if packed is not None:  # plmr_proximity: the same operations in C
+        ffi = k.ffi
+        geo = ffi.new("double[]", [*platform, robot.base_mount, *robot.link_lengths, robot.tool_length,
+                                   robot.link_radius, robot.tool_radius])
+        out = ffi.new("double[9]")
+        k.proximity(ffi.new("double[]", q.tolist()), geo, packed, len(_PACKED[0]), CLIP, CULL_SLACK, STEP, out)
+        raw = np.array(ffi.unpack(out, 9))
+        clear, grad = np.clip(raw[:5], 0.0, CLIP), raw[5:]
+        return np.concatenate([clear / CLIP, np.clip(grad, -1.0, 1.0)]).astype(np.float32)
     pts, tl, _ = g.arm_chain(q, platform, robot)
     clear, pair = clearances(pts, tl, scene, robot)
     grad = np.zeros(4)

@@ -112,6 +112,43 @@ def test_the_bounding_box_cull_gives_the_clearances_of_every_pair():
     assert near > 50  # the poses come close to obstacles, where the cull must not drop the nearest one
 
 
+def test_the_compiled_clearances_are_the_python_ones_bit_for_bit():
+    """sim2d.kernel's plmr_clearances against the Python loop, on poses near and in every kind of obstacle and
+    link pair, on both dampers (FDZ-5F's polygons included)."""
+    from sim2d import kernel as kernel_mod
+
+    k = kernel_mod.load()
+    if k is None:
+        pytest.skip("no compiled kernel here (no C compiler, or PLMR_PURE_PYTHON=1)")
+    rng = np.random.default_rng(1)
+    compiled, graded, pairs = 0, 0, set()
+    for damper, difficulty in (("FD-5", "low"), ("FDZ-5F", "high")):
+        env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
+        for seed in range(10):
+            env.reset(seed=seed)
+            ep = env.unwrapped.episode
+            st, robot = ep.state, ep.params.robot
+            scene = ep.world.scene_geometry(st, ep.progress)
+            platform = tuple(st.platform.tolist())
+            for _ in range(40):
+                q = np.asarray(st.q, float) + rng.normal(0.0, 0.6, 4)
+                pts, tl, _ = geometry.arm_chain(q, platform, robot)
+                want, want_pair = clearances(pts, tl, scene, robot)
+                got, pair = clearances(pts, tl, scene, robot, k)
+                assert got.tobytes() == want.tobytes() and pair == want_pair
+                ep.world.set_q(q)  # the whole sensor, gradient included, on this pose
+                ep.state = ep.world.read()
+                features = proximity_features(ep)
+                ep._kernel = None
+                assert features.tobytes() == proximity_features(ep).tobytes()
+                ep._kernel = k
+                compiled += 1
+                graded += int(np.any(features[5:] != 0.0))
+                if pair is not None:
+                    pairs.add(pair[1] if isinstance(pair[1], str) else pair[1][1])
+    assert compiled == 800 and graded > 200 and {"circle", "poly", "bolt"} <= pairs and pairs & {"forearm", "wrist_link", "tool"}
+
+
 def test_proximity_is_refused_where_it_means_nothing():
     with pytest.raises(ValueError, match="proximity 'yes'"):
         sim2d.make_env("global", proximity="yes")
