@@ -90,63 +90,61 @@ def _clearances_without_the_cull(points, tool_left, scene, robot):
     return np.clip(np.array([out[n] for n in _LINKS]), 0.0, CLIP), pair
 
 
-def test_the_bounding_box_cull_gives_the_clearances_of_every_pair():
-    rng = np.random.default_rng(0)
-    near = 0
+def _random_poses(seeds: int, per_seed: int, spread: float, rng):
+    """(episode, scene, q, arm points, tool-left point): poses scattered (std ``spread`` rad) about the free starts
+    of ``seeds`` global episodes per damper."""
     for damper, difficulty in (("FD-5", "low"), ("FDZ-5F", "high")):
         env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
-        for seed in range(12):
+        for seed in range(seeds):
             env.reset(seed=seed)
             ep = env.unwrapped.episode
             st, robot = ep.state, ep.params.robot
             scene = ep.world.scene_geometry(st, ep.progress)
             platform = tuple(st.platform.tolist())
-            for _ in range(20):
-                q = np.asarray(st.q, float) + rng.normal(0.0, 0.4, 4)
+            for _ in range(per_seed):
+                q = np.asarray(st.q, float) + rng.normal(0.0, spread, 4)
                 pts, tl, _ = geometry.arm_chain(q, platform, robot)
-                got, pair = clearances(pts, tl, scene, robot)
-                want, want_pair = _clearances_without_the_cull(pts, tl, scene, robot)
-                np.testing.assert_array_equal(got, want)
-                assert pair == want_pair  # the gradient's pair
-                near += int(got.min() < CLIP)
+                yield ep, scene, q, pts, tl
+
+
+def test_the_bounding_box_cull_gives_the_clearances_of_every_pair():
+    near = 0
+    for ep, scene, _q, pts, tl in _random_poses(12, 20, 0.4, np.random.default_rng(0)):
+        robot = ep.params.robot
+        got, pair = clearances(pts, tl, scene, robot)
+        want, want_pair = _clearances_without_the_cull(pts, tl, scene, robot)
+        np.testing.assert_array_equal(got, want)
+        assert pair == want_pair  # the gradient's pair
+        near += int(got.min() < CLIP)
     assert near > 50  # the poses come close to obstacles, where the cull must not drop the nearest one
 
 
 def test_the_compiled_clearances_are_the_python_ones_bit_for_bit():
-    """sim2d.kernel's plmr_clearances against the Python loop, on poses near and in every kind of obstacle and
-    link pair, on both dampers (FDZ-5F's polygons included)."""
+    """sim2d.kernel's plmr_clearances and plmr_proximity against the Python loop, on poses near and in every kind
+    of obstacle and link pair, on both dampers (FDZ-5F's polygons included), the sensor's gradient included."""
     from sim2d import kernel as kernel_mod
 
     k = kernel_mod.load()
     if k is None:
         pytest.skip("no compiled kernel here (no C compiler, or PLMR_PURE_PYTHON=1)")
-    rng = np.random.default_rng(1)
     compiled, graded, pairs = 0, 0, set()
-    for damper, difficulty in (("FD-5", "low"), ("FDZ-5F", "high")):
-        env = sim2d.make_env("global", damper=damper, difficulty=difficulty)
-        for seed in range(10):
-            env.reset(seed=seed)
-            ep = env.unwrapped.episode
-            st, robot = ep.state, ep.params.robot
-            scene = ep.world.scene_geometry(st, ep.progress)
-            platform = tuple(st.platform.tolist())
-            for _ in range(40):
-                q = np.asarray(st.q, float) + rng.normal(0.0, 0.6, 4)
-                pts, tl, _ = geometry.arm_chain(q, platform, robot)
-                want, want_pair = clearances(pts, tl, scene, robot)
-                got, pair = clearances(pts, tl, scene, robot, k)
-                assert got.tobytes() == want.tobytes() and pair == want_pair
-                ep.world.set_q(q)  # the whole sensor, gradient included, on this pose
-                ep.state = ep.world.read()
-                features = proximity_features(ep)
-                ep._kernel = None
-                assert features.tobytes() == proximity_features(ep).tobytes()
-                ep._kernel = k
-                compiled += 1
-                graded += int(np.any(features[5:] != 0.0))
-                if pair is not None:
-                    pairs.add(pair[1] if isinstance(pair[1], str) else pair[1][1])
-    assert compiled == 800 and graded > 200 and {"circle", "poly", "bolt"} <= pairs and pairs & {"forearm", "wrist_link", "tool"}
+    for ep, scene, q, pts, tl in _random_poses(10, 40, 0.6, np.random.default_rng(1)):
+        robot = ep.params.robot
+        want, want_pair = clearances(pts, tl, scene, robot)
+        got, pair = clearances(pts, tl, scene, robot, k)
+        assert got.tobytes() == want.tobytes() and pair == want_pair
+        ep.world.set_q(q)  # the whole sensor on this pose
+        ep.state = ep.world.read()
+        features = proximity_features(ep)
+        ep._kernel = None
+        assert features.tobytes() == proximity_features(ep).tobytes()
+        ep._kernel = k
+        compiled += 1
+        graded += int(np.any(features[5:] != 0.0))
+        if pair is not None:
+            pairs.add(pair[1] if isinstance(pair[1], str) else pair[1][1])
+    assert compiled == 800 and graded > 200 and {"circle", "poly", "bolt"} <= pairs
+    assert pairs & {"forearm", "wrist_link", "tool"}  # a self pair
 
 
 def test_proximity_is_refused_where_it_means_nothing():
