@@ -318,6 +318,44 @@ int plmr_clearances(const double *caps, const double *obs, int n_obs, double cli
     return pair;
 }
 
+/* one polygon record of pack_obstacles: 4 vertices v, box by Python's min / max (first of equals, NaN as Python) */
+static void poly_record(const double *v, double skip, double *r) {
+    double mnx = v[0], mny = v[1], mxx = v[0], mxy = v[1];
+    for (int i = 1; i < 4; i++) {
+        double x = v[2 * i], y = v[2 * i + 1];
+        if (x < mnx) mnx = x;
+        if (y < mny) mny = y;
+        if (x > mxx) mxx = x;
+        if (y > mxy) mxy = y;
+    }
+    for (int j = 0; j < OBST_SIZE; j++) r[j] = 0.0;
+    r[0] = 1.0; r[1] = mnx; r[2] = mny; r[3] = mxx; r[4] = mxy; r[5] = skip; r[6] = 4.0;
+    for (int j = 0; j < 8; j++) r[7 + j] = v[j];
+}
+
+/* pack_obstacles(geometry._scene_obstacles(scene), "", False) from the scene's numbers: raw = the n_c conductor
+   centres, then per damper its clamp and weight (4 vertices each), bolt root, bolt head and bolt radius (21
+   numbers), then the platform's 4 vertices; rc the conductor radius */
+void plmr_pack_scene(const double *raw, int n_c, int n_d, double rc, double *out) {
+    double *r = out;
+    for (int i = 0; i < n_c; i++, r += OBST_SIZE) {
+        double cx = raw[2 * i], cy = raw[2 * i + 1];
+        for (int j = 0; j < OBST_SIZE; j++) r[j] = 0.0;
+        r[1] = cx - rc; r[2] = cy - rc; r[3] = cx + rc; r[4] = cy + rc; r[6] = cx; r[7] = cy; r[8] = rc;
+    }
+    const double *d = raw + 2 * n_c;
+    for (int k = 0; k < n_d; k++, d += 21) {
+        poly_record(d, 0.0, r); r += OBST_SIZE;
+        poly_record(d + 8, 0.0, r); r += OBST_SIZE;
+        double x0 = d[16], y0 = d[17], x1 = d[18], y1 = d[19], rb = d[20];
+        for (int j = 0; j < OBST_SIZE; j++) r[j] = 0.0;
+        r[0] = 2.0; r[1] = py_min(x0, x1) - rb; r[2] = py_min(y0, y1) - rb; r[3] = py_max(x0, x1) + rb;
+        r[4] = py_max(y0, y1) + rb; r[6] = x0; r[7] = y0; r[8] = x1; r[9] = y1; r[10] = rb;
+        r += OBST_SIZE;
+    }
+    poly_record(d, 1.0, r);
+}
+
 /* sim2d.geometry.arm_chain + chain_capsules: caps 5 x (ax, ay, bx, by, r) for joints q; geo = platform x, y, angle,
    base mount, 4 link lengths, tool length, link radius, tool radius */
 static void arm_capsules(const double *q, const double *geo, double *caps) {
@@ -583,6 +621,7 @@ int plmr_collides(const double *caps, const double *obs, int n_obs, double margi
 int plmr_clearances(const double *caps, const double *obs, int n_obs, double clip, double slack, double *out);
 int plmr_proximity(const double *q, const double *geo, const double *obs, int n_obs, double clip, double slack,
                    double step, double *out);
+void plmr_pack_scene(const double *raw, int n_c, int n_d, double rc, double *out);
 """
 
 _CHIPMUNK = ("cpBodySetVelocity", "cpBodySetForce", "cpBodySetPosition", "cpBodySetAngularVelocity",
@@ -637,7 +676,7 @@ class Kernel:
         lib.plmr_init(fns)
         self.step_a, self.step_b, self.step, self.run = lib.plmr_step_a, lib.plmr_step_b, lib.plmr_step, lib.plmr_run
         self.collides = lib.plmr_collides
-        self.clearances, self.proximity = lib.plmr_clearances, lib.plmr_proximity
+        self.clearances, self.proximity, self.pack_scene = lib.plmr_clearances, lib.plmr_proximity, lib.plmr_pack_scene
         #: whether numpy's float64 arctan2 and hypot are libm's here (then a whole step runs in C)
         self.libm_is_numpy = self._libm_is_numpy()
 
