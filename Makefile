@@ -3,6 +3,9 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 PRESET ?= quick
+# `make reproduce` regenerates the published artefacts from the shipped policies (no training);
+# `make reproduce POLICIES=` trains the preset's policies from scratch instead (PRESET=paper: ~14 h here).
+POLICIES ?= results/policies
 
 .PHONY: reproduce test install bench soak clean
 
@@ -17,7 +20,7 @@ $(BIN)/plmr: pyproject.toml
 install: $(BIN)/plmr
 
 reproduce: install
-	$(BIN)/plmr reproduce all --preset $(PRESET) --out results
+	$(BIN)/plmr reproduce all --preset $(PRESET) --out results $(if $(POLICIES),--policies $(POLICIES))
 
 test: install
 	$(BIN)/python -m pytest -q
