@@ -240,15 +240,12 @@ class Episode:
         packed = cache[1]
         obs = packed.get(engaged)
         if obs is None:
-            from sim2d import kernel
+            from sim2d.kernel import pack_scene
 
-            obstacles = geometry._scene_obstacles_cached(scene, robot)
-            try:
-                flat = kernel.pack_obstacles(obstacles, f"bolt{dmp.conductor}", engaged)
-            except ValueError:  # a polygon beyond plmr_collides's four vertices: this scene in Python
+            obs = packed[engaged] = pack_scene(k, scene, robot, engaged)
+            if obs is None:  # a polygon beyond plmr_collides's four vertices: this scene in Python
                 self._packed = (scene, None)
                 return self._collides(caps, tool_angle, scene, margin)
-            obs = packed[engaged] = (k.ffi.new("double[]", flat), len(obstacles))
         c0, c1, c2, c3, c4 = caps["base_link"], caps["upper_arm"], caps["forearm"], caps["wrist_link"], caps["tool"]
         flat_caps = k.ffi.new("double[]", [*c0, *c1, *c2, *c3, *c4])
         return bool(k.collides(flat_caps, obs[0], obs[1], margin))

@@ -335,8 +335,9 @@ static void poly_record(const double *v, double skip, double *r) {
 
 /* pack_obstacles(geometry._scene_obstacles(scene), "", False) from the scene's numbers: raw = the n_c conductor
    centres, then per damper its clamp and weight (4 vertices each), bolt root, bolt head and bolt radius (21
-   numbers), then the platform's 4 vertices; rc the conductor radius */
-void plmr_pack_scene(const double *raw, int n_c, int n_d, double rc, double *out) {
+   numbers), then the platform's 4 vertices; rc the conductor radius; engaged: the damper whose bolt the socket
+   engages (skip 2), -1 for none */
+void plmr_pack_scene(const double *raw, int n_c, int n_d, double rc, int engaged, double *out) {
     double *r = out;
     for (int i = 0; i < n_c; i++, r += OBST_SIZE) {
         double cx = raw[2 * i], cy = raw[2 * i + 1];
@@ -350,7 +351,8 @@ void plmr_pack_scene(const double *raw, int n_c, int n_d, double rc, double *out
         double x0 = d[16], y0 = d[17], x1 = d[18], y1 = d[19], rb = d[20];
         for (int j = 0; j < OBST_SIZE; j++) r[j] = 0.0;
         r[0] = 2.0; r[1] = py_min(x0, x1) - rb; r[2] = py_min(y0, y1) - rb; r[3] = py_max(x0, x1) + rb;
-        r[4] = py_max(y0, y1) + rb; r[6] = x0; r[7] = y0; r[8] = x1; r[9] = y1; r[10] = rb;
+        r[4] = py_max(y0, y1) + rb; r[5] = k == engaged ? 2.0 : 0.0; r[6] = x0; r[7] = y0; r[8] = x1; r[9] = y1;
+        r[10] = rb;
         r += OBST_SIZE;
     }
     poly_record(d, 1.0, r);
@@ -621,7 +623,7 @@ int plmr_collides(const double *caps, const double *obs, int n_obs, double margi
 int plmr_clearances(const double *caps, const double *obs, int n_obs, double clip, double slack, double *out);
 int plmr_proximity(const double *q, const double *geo, const double *obs, int n_obs, double clip, double slack,
                    double step, double *out);
-void plmr_pack_scene(const double *raw, int n_c, int n_d, double rc, double *out);
+void plmr_pack_scene(const double *raw, int n_c, int n_d, double rc, int engaged, double *out);
 """
 
 _CHIPMUNK = ("cpBodySetVelocity", "cpBodySetForce", "cpBodySetPosition", "cpBodySetAngularVelocity",
@@ -720,6 +722,31 @@ def pack_obstacles(obstacles: list, target_bolt: str, engaged: bool) -> list[flo
             rec = [2.0, *box, 2.0 if (engaged and name == target_bolt) else 0.0, *data]
         out += rec + [0.0] * (OBST_SIZE - len(rec))
     return out
+
+
+def pack_scene(kernel: Kernel, scene, robot, engaged: bool = False):
+    """``pack_obstacles(geometry._scene_obstacles(scene, robot), target bolt, engaged)``, packed by ``plmr_pack_scene``
+    from the scene's numbers without the list of tuples between (the same records): a cffi ``double[]`` and its
+    record count, or None when a polygon is not a quadrilateral."""
+    import numpy as np
+
+    from sim2d.geometry import platform_polygon
+
+    dampers = scene.dampers
+    parts = [scene.conductors.ravel()]
+    for k, d in enumerate(dampers):
+        if d.clamp.shape != (4, 2) or d.weight.shape != (4, 2):
+            return None
+        head = d.head_at(scene.bolt_progress) if k == scene.target else d.bolt_head
+        parts += [d.clamp.ravel(), d.weight.ravel(), d.bolt_root, head, (d.bolt_radius,)]
+    parts.append(platform_polygon(scene.platform, robot).ravel())
+    raw = np.concatenate(parts).astype(float, copy=False)
+    n_c, n_d = len(scene.conductors), len(dampers)
+    n_obs = n_c + 3 * n_d + 1
+    out = kernel.ffi.new("double[]", n_obs * OBST_SIZE)
+    kernel.pack_scene(kernel.ffi.from_buffer("double[]", raw), n_c, n_d, float(scene.conductor_radius),
+                      int(scene.target) if engaged else -1, out)
+    return out, n_obs
 
 
 _LOADED: list = []  # [Kernel or None] once tried

@@ -63,28 +63,6 @@ def _packed_obstacles(kernel, obstacles: list):
     return _PACKED[1]
 
 
-def pack_scene(kernel, scene, robot):
-    """``kernel.pack_obstacles(geometry._scene_obstacles(scene, robot), "", False)`` (the records ``plmr_proximity``
-    reads), packed by ``plmr_pack_scene`` from the scene's numbers without the list of tuples between: a cffi
-    ``double[]`` and its record count, or None when a polygon is not a quadrilateral."""
-    from sim2d.kernel import OBST_SIZE
-
-    dampers = scene.dampers
-    parts = [scene.conductors.ravel()]
-    for k, d in enumerate(dampers):
-        if d.clamp.shape != (4, 2) or d.weight.shape != (4, 2):
-            return None
-        head = d.head_at(scene.bolt_progress) if k == scene.target else d.bolt_head
-        parts += [d.clamp.ravel(), d.weight.ravel(), d.bolt_root, head, (d.bolt_radius,)]
-    parts.append(g.platform_polygon(scene.platform, robot).ravel())
-    raw = np.concatenate(parts).astype(float, copy=False)
-    n_c, n_d = len(scene.conductors), len(dampers)
-    n_obs = n_c + 3 * n_d + 1
-    out = kernel.ffi.new("double[]", n_obs * OBST_SIZE)
-    kernel.pack_scene(kernel.ffi.from_buffer("double[]", raw), n_c, n_d, float(scene.conductor_radius), out)
-    return out, n_obs
-
-
 def clearances(points, tool_left, scene, robot, kernel=None) -> tuple[np.ndarray, tuple[str, object] | None]:
     """Per arm capsule, the distance to the nearest obstacle or non-adjacent link (m, at most :data:`CLIP`),
     and the closest pair overall (link name, obstacle or other link name), None when all are ``CLIP`` clear.
@@ -152,6 +130,8 @@ def proximity_features(episode) -> np.ndarray:
     k = episode._kernel
     packed, n_obs = None, 0
     if k is not None:
+        from sim2d.kernel import pack_scene
+
         packed, n_obs = pack_scene(k, scene, robot) or (None, 0)
     if packed is not None:  # plmr_proximity: the same operations in C
         ffi = k.ffi

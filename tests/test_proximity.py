@@ -8,7 +8,7 @@ import torch
 
 import sim2d
 from sim2d import geometry
-from sim2d.proximity import CLIP, PROXIMITY_SIZE, clearances, pack_scene, proximity_features
+from sim2d.proximity import CLIP, PROXIMITY_SIZE, clearances, proximity_features
 
 
 def _rollout(env, seed, steps=8):
@@ -133,9 +133,11 @@ def test_the_compiled_clearances_are_the_python_ones_bit_for_bit():
         want, want_pair = clearances(pts, tl, scene, robot)
         got, pair = clearances(pts, tl, scene, robot, k)
         assert got.tobytes() == want.tobytes() and pair == want_pair
-        packed = np.array(kernel_mod.pack_obstacles(geometry._scene_obstacles(scene, robot), "", False))
-        flat, n_obs = pack_scene(k, scene, robot)  # the compiled packing: the same records
-        assert np.array(k.ffi.unpack(flat, n_obs * kernel_mod.OBST_SIZE)).tobytes() == packed.tobytes()
+        for engaged in (False, True):  # the compiled packing: the same records
+            bolt = f"bolt{scene.target_damper().conductor}"
+            packed = np.array(kernel_mod.pack_obstacles(geometry._scene_obstacles(scene, robot), bolt, engaged))
+            flat, n_obs = kernel_mod.pack_scene(k, scene, robot, engaged)
+            assert np.array(k.ffi.unpack(flat, n_obs * kernel_mod.OBST_SIZE)).tobytes() == packed.tobytes()
         ep.world.set_q(q)  # the whole sensor on this pose
         ep.state = ep.world.read()
         features = proximity_features(ep)
