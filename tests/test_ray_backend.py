@@ -150,13 +150,15 @@ def test_train_workers_as_ray_actors_and_resume(ray_session, tmp_path, capsys):
     out = tmp_path / "run"
     base = ["train", "--config", str(cfg), "--policy", "approach", "--workers", "2", "--backend", "ray",
             "--out", str(out), "-q"]
-    assert main([*base, "--steps", "300"]) == 0, capsys.readouterr().err
+    # the actors run asynchronously (APCE): the budget is long enough for the later-starting one to deliver too
+    # (with 300 steps and a faster env one actor once delivered them all before the other's first chunk)
+    assert main([*base, "--steps", "1500"]) == 0, capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
-    assert (summary["workers"], summary["env_steps"]) == (2, 300) and summary["updates"] > 0
+    assert (summary["workers"], summary["env_steps"]) == (2, 1500) and summary["updates"] > 0
     source = torch.load(out / "resume.pt", map_location="cpu", weights_only=False)["source"]
     assert source["kind"] == "ray" and all(n > 0 for n in source["worker_steps"])  # both actors delivered
-    assert main([*base, "--steps", "400", "--resume"]) == 0, capsys.readouterr().err
-    assert json.loads((out / "summary.json").read_text())["env_steps"] == 400
+    assert main([*base, "--steps", "1600", "--resume"]) == 0, capsys.readouterr().err
+    assert json.loads((out / "summary.json").read_text())["env_steps"] == 1600
 
 
 def test_train_backend_errors_are_one_line(monkeypatch, tmp_path, capsys):
