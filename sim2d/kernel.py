@@ -183,6 +183,9 @@ static double seg_dist(double ax, double ay, double bx, double by, double cx, do
     return sqrt(best);
 }
 
+/* sim2d.geometry.NON_ADJACENT as capsule indices (base_link, upper_arm, forearm, wrist_link, tool) */
+static const int pairs[5][2] = {{0, 2}, {0, 3}, {0, 4}, {1, 3}, {1, 4}};
+
 static double py_min(double a, double b) { return b < a ? b : a; }
 static double py_max(double a, double b) { return b > a ? b : a; }
 
@@ -195,7 +198,6 @@ static void self_collisions(double *S) {
     double caps[5][5] = {
         {p[0], p[1], p[2], p[3], r}, {p[2], p[3], p[4], p[5], r}, {p[4], p[5], p[6], p[7], r},
         {p[6], p[7], tlx, tly, r}, {tlx, tly, p[8], p[9], rt}};
-    static const int pairs[5][2] = {{0, 2}, {0, 3}, {0, 4}, {1, 3}, {1, 4}};
     for (int k = 0; k < 5; k++) {
         const double *a = caps[pairs[k][0]], *b = caps[pairs[k][1]];
         double reach = a[4] + b[4], far = reach + 1e-9;
@@ -269,7 +271,6 @@ int plmr_collides(const double *caps, const double *obs, int n_obs, double margi
             if (hit) return 1;
         }
     }
-    static const int pairs[5][2] = {{0, 2}, {0, 3}, {0, 4}, {1, 3}, {1, 4}};
     for (int p = 0; p < 5; p++) {
         const double *a = caps + 5 * pairs[p][0], *b = caps + 5 * pairs[p][1];
         if (seg_dist(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]) < a[4] + b[4] + margin) return 1;
@@ -280,6 +281,16 @@ int plmr_collides(const double *caps, const double *obs, int n_obs, double margi
 /* sim2d.proximity.clearances on packed obstacles (pack_obstacles, engaged = 0): per capsule the distance to the
    nearest obstacle (the platform skipped for base_link) or non-adjacent link, at most clip, in out[5]; returns the
    closest pair: 64 * capsule + obstacle, -(2 + p) for the p-th pair of NON_ADJACENT, -1 when all are clip clear */
+/* sim2d.proximity._pair_distance of capsule k = (ax, ay, bx, by, r) and the obstacle record b (pack_obstacles) */
+static double obstacle_distance(const double *k, const double *b) {
+    const double *d = b + 6;
+    double ax = k[0], ay = k[1], bx = k[2], by = k[3], r = k[4];
+    int kind = (int)b[0];
+    if (kind == 0) return point_seg_dist(d[0], d[1], ax, ay, bx, by) - r - d[2];
+    if (kind == 1) return capsule_poly_dist(ax, ay, bx, by, d + 1, (int)d[0]) - r;
+    return seg_dist(ax, ay, bx, by, d[0], d[1], d[2], d[3]) - r - d[4];
+}
+
 int plmr_clearances(const double *caps, const double *obs, int n_obs, double clip, double slack, double *out) {
     int pair = -1;
     double best = clip;
@@ -289,24 +300,19 @@ int plmr_clearances(const double *caps, const double *obs, int n_obs, double cli
         double ax = k[0], ay = k[1], bx = k[2], by = k[3], r = k[4];
         double lo_x = py_min(ax, bx), hi_x = py_max(ax, bx), lo_y = py_min(ay, by), hi_y = py_max(ay, by);
         for (int o = 0; o < n_obs; o++) {
-            const double *b = obs + OBST_SIZE * o, *d = b + 6;
+            const double *b = obs + OBST_SIZE * o;
             double gap_x = py_max(py_max(b[1] - hi_x, lo_x - b[3]), 0.0);
             double gap_y = py_max(py_max(b[2] - hi_y, lo_y - b[4]), 0.0);
             double reach = out[c] + r + slack;
             if (gap_x * gap_x + gap_y * gap_y >= reach * reach) continue;
-            int kind = (int)b[0];
-            if (c == 0 && kind == 1 && b[5] == 1.0) continue;
-            double dist;
-            if (kind == 0) dist = point_seg_dist(d[0], d[1], ax, ay, bx, by) - r - d[2];
-            else if (kind == 1) dist = capsule_poly_dist(ax, ay, bx, by, d + 1, (int)d[0]) - r;
-            else dist = seg_dist(ax, ay, bx, by, d[0], d[1], d[2], d[3]) - r - d[4];
+            if (c == 0 && (int)b[0] == 1 && b[5] == 1.0) continue;
+            double dist = obstacle_distance(k, b);
             if (dist < out[c]) {
                 out[c] = dist;
                 if (dist < best) { best = dist; pair = 64 * c + o; }
             }
         }
     }
-    static const int pairs[5][2] = {{0, 2}, {0, 3}, {0, 4}, {1, 3}, {1, 4}};
     for (int p = 0; p < 5; p++) {
         int i = pairs[p][0], j = pairs[p][1];
         const double *a = caps + 5 * i, *b = caps + 5 * j;
@@ -381,17 +387,11 @@ static void arm_capsules(const double *q, const double *geo, double *caps) {
 
 /* sim2d.proximity._pair_distance of the pair plmr_clearances returned (code >= 0 or <= -2) */
 static double pair_distance(const double *caps, const double *obs, int code) {
-    static const int pairs[5][2] = {{0, 2}, {0, 3}, {0, 4}, {1, 3}, {1, 4}};
     if (code <= -2) {
         const double *a = caps + 5 * pairs[-2 - code][0], *b = caps + 5 * pairs[-2 - code][1];
         return seg_dist(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]) - a[4] - b[4];
     }
-    const double *k = caps + 5 * (code / 64), *b = obs + OBST_SIZE * (code % 64), *d = b + 6;
-    double ax = k[0], ay = k[1], bx = k[2], by = k[3], r = k[4];
-    int kind = (int)b[0];
-    if (kind == 0) return point_seg_dist(d[0], d[1], ax, ay, bx, by) - r - d[2];
-    if (kind == 1) return capsule_poly_dist(ax, ay, bx, by, d + 1, (int)d[0]) - r;
-    return seg_dist(ax, ay, bx, by, d[0], d[1], d[2], d[3]) - r - d[4];
+    return obstacle_distance(caps + 5 * (code / 64), obs + OBST_SIZE * (code % 64));
 }
 
 /* sim2d.proximity.proximity_features before its scaling: out[0..5) the clearances of plmr_clearances (unclipped),
