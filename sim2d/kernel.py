@@ -727,7 +727,7 @@ def pack_obstacles(obstacles: list, target_bolt: str, engaged: bool) -> list[flo
 def pack_scene(kernel: Kernel, scene, robot, engaged: bool = False):
     """``pack_obstacles(geometry._scene_obstacles(scene, robot), target bolt, engaged)``, packed by ``plmr_pack_scene``
     from the scene's numbers without the list of tuples between (the same records): a cffi ``double[]`` and its
-    record count, or None when a polygon is not a quadrilateral."""
+    record count, or None when a polygon is not a quadrilateral (or there are 64 obstacles or more)."""
     import numpy as np
 
     from sim2d.geometry import platform_polygon
@@ -743,6 +743,8 @@ def pack_scene(kernel: Kernel, scene, robot, engaged: bool = False):
     raw = np.concatenate(parts).astype(float, copy=False)
     n_c, n_d = len(scene.conductors), len(dampers)
     n_obs = n_c + 3 * n_d + 1
+    if n_obs >= 64:  # plmr_clearances returns the closest obstacle as 64 * capsule + its index
+        return None
     out = kernel.ffi.new("double[]", n_obs * OBST_SIZE)
     kernel.pack_scene(kernel.ffi.from_buffer("double[]", raw), n_c, n_d, float(scene.conductor_radius),
                       int(scene.target) if engaged else -1, out)

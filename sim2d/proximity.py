@@ -47,34 +47,22 @@ def _pair_distance(cap, other) -> float:
     return g._seg_dist(ax, ay, bx, by, x0, y0, x1, y1) - r - rb
 
 
-_PACKED: list = [None, None]  # obstacles, their packed records for the compiled clearances (None: in Python)
-
-
-def _packed_obstacles(kernel, obstacles: list):
-    """``obstacles`` packed for ``plmr_clearances`` (cached for the last list), None when a polygon is too big."""
-    if _PACKED[0] is not obstacles:
-        from sim2d.kernel import pack_obstacles
-
-        try:  # no engaged bolt: the sensor sees every bolt
-            flat = kernel.ffi.new("double[]", pack_obstacles(obstacles, "", False)) if len(obstacles) < 64 else None
-        except ValueError:  # a polygon beyond the kernel's four vertices: this scene in Python
-            flat = None
-        _PACKED[0], _PACKED[1] = obstacles, flat
-    return _PACKED[1]
-
-
 def clearances(points, tool_left, scene, robot, kernel=None) -> tuple[np.ndarray, tuple[str, object] | None]:
     """Per arm capsule, the distance to the nearest obstacle or non-adjacent link (m, at most :data:`CLIP`),
     and the closest pair overall (link name, obstacle or other link name), None when all are ``CLIP`` clear.
     With ``kernel`` (:func:`sim2d.kernel.load`) it is computed by ``plmr_clearances``: the same operations."""
     caps = g.chain_capsules(points, tool_left, robot)
     obstacles = g._scene_obstacles_cached(scene, robot)
-    packed = _packed_obstacles(kernel, obstacles) if kernel is not None else None
+    packed = None
+    if kernel is not None:
+        from sim2d.kernel import pack_scene
+
+        packed = pack_scene(kernel, scene, robot)  # the records of ``obstacles``, in their order
     if packed is not None:
         ffi = kernel.ffi
         flat = ffi.new("double[]", [v for name in _LINKS for v in caps[name]])
         out5 = ffi.new("double[5]")
-        code = kernel.clearances(flat, packed, len(obstacles), CLIP, CULL_SLACK, out5)
+        code = kernel.clearances(flat, packed[0], packed[1], CLIP, CULL_SLACK, out5)
         pair = None
         if code >= 0:
             pair = (_LINKS[code // 64], obstacles[code % 64])
