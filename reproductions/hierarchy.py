@@ -266,10 +266,11 @@ def budget_table(preset: Preset) -> dict[str, Any]:
     """Env-step budget of each run kind (master also in decisions) — written into manifests. With stages or a
     transfer the totals differ by setting: then per setting (DAMPER/DIFFICULTY) as well."""
     b = preset.budgets
+    total = single_policy_steps(preset)  # the single policy's budget is the hierarchy's total
     table: dict[str, Any] = {
         "global": b.global_, "approach": b.approach, "tighten": b.tighten,
         "master_decisions": b.master, "master_env_steps_counted": MASTER_STEP_WEIGHT * b.master,
-        "hierarchy_total_env_steps": single_policy_steps(preset), "single_policy_env_steps": single_policy_steps(preset)}
+        "hierarchy_total_env_steps": total, "single_policy_env_steps": total}
     t = preset.train
     if t.stages or t.transfer:
         table["stages"] = {k: [s.model_dump() for s in v] for k, v in t.stages.items()}

@@ -50,6 +50,14 @@ from reproductions.planning import (
 from reproductions.preset import Preset
 
 
+def _artefacts(artefact: str) -> tuple[str, ...]:
+    """The artefacts ``artefact`` names (``all``: every one), or a one-line ReproduceError."""
+    artefacts = ARTEFACTS if artefact == "all" else (artefact,)
+    if any(a not in ARTEFACTS for a in artefacts):
+        raise ReproduceError(f"unknown artefact {artefact!r}: allowed fig4, fig5, table2, all")
+    return artefacts
+
+
 def reproduce(artefact: str, preset: Preset, out: str | Path, *, cache_dir: str | Path | None = None,
               resume: bool = False, quiet: bool = False, policies: str | Path | None = None,
               backend: str = "local", address: str | None = None) -> dict[str, Any]:
@@ -59,9 +67,7 @@ def reproduce(artefact: str, preset: Preset, out: str | Path, *, cache_dir: str 
     Fig. 4 then draws the training curves shipped beside them (``curves/``).
     ``backend``: ``local`` (processes of this machine) or ``ray`` (Ray tasks on the cluster at ``address``,
     None: a local Ray; :mod:`reproductions.ray_backend`). Both write the same artefacts and cache."""
-    artefacts = ARTEFACTS if artefact == "all" else (artefact,)
-    if any(a not in ARTEFACTS for a in artefacts):
-        raise ReproduceError(f"unknown artefact {artefact!r}: allowed fig4, fig5, table2, all")
+    artefacts = _artefacts(artefact)
     if backend not in BACKENDS:
         raise ReproduceError(f"unknown backend {backend!r}: allowed {', '.join(BACKENDS)}")
     if address is not None and backend != "ray":
@@ -92,9 +98,7 @@ def describe_plan(artefact: str, preset: Preset, out: str | Path, *, cache_dir: 
 
     One line per kind of job (count, units, cached ones) and the estimated CPU and wall-clock time from the
     plan's per-unit costs (:data:`reproductions.planning.COST_PER_STEP`, measured on this 2-core machine)."""
-    artefacts = ARTEFACTS if artefact == "all" else (artefact,)
-    if any(a not in ARTEFACTS for a in artefacts):
-        raise ReproduceError(f"unknown artefact {artefact!r}: allowed fig4, fig5, table2, all")
+    artefacts = _artefacts(artefact)
     out = Path(out)
     req = Request(artefacts, preset, out, Path(cache_dir) if cache_dir is not None else out / "cache",
                   policies=Path(policies) if policies is not None else None, dry_run=True)
