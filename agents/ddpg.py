@@ -274,11 +274,16 @@ class DDPG(OffPolicyAgent):
         DDPG's policy is deterministic; exploration noise belongs to the explorer, so ``deterministic``
         is accepted for the :class:`~agents.base.Policy` protocol and ignored.
         """
-        return self._act(self.actor, obs)
+        return self._act("actor", obs)
 
-    def _act(self, actor: Actor, obs: np.ndarray) -> np.ndarray:
+    def _act(self, which: str, obs: np.ndarray) -> np.ndarray:
+        """``which`` actor ("actor" or "actor_target") on ``obs``: its module forward, bit-identical, read
+        from the parts the update keeps (:class:`_ActorParts`) without the per-module calls, so that acting
+        on one observation costs about half as much (evaluation and hierarchy episodes act every step)."""
         x, single = obs_to_tensor(obs, self.obs_dim)
-        a = np.clip(actor(x).numpy(), self.low, self.high).astype(np.float32)
+        p = self._parts[which]
+        mu = torch.tanh(linear_stack(p.layers, normalise(x, p.norm))) * p.scale + p.bias
+        a = np.clip(mu.numpy(), self.low, self.high).astype(np.float32)
         return a[0] if single else a
 
     def target_policy(self) -> TargetActorPolicy:
@@ -474,4 +479,4 @@ class TargetActorPolicy:
 
     @torch.no_grad()
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        return self.agent._act(self.agent.actor_target, obs)
+        return self.agent._act("actor_target", obs)

@@ -155,7 +155,7 @@ class DQN(OffPolicyAgent):
         exploration belongs to the explorer.
         """
         x, single = obs_to_tensor(obs, self.obs_dim)
-        a = self.qnet(x).argmax(dim=1).numpy().astype(np.int64) + self.start
+        a = linear_stack(self._layers, x).argmax(dim=1).numpy().astype(np.int64) + self.start  # = self.qnet(x)
         return int(a[0]) if single else a
 
     def make_explorer(self, seed: int) -> EpsilonGreedyExplorer:

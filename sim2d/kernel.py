@@ -724,30 +724,45 @@ def pack_obstacles(obstacles: list, target_bolt: str, engaged: bool) -> list[flo
     return out
 
 
-def pack_scene(kernel: Kernel, scene, robot, engaged: bool = False):
-    """``pack_obstacles(geometry._scene_obstacles(scene, robot), target bolt, engaged)``, packed by ``plmr_pack_scene``
-    from the scene's numbers without the list of tuples between (the same records): a cffi ``double[]`` and its
-    record count, or None when a polygon is not a quadrilateral (or there are 64 obstacles or more)."""
+def scene_numbers(scene, robot):
+    """The numbers ``plmr_pack_scene`` packs the records of ``scene`` from (see its comment): the conductor
+    centres, each damper's clamp, weight, bolt root, head (the target's at its progress) and bolt radius, the
+    platform polygon; float64, or None when a damper polygon is not a quadrilateral."""
     import numpy as np
 
     from sim2d.geometry import platform_polygon
 
-    dampers = scene.dampers
     parts = [scene.conductors.ravel()]
-    for k, d in enumerate(dampers):
+    for k, d in enumerate(scene.dampers):
         if d.clamp.shape != (4, 2) or d.weight.shape != (4, 2):
             return None
         head = d.head_at(scene.bolt_progress) if k == scene.target else d.bolt_head
         parts += [d.clamp.ravel(), d.weight.ravel(), d.bolt_root, head, (d.bolt_radius,)]
     parts.append(platform_polygon(scene.platform, robot).ravel())
-    raw = np.concatenate(parts).astype(float, copy=False)
-    n_c, n_d = len(scene.conductors), len(dampers)
+    return np.concatenate(parts).astype(float, copy=False)
+
+
+def pack_scene(kernel: Kernel, scene, robot, engaged: bool = False):
+    """``pack_obstacles(geometry._scene_obstacles(scene, robot), target bolt, engaged)``, packed by ``plmr_pack_scene``
+    from the scene's numbers without the list of tuples between (the same records): a cffi ``double[]`` and its
+    record count, or None when a polygon is not a quadrilateral (or there are 64 obstacles or more)."""
+    raw = scene_numbers(scene, robot)
+    if raw is None:
+        return None
+    return pack_numbers(kernel, raw, len(scene.conductors), len(scene.dampers), float(scene.conductor_radius),
+                        int(scene.target) if engaged else -1)
+
+
+def pack_numbers(kernel: Kernel, raw, n_c: int, n_d: int, conductor_radius: float, engaged_target: int = -1):
+    """:func:`pack_scene` from its :func:`scene_numbers` (``raw``: a float64 array or a list of floats) of ``n_c`` conductors and ``n_d`` dampers;
+    ``engaged_target``: the index of the damper whose bolt the socket is engaged on, -1 for none."""
     n_obs = n_c + 3 * n_d + 1
     if n_obs >= 64:  # plmr_clearances returns the closest obstacle as 64 * capsule + its index
         return None
-    out = kernel.ffi.new("double[]", n_obs * OBST_SIZE)
-    kernel.pack_scene(kernel.ffi.from_buffer("double[]", raw), n_c, n_d, float(scene.conductor_radius),
-                      int(scene.target) if engaged else -1, out)
+    ffi = kernel.ffi
+    out = ffi.new("double[]", n_obs * OBST_SIZE)
+    kernel.pack_scene(ffi.new("double[]", raw) if isinstance(raw, list) else ffi.from_buffer("double[]", raw),
+                      n_c, n_d, conductor_radius, engaged_target, out)
     return out, n_obs
 
 

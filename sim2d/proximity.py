@@ -112,24 +112,24 @@ def proximity_features(episode) -> np.ndarray:
     """The :data:`PROXIMITY_SIZE` proximity numbers of ``episode``'s current state (module doc), float32."""
     st = episode.state
     robot = episode.params.robot
-    scene = episode.world.scene_geometry(st, episode.progress)
-    platform = tuple(st.platform.tolist())
     q = np.asarray(st.q, float)
     k = episode._kernel
-    packed, n_obs = None, 0
-    if k is not None:
-        from sim2d.kernel import pack_scene
+    raw = None if k is None else episode.world.scene_numbers(st, episode.progress)
+    if raw is not None:  # plmr_proximity: the same operations in C, on the scene's numbers packed directly
+        from sim2d.kernel import pack_numbers
 
-        packed, n_obs = pack_scene(k, scene, robot) or (None, 0)
-    if packed is not None:  # plmr_proximity: the same operations in C
+        packed, n_obs = pack_numbers(k, raw, len(st.conductors), len(episode.world.dampers),
+                                     float(episode.params.bundle.radius))
         ffi = k.ffi
-        geo = ffi.new("double[]", [*platform, robot.base_mount, *robot.link_lengths, robot.tool_length,
+        geo = ffi.new("double[]", [*st.platform.tolist(), robot.base_mount, *robot.link_lengths, robot.tool_length,
                                    robot.link_radius, robot.tool_radius])
         out = ffi.new("double[9]")
         k.proximity(ffi.new("double[]", q.tolist()), geo, packed, n_obs, CLIP, CULL_SLACK, STEP, out)
-        raw = np.array(ffi.unpack(out, 9))
-        clear, grad = np.clip(raw[:5], 0.0, CLIP), raw[5:]
-        return np.concatenate([clear / CLIP, np.clip(grad, -1.0, 1.0)]).astype(np.float32)
+        raw = ffi.unpack(out, 9)  # scaled as below, on floats (np.clip's per-call cost is most of a step's sensing)
+        return np.array([min(max(v, 0.0), CLIP) / CLIP for v in raw[:5]] + [min(max(v, -1.0), 1.0) for v in raw[5:]],
+                        dtype=np.float32)
+    scene = episode.world.scene_geometry(st, episode.progress)
+    platform = tuple(st.platform.tolist())
     pts, tl, _ = g.arm_chain(q, platform, robot)
     clear, pair = clearances(pts, tl, scene, robot)
     grad = np.zeros(4)

@@ -453,6 +453,7 @@ class World:
 
     def _finish_build(self) -> None:
         self._bolt_heads_f = [tuple(d.bolt_head.tolist()) for d in self.dampers]
+        self._scene_rest = _scene_rest(self.dampers)
         self._q_f = self.q.tolist()
         self._damper_cache: dict[int, geometry.DamperGeometry] = {}
         self._version = 0  #: bumped whenever the bodies move (step, set_q): keys per-step caches
@@ -907,6 +908,28 @@ class World:
         self._damper_cache[k] = out
         return out
 
+    def scene_numbers(self, state: WorldState, progress: float) -> list[float] | None:
+        """``sim2d.kernel.scene_numbers(self.scene_geometry(state, progress), robot)`` as floats, without building
+        the scene: the same float operations (each damper point plus its sub-conductor's displacement, the
+        target's head less its travel), so the same numbers (tests/test_proximity.py); None where that would be
+        None. The proximity sensor's hot path (A32): plain floats, as numpy's per-call cost outweighs 80 adds."""
+        if self._scene_rest is None:
+            return None
+        get_p = _lib.cpBodyGetPosition
+        vals = state.conductors.ravel().tolist()
+        for k, (rest, radius) in enumerate(self._scene_rest):
+            pos = get_p(self._ptrs[1 + k])
+            rx, ry = self._rest_f[k]
+            ox, oy = pos.x - rx, pos.y - ry
+            moved = [v + (oy if i & 1 else ox) for i, v in enumerate(rest)]
+            if k == self.target:  # DamperGeometry.head_at: head - progress * travel * axis_out
+                d = self.dampers[k]
+                shift = progress * d.travel * d.axis_out
+                moved[18], moved[19] = moved[18] - float(shift[0]), moved[19] - float(shift[1])
+            vals += moved
+            vals.append(radius)
+        return vals + geometry.platform_polygon(state.platform, self.params.robot).ravel().tolist()
+
     def scene_geometry(self, state: WorldState, progress: float) -> geometry.SceneGeometry:
         return geometry.SceneGeometry(
             conductors=state.conductors, conductor_radius=self.params.bundle.radius,
@@ -936,3 +959,12 @@ class World:
                 pb = c.b.local_to_world(c.anchor_b)
                 e += 0.5 * c.stiffness * ((pa - pb).length - c.rest_length) ** 2
         return e
+
+
+def _scene_rest(dampers: list[geometry.DamperGeometry]) -> list[tuple[list[float], float]] | None:
+    """Each damper's points at rest as 20 floats (clamp, weight, bolt root, bolt head) and its bolt radius, as
+    :meth:`World.scene_numbers` moves them; None unless every polygon is a quadrilateral."""
+    if any(d.clamp.shape != (4, 2) or d.weight.shape != (4, 2) for d in dampers):
+        return None
+    return [(np.concatenate([d.clamp.ravel(), d.weight.ravel(), d.bolt_root, d.bolt_head]).tolist(),
+             float(d.bolt_radius)) for d in dampers]

@@ -320,3 +320,32 @@ def test_clip_where_needed_is_per_parameter_l2norm():
         torch.testing.assert_close(a, p.grad, rtol=1e-6, atol=0, equal_nan=True)
     assert torch.linalg.vector_norm(mine[0]) == pytest.approx(1.0, rel=1e-6)
     assert torch.equal(mine[1], grads[1]) and torch.equal(mine[3], grads[3])
+
+
+@pytest.mark.parametrize("obs_norm", [False, True])
+def test_acting_reads_the_module_forward_bit_for_bit_after_updates_and_loads(obs_norm):
+    """``predict`` (the online actor) and the target actor's policy act through the update's functional parts;
+    they must give the modules' own forward to the bit, on one observation and a batch, after updates (the
+    parts are the parameters themselves, not copies) and after a load; the DQN's greedy action likewise."""
+    norm = (np.full(25, 0.1, np.float32), np.full(25, 2.0, np.float32)) if obs_norm else None
+    config = DDPGConfig(obs_norm="indicators" if obs_norm else "none")
+    agent, other = (DDPG(OBS, BOX, config, seed=s, obs_norm=norm) for s in (3, 4))
+    obs = np.random.default_rng(0).uniform(-1, 1, (16, 25)).astype(np.float32)
+
+    def module_act(actor, x):
+        with torch.no_grad():
+            return np.clip(actor(torch.from_numpy(x)).numpy(), BOX.low, BOX.high).astype(np.float32)
+
+    for x in _batches(3, discrete=False, seed=1):
+        agent.update(x)
+    other.load_state_dict(copy.deepcopy(agent.state_dict()))
+    for a in (agent, other):
+        for policy, actor in ((a, a.actor), (a.target_policy(), a.actor_target)):
+            assert policy.predict(obs).tobytes() == module_act(actor, obs).tobytes()
+            assert policy.predict(obs[5]).tobytes() == module_act(actor, obs[5:6])[0].tobytes()
+    dqn = DQN(OBS, MASTER, DQNConfig(), seed=2)
+    for x in _batches(3, discrete=True, seed=2):
+        dqn.update(x)
+    with torch.no_grad():
+        greedy = dqn.qnet(torch.from_numpy(obs)).argmax(dim=1).numpy() - 1
+    assert dqn.predict(obs).tolist() == greedy.tolist() and dqn.predict(obs[7]) == int(greedy[7])

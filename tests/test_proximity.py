@@ -140,6 +140,9 @@ def test_the_compiled_clearances_are_the_python_ones_bit_for_bit():
             assert np.array(k.ffi.unpack(flat, n_obs * kernel_mod.OBST_SIZE)).tobytes() == packed.tobytes()
         ep.world.set_q(q)  # the whole sensor on this pose
         ep.state = ep.world.read()
+        for progress in (ep.progress, 0.37):  # the world's own numbers for the packing: the scene's, bit for bit
+            want_raw = kernel_mod.scene_numbers(ep.world.scene_geometry(ep.state, progress), robot)
+            assert np.array(ep.world.scene_numbers(ep.state, progress)).tobytes() == want_raw.tobytes()
         features = proximity_features(ep)
         ep._kernel = None
         assert features.tobytes() == proximity_features(ep).tobytes()
