@@ -92,15 +92,20 @@ class Transfer(Stage):
     @field_validator("source")
     @classmethod
     def _setting(cls, value: str) -> str:
-        damper, _, difficulty = value.partition("/")
+        damper, difficulty = _setting_of(value)
         if damper not in ("FD-5", "FDZ-5F") or difficulty not in ("low", "high"):
             raise ValueError(f"transfer source {value!r}: allowed FD-5/low, FD-5/high, FDZ-5F/low, FDZ-5F/high")
         return value
 
     @property
     def setting(self) -> tuple[str, str]:
-        damper, _, difficulty = self.source.partition("/")
-        return damper, difficulty
+        return _setting_of(self.source)
+
+
+def _setting_of(source: str) -> tuple[str, str]:
+    """(damper, difficulty) of a DAMPER/DIFFICULTY string."""
+    damper, _, difficulty = source.partition("/")
+    return damper, difficulty
 
 
 class TrainSettings(_Strict):
@@ -163,12 +168,9 @@ class TrainSettings(_Strict):
     @field_validator("recipes")
     @classmethod
     def _check_recipes(cls, value: dict[str, str]) -> dict[str, str]:
-        from reproductions.recipes import recipe_names
-
         _known_keys(value, set(RECIPE_POLICIES), "train.recipes")
-        bad = {k: v for k, v in value.items() if v not in recipe_names()}
-        if bad:
-            raise ValueError(f"train.recipes {bad}: allowed recipes {', '.join(recipe_names())}")
+        for policy, name in value.items():
+            _check_recipe_name(name, f"train.recipes.{policy}")
         return value
 
     @model_validator(mode="after")
