@@ -47,10 +47,17 @@ def atomic_write_json(path: str | Path, obj: Any) -> Path:
 
 
 def atomic_save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:
-    """Save a matplotlib figure atomically (format from the suffix)."""
+    """Save a matplotlib figure atomically (format from the suffix). An SVG carries no date and a fixed id salt,
+    so the same figure gives the same bytes on a rerun (a republished plot shows in a diff only if it changed)."""
+    import matplotlib
+
     path = Path(path)
+    fmt = path.suffix.lstrip(".")
     buf = io.BytesIO()
-    fig.savefig(buf, format=path.suffix.lstrip("."), **kwargs)
+    if fmt == "svg":
+        kwargs.setdefault("metadata", {"Date": None})
+    with matplotlib.rc_context({"svg.hashsalt": "plmr"}):
+        fig.savefig(buf, format=fmt, **kwargs)
     return atomic_write_bytes(path, buf.getvalue())
 
 

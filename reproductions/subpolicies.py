@@ -284,6 +284,8 @@ def plot_wind_sweep(rows: list[dict[str, Any]], out_png: Path) -> None:
     import matplotlib.pyplot as plt
     import pandas as pd
 
+    from agents.io import atomic_save_figure
+
     df = pd.DataFrame(rows)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for (policy, damper, difficulty), g in df.groupby(["policy", "damper", "difficulty"]):
@@ -301,6 +303,6 @@ def plot_wind_sweep(rows: list[dict[str, Any]], out_png: Path) -> None:
     ax.set_title("Sub-policies and the hierarchy (master) under wind: held-out episodes")
     fig.tight_layout()
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=120)
-    fig.savefig(out_png.with_suffix(".svg"))
+    atomic_save_figure(fig, out_png, dpi=120)
+    atomic_save_figure(fig, out_png.with_suffix(".svg"))
     plt.close(fig)
