@@ -22,7 +22,9 @@ ARTEFACTS = ("fig4", "fig5", "table2")
 #: initial cost guesses (CPU seconds per unit) for the ETA, replaced by measurements as jobs finish: the shipped
 #: policies' own training runs on this 2-core machine (results/timings.md; 2-3 runs side by side, so on the high side)
 COST_PER_STEP = {"global": 0.011, "approach": 0.007, "tighten": 0.0155, "single": 0.0085, "master": 0.025}
-COST_PER_EPISODE = {"hierarchical": 0.6, "oracle": 0.6, "single": 0.6, "scripted": 4.0}
+#: evaluation episodes of the shipped policies (make reproduce, cold, idle machine, seventeenth session; a freshly
+#: trained policy's episodes may last longer or shorter)
+COST_PER_EPISODE = {"hierarchical": 0.11, "oracle": 0.14, "single": 0.38, "scripted": 3.2}
 COST_TRACE = {"hierarchical": 1.5, "scripted reference": 6.0}
 IMITATION_EXTRA_S = 240.0  # expert dataset (once per damper), cloning and DAgger (per seed)
 
