@@ -215,6 +215,14 @@ class Episode:
                 return q
         raise RuntimeError(f"no collision-free start of kind {start!r} found (target {scene.target})")
 
+    def config_collides(self, q: np.ndarray, scene: geometry.SceneGeometry, margin: float) -> bool:
+        """``geometry.collides(geometry.forward_kinematics(q, platform, robot), scene, robot, margin=margin)`` on the
+        current platform, with the thresholds' engagement tolerances, on the float chain and decided by the
+        compiled ``plmr_collides`` when it is available (the same decisions, see :meth:`_collides`)."""
+        robot = self.params.robot
+        points, tool_left, tool_angle = geometry.arm_chain(q, self.state.platform, robot)
+        return self._collides(geometry.chain_capsules(points, tool_left, robot), tool_angle, scene, margin)
+
     def _start_collides(self, state) -> bool:
         robot = self.params.robot
         return self._collides(geometry._float_capsules(state.pose, robot), float(state.pose.tool_angle),

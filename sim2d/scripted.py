@@ -161,9 +161,7 @@ class ScriptedController:
         return ep.world.scene_geometry(ep.state, ep.progress if margin_progress is None else margin_progress)
 
     def _free(self, q: np.ndarray, scene: geometry.SceneGeometry, margin: float) -> bool:
-        ep = self.episode
-        pose = geometry.forward_kinematics(q, ep.state.platform, ep.params.robot)
-        return not geometry.collisions(pose, scene, ep.params.robot, margin=margin)
+        return not self.episode.config_collides(q, scene, margin)
 
     def _edge_free(self, a: np.ndarray, b: np.ndarray, scene, margin: float) -> bool:
         n = max(2, int(math.ceil(float(np.max(np.abs(b - a))) / EDGE_STEP)) + 1)

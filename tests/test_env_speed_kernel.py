@@ -91,7 +91,8 @@ def test_the_libm_check_compares_with_numpy():
 @needs_kernel
 @pytest.mark.parametrize("policy", ["global", "tighten"])
 def test_compiled_collision_check_agrees_with_geometry(policy):
-    """The start sampler's compiled collision check decides as geometry._collisions, hits and misses alike."""
+    """The start sampler's and the scripted controller's compiled collision checks decide as geometry._collisions,
+    hits and misses alike."""
     from sim2d import geometry
 
     env = sim2d.make_env(policy, damper="FDZ-5F", difficulty="high", wind=5.4)
@@ -115,6 +116,10 @@ def test_compiled_collision_check_agrees_with_geometry(policy):
                         "forearm": (ex, ey, wx, wy, r), "wrist_link": (wx, wy, lx, ly, r),
                         "tool": (lx, ly, tx, ty, robot.tool_radius)}
                 assert ep._collides(caps, tool_angle, scene, margin) == expected
+                # the scripted controller's check (Episode.config_collides): the same, from q
+                pose = geometry.forward_kinematics(q, ep.state.platform, robot)
+                assert geometry.collides(pose, scene, robot, margin=margin) == expected
+                assert ep.config_collides(q, scene, margin) == expected
                 outcomes.add(expected)
     assert outcomes == {True, False}
 
