@@ -277,12 +277,12 @@ class DDPG(OffPolicyAgent):
         return self._act("actor", obs)
 
     def _act(self, which: str, obs: np.ndarray) -> np.ndarray:
-        """``which`` actor ("actor" or "actor_target") on ``obs``: its module forward, bit-identical, read
-        from the parts the update keeps (:class:`_ActorParts`) without the per-module calls, so that acting
-        on one observation costs about half as much (evaluation and hierarchy episodes act every step)."""
+        """``which`` actor ("actor" or "actor_target") on ``obs``: its module forward, bit-identical, by
+        :meth:`_actor_forward` on the layers the update keeps (:class:`_ActorParts`) without the per-module
+        calls, so that acting on one observation costs about half as much (evaluation and hierarchy episodes
+        act every step)."""
         x, single = obs_to_tensor(obs, self.obs_dim)
-        p = self._parts[which]
-        mu = torch.tanh(linear_stack(p.layers, normalise(x, p.norm))) * p.scale + p.bias
+        mu = self._actor_forward(getattr(self, which), self._parts[which].layers, x)
         a = np.clip(mu.numpy(), self.low, self.high).astype(np.float32)
         return a[0] if single else a
 

@@ -754,8 +754,9 @@ def pack_scene(kernel: Kernel, scene, robot, engaged: bool = False):
 
 
 def pack_numbers(kernel: Kernel, raw, n_c: int, n_d: int, conductor_radius: float, engaged_target: int = -1):
-    """:func:`pack_scene` from its :func:`scene_numbers` (``raw``: a float64 array or a list of floats) of ``n_c`` conductors and ``n_d`` dampers;
-    ``engaged_target``: the index of the damper whose bolt the socket is engaged on, -1 for none."""
+    """:func:`pack_scene` from its :func:`scene_numbers` (``raw``: a float64 array or a list of floats) of ``n_c``
+    conductors and ``n_d`` dampers; ``engaged_target``: the index of the damper whose bolt the socket is engaged
+    on, -1 for none. None when there are 64 obstacles or more."""
     n_obs = n_c + 3 * n_d + 1
     if n_obs >= 64:  # plmr_clearances returns the closest obstacle as 64 * capsule + its index
         return None

@@ -114,20 +114,22 @@ def proximity_features(episode) -> np.ndarray:
     robot = episode.params.robot
     q = np.asarray(st.q, float)
     k = episode._kernel
-    raw = None if k is None else episode.world.scene_numbers(st, episode.progress)
-    if raw is not None:  # plmr_proximity: the same operations in C, on the scene's numbers packed directly
+    packed = None
+    if k is not None:  # the obstacle records packed from the world's numbers (None: this scene in Python)
         from sim2d.kernel import pack_numbers
 
-        packed, n_obs = pack_numbers(k, raw, len(st.conductors), len(episode.world.dampers),
-                                     float(episode.params.bundle.radius))
+        raw = episode.world.scene_numbers(st, episode.progress)
+        if raw is not None:
+            packed = pack_numbers(k, raw, len(st.conductors), len(episode.world.dampers),
+                                  float(episode.params.bundle.radius))
+    if packed is not None:  # plmr_proximity: the same operations in C
         ffi = k.ffi
         geo = ffi.new("double[]", [*st.platform.tolist(), robot.base_mount, *robot.link_lengths, robot.tool_length,
                                    robot.link_radius, robot.tool_radius])
         out = ffi.new("double[9]")
-        k.proximity(ffi.new("double[]", q.tolist()), geo, packed, n_obs, CLIP, CULL_SLACK, STEP, out)
-        raw = ffi.unpack(out, 9)  # scaled as below, on floats (np.clip's per-call cost is most of a step's sensing)
-        return np.array([min(max(v, 0.0), CLIP) / CLIP for v in raw[:5]] + [min(max(v, -1.0), 1.0) for v in raw[5:]],
-                        dtype=np.float32)
+        k.proximity(ffi.new("double[]", q.tolist()), geo, packed[0], packed[1], CLIP, CULL_SLACK, STEP, out)
+        values = ffi.unpack(out, 9)
+        return _scaled(values[:5], values[5:])
     scene = episode.world.scene_geometry(st, episode.progress)
     platform = tuple(st.platform.tolist())
     pts, tl, _ = g.arm_chain(q, platform, robot)
@@ -138,4 +140,11 @@ def proximity_features(episode) -> np.ndarray:
             dq = np.zeros(4)
             dq[i] = STEP
             grad[i] = (_pair_at(q + dq, platform, robot, pair) - _pair_at(q - dq, platform, robot, pair)) / (2 * STEP)
-    return np.concatenate([clear / CLIP, np.clip(grad, -1.0, 1.0)]).astype(np.float32)
+    return _scaled(clear.tolist(), grad.tolist())
+
+
+def _scaled(clear: list[float], grad: list[float]) -> np.ndarray:
+    """The sensor's numbers from the 5 clearances (clipped to [0, CLIP], over CLIP) and the 4 gradient entries
+    (clipped to [-1, 1]), float32; on floats, as np.clip's per-call cost would be most of a step's sensing."""
+    return np.array([min(max(v, 0.0), CLIP) / CLIP for v in clear] + [min(max(v, -1.0), 1.0) for v in grad],
+                    dtype=np.float32)

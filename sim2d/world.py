@@ -893,15 +893,19 @@ class World:
                 hits.append(f"{a}-{b}")
         return hits
 
+    def _damper_offset(self, k: int) -> tuple[float, float]:
+        """Sub-conductor ``k``'s current displacement from its rest position (m), read from its body."""
+        pos = _lib.cpBodyGetPosition(self._ptrs[1 + k])
+        rx, ry = self._rest_f[k]
+        return pos.x - rx, pos.y - ry
+
     def damper_now(self, k: int) -> geometry.DamperGeometry:
         """Damper ``k`` moved with its sub-conductor's current displacement."""
         cached = self._damper_cache.get(k)
         if cached is not None:
             return cached
         d = self.dampers[k]
-        pos = _lib.cpBodyGetPosition(self._ptrs[1 + k])
-        rx, ry = self._rest_f[k]
-        off = np.array((pos.x - rx, pos.y - ry))
+        off = np.array(self._damper_offset(k))
         out = geometry._frozen(geometry.DamperGeometry, conductor=d.conductor, head=d.head, clamp=d.clamp + off,
                                weight=d.weight + off, bolt_root=d.bolt_root + off, bolt_head=d.bolt_head + off,
                                axis_out=d.axis_out, bolt_radius=d.bolt_radius, travel=d.travel)
@@ -915,12 +919,9 @@ class World:
         None. The proximity sensor's hot path (A32): plain floats, as numpy's per-call cost outweighs 80 adds."""
         if self._scene_rest is None:
             return None
-        get_p = _lib.cpBodyGetPosition
         vals = state.conductors.ravel().tolist()
         for k, (rest, radius) in enumerate(self._scene_rest):
-            pos = get_p(self._ptrs[1 + k])
-            rx, ry = self._rest_f[k]
-            ox, oy = pos.x - rx, pos.y - ry
+            ox, oy = self._damper_offset(k)
             moved = [v + (oy if i & 1 else ox) for i, v in enumerate(rest)]
             if k == self.target:  # DamperGeometry.head_at: head - progress * travel * axis_out
                 d = self.dampers[k]
