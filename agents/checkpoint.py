@@ -177,7 +177,7 @@ def load_meta(path: str | Path) -> dict[str, Any]:
 
 
 def load_agent(path: str | Path, *, expect_policy: str | None = None, expect_env_id: str | None = None,
-               env: Any = None) -> tuple[OffPolicyAgent, dict[str, Any]]:
+               env: Any = None) -> tuple[OffPolicyAgent | Any, dict[str, Any]]:
     """Rebuild the agent saved at ``path``; returns ``(agent, meta)`` (meta = payload without ``state``).
 
     Raises :class:`CheckpointError` when the file is missing, unreadable, truncated or corrupt, of another
@@ -219,6 +219,12 @@ def load_agent(path: str | Path, *, expect_policy: str | None = None, expect_env
             agent = DQN(obs_space, action_space, DQNConfig(**payload["config"]), payload["seed"])
             if agent.algo != algo:
                 raise CheckpointError(f"{where}: algo {algo!r} disagrees with config.double={agent.config.double}")
+        elif algo == "ensemble":  # K DDPG actors acting by their mean (agents.ensemble, A35)
+            from agents.ensemble import EnsemblePolicy
+
+            return EnsemblePolicy.from_state(obs_space, action_space, DDPGConfig(**payload["config"]),
+                                             payload["state"], payload["seed"],
+                                             list(payload["extra"]["member_seeds"])), meta
         else:
             raise CheckpointError(f"{where} holds unknown algo {algo!r}")
         agent.load_state_dict(payload["state"])

@@ -28,18 +28,8 @@ def export_policy(src: str | Path, dst: str | Path, *, actor: str = "online",
         raise ValueError(f"actor {actor!r}: allowed {', '.join(ACTORS)}")
     src = Path(src)
     payload = _read_payload(src)
-    state = payload["state"]
-    if payload["algo"] == "ddpg":
-        if "critic" not in state and actor == "target":
-            raise CheckpointError(f"checkpoint {str(src)!r} is a policy checkpoint already: it has no target actor")
-        net = state["actor_target" if actor == "target" else "actor"]
-        small = {"actor": net, "n_updates": int(state.get("n_updates", 0))}
-    else:
-        if actor == "target":
-            raise ValueError(f"actor 'target': allowed only for a DDPG checkpoint, {str(src)!r} is {payload['algo']}")
-        small = {"qnet": state["qnet"], "n_updates": int(state.get("n_updates", 0))}
     out = {k: copy.deepcopy(v) for k, v in payload.items() if k != "state"}
-    out["state"] = {k: (v.clone() if torch.is_tensor(v) else v) for k, v in small.items()}
+    out["state"] = acting_state(payload, actor, src)
     if sub_policies is not None:
         factory = dict(out.get("env_kwargs") or {})
         if "sub_policies" not in factory:
@@ -49,3 +39,23 @@ def export_policy(src: str | Path, dst: str | Path, *, actor: str = "online",
     out["extra"] = {**dict(out.get("extra") or {}), "exported_from": str(src), "exported_actor": actor,
                     "source_sha256": hashlib.sha256(src.read_bytes()).hexdigest()}
     return write_payload(dst, out)
+
+
+def acting_state(payload: dict[str, Any], actor: str, src: Path) -> dict[str, Any]:
+    """What acting needs of checkpoint ``payload`` (read from ``src``): a DDPG actor (``online``, or the
+    ``target`` actor of a trainer checkpoint) or a DQN/DDQN Q-network, with the update count."""
+    if actor not in ACTORS:
+        raise ValueError(f"actor {actor!r}: allowed {', '.join(ACTORS)}")
+    state = payload["state"]
+    if payload["algo"] == "ddpg":
+        if "critic" not in state and actor == "target":
+            raise CheckpointError(f"checkpoint {str(src)!r} is a policy checkpoint already: it has no target actor")
+        small = {"actor": state["actor_target" if actor == "target" else "actor"]}
+    elif payload["algo"] in ("dqn", "ddqn"):
+        if actor == "target":
+            raise ValueError(f"actor 'target': allowed only for a DDPG checkpoint, {str(src)!r} is {payload['algo']}")
+        small = {"qnet": state["qnet"]}
+    else:
+        raise CheckpointError(f"checkpoint {str(src)!r} holds {payload['algo']!r}: allowed a DDPG or DQN/DDQN agent")
+    small["n_updates"] = int(state.get("n_updates", 0))
+    return {k: (v.clone() if torch.is_tensor(v) else v) for k, v in small.items()}

@@ -73,6 +73,13 @@ class TrainConfig(BaseModel):
     demos: Literal["none", "scripted"] = Field(
         "none", description="Start with the scripted controller's demonstrations in the replay buffer (and as the bc_alpha target): none (paper) or scripted (departure A18).")
     demo_episodes: int = Field(100, ge=1, le=100_000, description="Scripted demonstration episodes (demos = 'scripted').")
+    ensemble: int = Field(
+        1, ge=1, le=16, description="DDPG operation policy: train this many members of this config, member j at seed "
+                                    "seed + j * ensemble_seed_stride, and act by their actors' mean action "
+                                    "(agents.ensemble, departure A35); 1: one policy, the paper's.")
+    ensemble_seed_stride: int = Field(
+        1000, ge=1, le=2**30, description="Seed distance between ensemble members (ensemble > 1); a stride of at "
+                                          "least the number of runs' seeds keeps every run's members disjoint.")
     imitation: ImitationConfig = Field(default_factory=ImitationConfig,
                                        description="Expert data, random forest, cloning and DAgger of init = 'imitation' (Sect. 2.2.3).")
 
@@ -113,6 +120,13 @@ class TrainConfig(BaseModel):
                                            or self.demos != "none"):
             raise ValueError(f"init_from {self.init_from!r}: allowed only for a sim2d operation or single policy with "
                              "init = 'none' and demos = 'none' (it replaces their initial actor)")
+        if self.ensemble > 1:
+            if self.algo != "ddpg" or self.policy not in SUB_POLICY_NAMES or self.env_id is not None:
+                raise ValueError(f"ensemble {self.ensemble}: allowed only for a sim2d DDPG operation policy "
+                                 "(global, approach, tighten)")
+            if self.seed + (self.ensemble - 1) * self.ensemble_seed_stride > 2**31 - 1:
+                raise ValueError(f"ensemble {self.ensemble} with ensemble_seed_stride {self.ensemble_seed_stride} "
+                                 f"from seed {self.seed}: allowed member seeds up to 2147483647")
         check_sane_hyperparameters(self)
         if self.sub_policies and self.policy != "master":
             raise ValueError(f"sub_policies {sorted(self.sub_policies)} given for policy {self.policy!r}: allowed only "

@@ -889,7 +889,12 @@ def build_trainer(
     progress: bool | None = None,
 ) -> Trainer:
     """Wire a :class:`Trainer` from a config: env factory, agent, experience source, and the expert data of
-    :func:`expert_data_source` (initial replay transitions, the ``bc_alpha`` pairs; imitation init)."""
+    :func:`expert_data_source` (initial replay transitions, the ``bc_alpha`` pairs; imitation init).
+    ``ensemble > 1``: an :class:`~agents.ensemble_run.EnsembleTrainer` of that many member Trainers (A35)."""
+    if config.ensemble > 1:
+        from agents.ensemble_run import EnsembleTrainer
+
+        return EnsembleTrainer(config, out_dir, resume=resume, quiet=quiet, progress=progress)  # type: ignore[return-value]
     expert = expert_data_source(config)
     factory = EnvFactory.from_config(config)
     train_factory = factory.with_kwargs(config.train_env_kwargs)

@@ -1,4 +1,4 @@
-"""``plmr policies ship|evaluate``: the shipped trained policies (results/policies/) and their report."""
+"""``plmr policies ship|ensemble|evaluate``: the shipped trained policies (results/policies/) and their report."""
 from __future__ import annotations
 
 import json
@@ -40,7 +40,7 @@ def ship(
     """Export RUN/agent.pt as a small policy checkpoint (the actor that validates best) and index it,
     with the run's training curve under TO/curves/ (Fig. 4 with --policies)."""
     from agents.checkpoint import CheckpointError
-    from reproductions.subpolicies import INDEX_FIELDS, csv_text, read_index, ship_curve, ship_policy
+    from reproductions.subpolicies import ship_curve, ship_policy
 
     if not (run / "agent.pt").is_file() or not (run / "config.json").is_file():
         raise UserError(f"invalid run {str(run)!r}: allowed a training run folder with agent.pt and config.json")
@@ -67,6 +67,69 @@ def ship(
                             seed=seed, sub_policies=subs, actor=actor or None)
     except CheckpointError as exc:
         raise UserError(str(exc)) from None
+    _index_entry(to, entry, "plmr policies ship")
+    typer.echo(f"shipped {entry['path']} ({entry['actor']} actor, validation success {entry['validation_success']})")
+
+
+@policies_app.command("ensemble")
+def ensemble(
+    members: list[Path] = typer.Argument(..., help="The member runs' folders (finished training runs of one recipe, "
+                                                   "each with agent.pt), at distinct seeds."),
+    policy: PolicyName = typer.Option(..., "--policy", help="The members' policy (a DDPG operation policy)."),
+    damper: Damper = typer.Option(..., "--damper", help="The members' damper model."),
+    difficulty: Difficulty = typer.Option(..., "--difficulty", help="The members' difficulty."),
+    seed: int = typer.Option(..., "--seed", min=0, help="The seed this ensemble ships as (its index row)."),
+    to: Path = typer.Option(Path("results/policies"), "--to", help="The shipped policies' folder (with index.csv)."),
+) -> None:
+    """Ship the mean-action ensemble of the member runs' actors (A35) as TO/POLICY/DAMPER-DIFFICULTY-sSEED.pt:
+    each member's actor is chosen on validation episodes as `ship` chooses it, then the ensemble is validated."""
+    import tempfile
+
+    from agents.checkpoint import CheckpointError
+    from agents.ensemble import export_ensemble
+    from reproductions.subpolicies import VALIDATION_SEED, evaluate_file, policy_file, ship_policy
+
+    if policy in (PolicyName.master, PolicyName.single) or len(members) < 2:
+        raise UserError(f"invalid ensemble of {len(members)} {policy.value} run(s): allowed 2 or more runs of "
+                        "global, approach or tighten")
+    for run in members:
+        if not (run / "agent.pt").is_file() or not (run / "config.json").is_file():
+            raise UserError(f"invalid member run {str(run)!r}: allowed a training run folder with agent.pt and "
+                            "config.json")
+    entries = []
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for run in members:
+                member_seed = int(json.loads((run / "config.json").read_text())["seed"])
+                _say(f"member {run} (seed {member_seed}): choosing its actor on validation episodes")
+                entries.append(ship_policy(run, Path(tmp) / str(len(entries)), policy=policy.value,
+                                           damper=damper.value, difficulty=difficulty.value, seed=member_seed))
+            dst = policy_file(to, policy.value, damper.value, difficulty.value, seed)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            export_ensemble([e["path"] for e in entries], dst, seed=seed)
+    except CheckpointError as exc:
+        raise UserError(str(exc)) from None
+    _say(f"validating the ensemble {dst}")
+    validation = evaluate_file(dst, 50, VALIDATION_SEED)["success_rate"]
+
+    def total(key: str) -> float | str:
+        values = [e[key] for e in entries]
+        return sum(float(v) for v in values) if all(v != "" for v in values) else ""
+
+    entry = {"policy": policy.value, "damper": damper.value, "difficulty": difficulty.value, "seed": seed,
+             "path": dst, "actor": "ensemble", "validation_success": validation,
+             "train_env_steps": total("train_env_steps"), "train_wall_s": total("train_wall_s")}
+    _index_entry(to, entry, "plmr policies ensemble")
+    members_text = ", ".join(f"seed {e['seed']} {e['actor']} {e['validation_success']:.2f}" for e in entries)
+    typer.echo(f"shipped {dst} (ensemble of {members_text}; validation success {validation:.2f})")
+
+
+def _index_entry(to: Path, entry: dict, written_by: str) -> None:
+    """Put ``entry`` in TO/index.csv (replacing the row of its policy, setting and seed; held-out columns blank
+    until ``plmr policies evaluate``) and rewrite TO/README.md."""
+    from agents.io import atomic_write_text
+    from reproductions.subpolicies import INDEX_FIELDS, csv_text, read_index
+
     index_path = to / "index.csv"
     rows = read_index(index_path) if index_path.is_file() else []
     key = (entry["policy"], entry["damper"], entry["difficulty"], str(entry["seed"]))
@@ -74,11 +137,8 @@ def ship(
     rows.append({**entry, "path": str(entry["path"]), "heldout_episodes": "", "heldout_success": "",
                  "heldout_collision": ""})
     rows.sort(key=lambda r: (r["policy"], r["damper"], r["difficulty"], int(r["seed"])))
-    from agents.io import atomic_write_text
-
     atomic_write_text(index_path, csv_text(INDEX_FIELDS, rows))
-    _write_readme(to, rows, "plmr policies ship")
-    typer.echo(f"shipped {entry['path']} ({entry['actor']} actor, validation success {entry['validation_success']})")
+    _write_readme(to, rows, written_by)
 
 
 def _write_readme(folder: Path, index: list[dict[str, str]], written_by: str) -> None:

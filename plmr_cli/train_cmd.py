@@ -157,6 +157,9 @@ def train(
         if sub_policy:  # the config refuses sub_policies for another policy: name the option instead
             _check_sub_policy_for(config, {**overrides, "sub_policies": None}, base, sub_policy)
         raise UserError(str(exc)) from None
+    if cfg.ensemble > 1 and (seed_list is not None or backend is BackendName.ray):
+        raise bad_value("ensemble", cfg.ensemble, "1 with --seeds or --backend ray (an ensemble trains its members "
+                        "one after another, in this process)")
     if seed_list is not None:
         from agents.seed_batch_run import check_batchable
 
