@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 
@@ -73,40 +74,44 @@ def ship(
 
 @policies_app.command("ensemble")
 def ensemble(
-    members: list[Path] = typer.Argument(..., help="The member runs' folders (finished training runs of one recipe, "
-                                                   "each with agent.pt), at distinct seeds."),
+    members: list[Path] = typer.Argument(..., help="The members, at distinct seeds of one recipe: finished training "
+                                                   "runs' folders (with agent.pt), or shipped policy checkpoints."),
     policy: PolicyName = typer.Option(..., "--policy", help="The members' policy (a DDPG operation policy)."),
     damper: Damper = typer.Option(..., "--damper", help="The members' damper model."),
     difficulty: Difficulty = typer.Option(..., "--difficulty", help="The members' difficulty."),
     seed: int = typer.Option(..., "--seed", min=0, help="The seed this ensemble ships as (its index row)."),
     to: Path = typer.Option(Path("results/policies"), "--to", help="The shipped policies' folder (with index.csv)."),
 ) -> None:
-    """Ship the mean-action ensemble of the member runs' actors (A35) as TO/POLICY/DAMPER-DIFFICULTY-sSEED.pt:
-    each member's actor is chosen on validation episodes as `ship` chooses it, then the ensemble is validated."""
+    """Ship the mean-action ensemble of the members' actors (A35) as TO/POLICY/DAMPER-DIFFICULTY-sSEED.pt: a run's
+    actor is chosen on validation episodes as `ship` chooses it, a shipped checkpoint's is its own; then the
+    ensemble is validated."""
     import tempfile
 
     from agents.checkpoint import CheckpointError
     from agents.ensemble import export_ensemble
-    from reproductions.subpolicies import VALIDATION_SEED, evaluate_file, policy_file, ship_policy
+    from agents.io import atomic_write_bytes
+    from reproductions.subpolicies import read_index
+    from reproductions.subpolicies import VALIDATION_SEED, evaluate_file, policy_file
 
     if policy in (PolicyName.master, PolicyName.single) or len(members) < 2:
         raise UserError(f"invalid ensemble of {len(members)} {policy.value} run(s): allowed 2 or more runs of "
                         "global, approach or tighten")
     for run in members:
-        if not (run / "agent.pt").is_file() or not (run / "config.json").is_file():
-            raise UserError(f"invalid member run {str(run)!r}: allowed a training run folder with agent.pt and "
-                            "config.json")
+        if not run.is_file() and not ((run / "agent.pt").is_file() and (run / "config.json").is_file()):
+            raise UserError(f"invalid member {str(run)!r}: allowed a training run folder with agent.pt and "
+                            "config.json, or a policy checkpoint file")
     entries = []
+    shipped = read_index(to / "index.csv") if (to / "index.csv").is_file() else []
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for run in members:
-                member_seed = int(json.loads((run / "config.json").read_text())["seed"])
-                _say(f"member {run} (seed {member_seed}): choosing its actor on validation episodes")
-                entries.append(ship_policy(run, Path(tmp) / str(len(entries)), policy=policy.value,
-                                           damper=damper.value, difficulty=difficulty.value, seed=member_seed))
+                entries.append(_member_entry(run, Path(tmp) / str(len(entries)), policy.value, damper.value,
+                                             difficulty.value, shipped))
             dst = policy_file(to, policy.value, damper.value, difficulty.value, seed)
             dst.parent.mkdir(parents=True, exist_ok=True)
-            export_ensemble([e["path"] for e in entries], dst, seed=seed)
+            staged = Path(tmp) / "ensemble.pt"  # dst may be a member: read them all before it is replaced
+            export_ensemble([e["path"] for e in entries], staged, seed=seed)
+            atomic_write_bytes(dst, staged.read_bytes())
     except CheckpointError as exc:
         raise UserError(str(exc)) from None
     _say(f"validating the ensemble {dst}")
@@ -122,6 +127,28 @@ def ensemble(
     _index_entry(to, entry, "plmr policies ensemble")
     members_text = ", ".join(f"seed {e['seed']} {e['actor']} {e['validation_success']:.2f}" for e in entries)
     typer.echo(f"shipped {dst} (ensemble of {members_text}; validation success {validation:.2f})")
+
+
+def _member_entry(member: Path, tmp: Path, policy: str, damper: str, difficulty: str,
+                  shipped: list[dict[str, str]]) -> dict:
+    """An ensemble member as ``ship_policy`` describes a shipped policy: a run's actor chosen on validation
+    episodes (exported under ``tmp``), or a policy checkpoint file as it is, with its budget from its row in
+    ``shipped`` (the index) when it has one."""
+    from agents.checkpoint import load_meta
+    from reproductions.subpolicies import ship_policy
+
+    if member.is_file():
+        meta = load_meta(member)
+        if meta["policy"] != policy:
+            raise UserError(f"invalid member {str(member)!r}: it holds policy {meta['policy']!r}, allowed {policy!r}")
+        row = next((r for r in shipped if Path(r["path"]).resolve() == member.resolve()), {})
+        extra = meta.get("extra") or {}
+        return {"path": member, "seed": int(meta["seed"]), "actor": extra.get("exported_actor", "online"),
+                "validation_success": float(row.get("validation_success") or math.nan),
+                "train_env_steps": row.get("train_env_steps", ""), "train_wall_s": row.get("train_wall_s", "")}
+    member_seed = int(json.loads((member / "config.json").read_text())["seed"])
+    _say(f"member {member} (seed {member_seed}): choosing its actor on validation episodes")
+    return ship_policy(member, tmp, policy=policy, damper=damper, difficulty=difficulty, seed=member_seed)
 
 
 def _index_entry(to: Path, entry: dict, written_by: str) -> None:

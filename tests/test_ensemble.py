@@ -105,6 +105,15 @@ def test_cli_evaluates_and_ships_an_ensemble(tighten_runs, tmp_path, capsys):
     row = (to / "index.csv").read_text().splitlines()[1].split(",")
     assert row[:4] == ["tighten", "FD-5", "low", "4"] and "ensemble" in row
     assert load_policy(to / "tighten" / "FD-5-low-s4.pt").member_seeds == [0, 1]
+    # a shipped checkpoint as a member, replaced by the ensemble it joins
+    member = to / "tighten" / "FD-5-low-s9.pt"
+    member.write_bytes(export_policy(tighten_runs["a"] / "agent.pt", tmp_path / "a-online.pt").read_bytes())
+    assert main(["policies", "ensemble", str(member), str(tighten_runs["b"]), "--policy", "tighten", "--damper",
+                 "FD-5", "--difficulty", "low", "--seed", "9", "--to", str(to)]) == 0
+    assert load_policy(member).member_seeds == [0, 1]
+    assert main(["policies", "ensemble", str(member), str(tighten_runs["b"]), "--policy", "global", "--damper",
+                 "FD-5", "--difficulty", "low", "--seed", "9", "--to", str(to)]) == 2
+    assert "allowed 'global'" in capsys.readouterr().err
     before = (to / "index.csv").read_bytes()
     assert main(["policies", "ensemble", str(tighten_runs["a"]), "--policy", "tighten", "--damper", "FD-5",
                  "--difficulty", "low", "--seed", "4", "--to", str(to)]) == 2
