@@ -86,6 +86,8 @@ def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed
             data["env_kwargs"] = env
         if policy == "master" and algo:
             data["algo"] = algo
+        if int(data.get("ensemble", 1)) > 1:  # run s's members s, s + seeds, s + 2 seeds, ...: disjoint across runs
+            data["ensemble_seed_stride"] = preset.seeds
         return TrainConfig.model_validate(data).model_dump(mode="json")
     data: dict[str, Any] = {**run, "eval_every": t.eval_every, "eval_episodes": t.eval_episodes,
                             "save_buffer": t.save_buffer, "init": init}
@@ -110,10 +112,21 @@ def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed
     return TrainConfig.model_validate(data).model_dump(mode="json")
 
 
+def ensemble_size(preset: Preset, policy: str) -> int:
+    """How many members the preset's recipe of ``policy`` trains (``ensemble``, A35; 1 without a recipe)."""
+    recipe = preset.train.recipes.get(policy)
+    if recipe is None:
+        return 1
+    from reproductions.recipes import load_recipe
+
+    return int(load_recipe(recipe).get("ensemble", 1))
+
+
 def sub_policy_steps(preset: Preset, policy: str, damper: str, difficulty: str) -> int:
-    """Env steps behind a setting's sub-policy: its first run (and a transfer's source run), then its stages."""
+    """Env steps behind a setting's sub-policy: its first run (each member of an ensemble, and a transfer's
+    source run), then its stages."""
     t = preset.train
-    steps = preset.budgets.by_policy()[policy]
+    steps = preset.budgets.by_policy()[policy] * ensemble_size(preset, policy)
     transfer = t.transfer.get(policy)
     if transfer is not None and (damper, difficulty) != transfer.setting:
         steps += transfer.steps
@@ -148,7 +161,7 @@ class PolicyRun:
 
     @property
     def unit_count(self) -> int:
-        return int(self.config["steps"])
+        return int(self.config["steps"]) * int(self.config.get("ensemble", 1))
 
 
 @dataclass

@@ -178,7 +178,8 @@ def make_plan(req: Request) -> Planned:
             if first is not None and first.key != run.key and first.key in needed_keys:
                 deps += (f"train:{first.key}",)
         unit_cost = COST_PER_STEP[run.policy]
-        cost = run.unit_count * unit_cost + (IMITATION_EXTRA_S if run.config.get("init") == "imitation" else 0.0)
+        imitation_s = IMITATION_EXTRA_S * int(run.config.get("ensemble", 1))  # each member clones its own actor
+        cost = run.unit_count * unit_cost + (imitation_s if run.config.get("init") == "imitation" else 0.0)
         job = Job(jkey, f"train {run.role} {run.damper}/{run.difficulty} seed {run.seed}", "train",
                   "reproductions.cache:train_cached",
                   {"config": run.config, "folder": str(run.folder), "resume": req.resume},

@@ -165,3 +165,30 @@ def test_an_ensemble_run_trains_its_members_and_resumes(tmp_path, capsys):
     assert main(["train", "--config", str(tmp_path / "ens" / "config.toml"), "--seeds", "0,1",
                  "--out", str(tmp_path / "batch")]) == 2
     assert "ensemble" in capsys.readouterr().err
+
+
+def test_a_preset_whose_recipe_is_an_ensemble_counts_and_seeds_its_members(monkeypatch):
+    """A recipe with ``ensemble = 3`` (A35): the preset's runs get disjoint members (stride = its seed count),
+    their cost and env steps count every member, and the single policy's budget includes them."""
+    import reproductions.recipes as recipes
+    from reproductions.hierarchy import ensemble_size, plan_policies, single_policy_steps, sub_policy_steps
+    from reproductions.preset import load_preset
+
+    paper = load_preset("paper")
+    before = single_policy_steps(paper)
+    original = recipes.load_recipe
+    monkeypatch.setattr(recipes, "load_recipe",
+                        lambda name: {**original(name), "ensemble": 3} if name == "global" else original(name))
+    assert ensemble_size(paper, "global") == 3 and ensemble_size(paper, "approach") == 1
+    assert sub_policy_steps(paper, "global", "FD-5", "low") == 3 * paper.budgets.global_
+    assert single_policy_steps(paper) == before + 2 * paper.budgets.global_
+    from pathlib import Path
+
+    plan = plan_policies(paper, Path("/nonexistent-cache"), [("FD-5", "low")], fig4=False)
+    runs = [r for r in plan.runs.values() if r.role == "global"]
+    assert sorted(r.seed for r in runs) == list(range(paper.seeds))
+    for r in runs:
+        assert r.config["ensemble"] == 3 and r.config["ensemble_seed_stride"] == paper.seeds
+        assert r.unit_count == 3 * paper.budgets.global_
+    members = [r.seed + j * paper.seeds for r in runs for j in range(3)]
+    assert len(set(members)) == len(members)
