@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
@@ -66,6 +65,7 @@ def ship(
             raise UserError(f"invalid --actor {actor!r}: allowed online, target")
         entry = ship_policy(run, to, policy=policy.value, damper=damper.value, difficulty=difficulty.value,
                             seed=seed, sub_policies=subs, actor=actor or None)
+        entry.pop("members", None)  # an ensemble run's (A35): each member's own choice is in the checkpoint
     except CheckpointError as exc:
         raise UserError(str(exc)) from None
     _index_entry(to, entry, "plmr policies ship")
@@ -85,13 +85,8 @@ def ensemble(
     """Ship the mean-action ensemble of the members' actors (A35) as TO/POLICY/DAMPER-DIFFICULTY-sSEED.pt: a run's
     actor is chosen on validation episodes as `ship` chooses it, a shipped checkpoint's is its own; then the
     ensemble is validated."""
-    import tempfile
-
     from agents.checkpoint import CheckpointError
-    from agents.ensemble import export_ensemble
-    from agents.io import atomic_write_bytes
-    from reproductions.subpolicies import read_index
-    from reproductions.subpolicies import VALIDATION_SEED, evaluate_file, policy_file
+    from reproductions.subpolicies import read_index, ship_ensemble
 
     if policy in (PolicyName.master, PolicyName.single) or len(members) < 2:
         raise UserError(f"invalid ensemble of {len(members)} {policy.value} run(s): allowed 2 or more runs of "
@@ -100,55 +95,16 @@ def ensemble(
         if not run.is_file() and not ((run / "agent.pt").is_file() and (run / "config.json").is_file()):
             raise UserError(f"invalid member {str(run)!r}: allowed a training run folder with agent.pt and "
                             "config.json, or a policy checkpoint file")
-    entries = []
     shipped = read_index(to / "index.csv") if (to / "index.csv").is_file() else []
     try:
-        with tempfile.TemporaryDirectory() as tmp:
-            for run in members:
-                entries.append(_member_entry(run, Path(tmp) / str(len(entries)), policy.value, damper.value,
-                                             difficulty.value, shipped))
-            dst = policy_file(to, policy.value, damper.value, difficulty.value, seed)
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            staged = Path(tmp) / "ensemble.pt"  # dst may be a member: read them all before it is replaced
-            export_ensemble([e["path"] for e in entries], staged, seed=seed)
-            atomic_write_bytes(dst, staged.read_bytes())
+        entry = ship_ensemble(list(members), to, policy=policy.value, damper=damper.value,
+                              difficulty=difficulty.value, seed=seed, shipped=shipped, progress=_say)
     except CheckpointError as exc:
-        raise UserError(str(exc)) from None
-    _say(f"validating the ensemble {dst}")
-    validation = evaluate_file(dst, 50, VALIDATION_SEED)["success_rate"]
-
-    def total(key: str) -> float | str:
-        values = [e[key] for e in entries]
-        return sum(float(v) for v in values) if all(v != "" for v in values) else ""
-
-    entry = {"policy": policy.value, "damper": damper.value, "difficulty": difficulty.value, "seed": seed,
-             "path": dst, "actor": "ensemble", "validation_success": validation,
-             "train_env_steps": total("train_env_steps"), "train_wall_s": total("train_wall_s")}
+        raise UserError(f"invalid ensemble: {exc}") from None
+    members_text = ", ".join(f"seed {e['seed']} {e['actor']} {e['validation_success']:.2f}" for e in entry.pop("members"))
     _index_entry(to, entry, "plmr policies ensemble")
-    members_text = ", ".join(f"seed {e['seed']} {e['actor']} {e['validation_success']:.2f}" for e in entries)
-    typer.echo(f"shipped {dst} (ensemble of {members_text}; validation success {validation:.2f})")
-
-
-def _member_entry(member: Path, tmp: Path, policy: str, damper: str, difficulty: str,
-                  shipped: list[dict[str, str]]) -> dict:
-    """An ensemble member as ``ship_policy`` describes a shipped policy: a run's actor chosen on validation
-    episodes (exported under ``tmp``), or a policy checkpoint file as it is, with its budget from its row in
-    ``shipped`` (the index) when it has one."""
-    from agents.checkpoint import load_meta
-    from reproductions.subpolicies import ship_policy
-
-    if member.is_file():
-        meta = load_meta(member)
-        if meta["policy"] != policy:
-            raise UserError(f"invalid member {str(member)!r}: it holds policy {meta['policy']!r}, allowed {policy!r}")
-        row = next((r for r in shipped if Path(r["path"]).resolve() == member.resolve()), {})
-        extra = meta.get("extra") or {}
-        return {"path": member, "seed": int(meta["seed"]), "actor": extra.get("exported_actor", "online"),
-                "validation_success": float(row.get("validation_success") or math.nan),
-                "train_env_steps": row.get("train_env_steps", ""), "train_wall_s": row.get("train_wall_s", "")}
-    member_seed = int(json.loads((member / "config.json").read_text())["seed"])
-    _say(f"member {member} (seed {member_seed}): choosing its actor on validation episodes")
-    return ship_policy(member, tmp, policy=policy, damper=damper, difficulty=difficulty, seed=member_seed)
+    typer.echo(f"shipped {entry['path']} (ensemble of {members_text}; validation success "
+               f"{entry['validation_success']:.2f})")
 
 
 def _index_entry(to: Path, entry: dict, written_by: str) -> None:

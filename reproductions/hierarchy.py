@@ -217,7 +217,8 @@ def plan_policies(preset: Preset, cache_dir: Path, settings: list[tuple[str, str
                 if init == "imitation" and not (available and preset.fig4.imitation_arm):
                     continue
                 role = "global-imitation" if init == "imitation" else "global-plain"
-                cfg = train_config(preset, "global", damper, diff, seed, b.global_, init=init)
+                # Fig. 4b's curves are one run's, as the paper's: an ensemble recipe's arm trains one member
+                cfg = {**train_config(preset, "global", damper, diff, seed, b.global_, init=init), "ensemble": 1}
                 plan.add(_run(role, "global", damper, diff, seed, cfg, cache_dir))
     return plan
 

@@ -101,12 +101,21 @@ def ship_policy(run_dir: str | Path, root: str | Path, *, policy: str, damper: s
                 validation_episodes: int = 50, sub_policies: dict[str, str] | None = None,
                 actor: str | None = None) -> dict[str, Any]:
     """Export ``run_dir/agent.pt`` into ``root``: the candidate of :func:`ship_candidates` that validates
-    best (the target actor, then the final network, on a tie), or ``actor`` when given."""
+    best (the target actor, then the final network, on a tie), or ``actor`` when given. An ensemble run's
+    (``ensemble > 1``, A35) members are shipped as :func:`ship_ensemble` ships them."""
     import json
 
     from agents.export import export_policy
 
     run_dir, root = Path(run_dir), Path(root)
+    config = json.loads((run_dir / "config.json").read_text()) if (run_dir / "config.json").is_file() else {}
+    if int(config.get("ensemble", 1)) > 1:
+        from agents.ensemble_run import MEMBERS_DIR
+
+        members = [run_dir / MEMBERS_DIR / f"s{s}" for s in
+                   json.loads((run_dir / "summary.json").read_text())["member_seeds"]]
+        return ship_ensemble(members, root, policy=policy, damper=damper, difficulty=difficulty, seed=seed,
+                             validation_episodes=validation_episodes, actor=actor)
     dst = policy_file(root, policy, damper, difficulty, seed)
     dst.parent.mkdir(parents=True, exist_ok=True)
     candidates = ship_candidates(run_dir, policy, actor)
@@ -126,6 +135,57 @@ def ship_policy(run_dir: str | Path, root: str | Path, *, policy: str, damper: s
     return {"policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "path": dst,
             "actor": best, "validation_success": scores[best],
             "train_env_steps": summary.get("env_steps", ""), "train_wall_s": summary.get("wall_time_s", "")}
+
+
+def ship_ensemble(members: list[Path], root: str | Path, *, policy: str, damper: str, difficulty: str, seed: int,
+                  validation_episodes: int = 50, actor: str | None = None, shipped: Iterable[dict[str, Any]] = (),
+                  progress: Callable[[str], None] = lambda text: None) -> dict[str, Any]:
+    """Ship the mean-action ensemble of ``members`` (A35) into ``root`` as seed ``seed``'s policy, validated on
+    :data:`VALIDATION_SEED` episodes. A member is a training run's folder, whose actor is chosen as
+    :func:`ship_policy` chooses it (or ``actor``), or a policy checkpoint file, taken as it is with its budget
+    from its row in ``shipped`` (an index). Returns the index entry (``actor`` = ``ensemble``, budgets summed)."""
+    import json
+    import tempfile
+
+    from agents.checkpoint import CheckpointError, load_meta
+    from agents.ensemble import export_ensemble
+    from agents.io import atomic_write_bytes
+
+    root, shipped = Path(root), list(shipped)
+    entries = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for member in members:
+            if member.is_file():
+                meta = load_meta(member)
+                if meta["policy"] != policy:
+                    raise CheckpointError(f"member {str(member)!r} holds policy {meta['policy']!r}, allowed {policy!r}")
+                row = next((r for r in shipped if Path(r["path"]).resolve() == member.resolve()), {})
+                entries.append({"path": member, "seed": int(meta["seed"]),
+                                "actor": (meta.get("extra") or {}).get("exported_actor", "online"),
+                                "validation_success": float(row.get("validation_success") or math.nan),
+                                "train_env_steps": row.get("train_env_steps", ""),
+                                "train_wall_s": row.get("train_wall_s", "")})
+                continue
+            member_seed = int(json.loads((member / "config.json").read_text())["seed"])
+            progress(f"member {member} (seed {member_seed}): choosing its actor on validation episodes")
+            entries.append(ship_policy(member, Path(tmp) / str(len(entries)), policy=policy, damper=damper,
+                                       difficulty=difficulty, seed=member_seed,
+                                       validation_episodes=validation_episodes, actor=actor))
+        dst = policy_file(root, policy, damper, difficulty, seed)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        staged = Path(tmp) / "ensemble.pt"  # dst may be a member: read them all before it is replaced
+        export_ensemble([e["path"] for e in entries], staged, seed=seed)
+        atomic_write_bytes(dst, staged.read_bytes())
+    progress(f"validating the ensemble {dst}")
+    validation = evaluate_file(dst, validation_episodes, VALIDATION_SEED)["success_rate"]
+
+    def total(key: str) -> float | str:
+        values = [e[key] for e in entries]
+        return sum(float(v) for v in values) if all(v != "" for v in values) else ""
+
+    return {"policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "path": dst,
+            "actor": "ensemble", "validation_success": validation, "members": entries,
+            "train_env_steps": total("train_env_steps"), "train_wall_s": total("train_wall_s")}
 
 
 def ship_candidates(run_dir: Path, policy: str, actor: str | None = None) -> dict[str, tuple[Path, str]]:

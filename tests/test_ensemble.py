@@ -175,10 +175,11 @@ def test_a_preset_whose_recipe_is_an_ensemble_counts_and_seeds_its_members(monke
     from reproductions.preset import load_preset
 
     paper = load_preset("paper")
-    before = single_policy_steps(paper)
-    original = recipes.load_recipe
+    original, size = recipes.load_recipe, {"global": 1}
     monkeypatch.setattr(recipes, "load_recipe",
-                        lambda name: {**original(name), "ensemble": 3} if name == "global" else original(name))
+                        lambda name: {**original(name), "ensemble": size[name]} if name in size else original(name))
+    before = single_policy_steps(paper)
+    size["global"] = 3
     assert ensemble_size(paper, "global") == 3 and ensemble_size(paper, "approach") == 1
     assert sub_policy_steps(paper, "global", "FD-5", "low") == 3 * paper.budgets.global_
     assert single_policy_steps(paper) == before + 2 * paper.budgets.global_
@@ -192,3 +193,20 @@ def test_a_preset_whose_recipe_is_an_ensemble_counts_and_seeds_its_members(monke
         assert r.unit_count == 3 * paper.budgets.global_
     members = [r.seed + j * paper.seeds for r in runs for j in range(3)]
     assert len(set(members)) == len(members)
+
+
+def test_ship_exports_an_ensemble_run_member_by_member(tmp_path):
+    """`plmr policies ship` of an ensemble run (ensemble = 2) ships the ensemble of its members' actors."""
+    from agents.run_config import make_config
+    from agents.trainer import build_trainer
+    from plmr_cli.main import main
+
+    cfg = make_config(overrides={"policy": "tighten", "steps": 30, "seed": 1, "eval_every": 0, "eval_episodes": 0,
+                                 "ensemble": 2, "ddpg": {"learning_starts": 10, "batch_size": 8}})
+    build_trainer(cfg, tmp_path / "run", quiet=True).run()
+    to = tmp_path / "shipped"
+    assert main(["policies", "ship", str(tmp_path / "run"), "--policy", "tighten", "--damper", "FD-5",
+                 "--difficulty", "low", "--seed", "1", "--to", str(to)]) == 0
+    shipped = load_policy(to / "tighten" / "FD-5-low-s1.pt")
+    assert isinstance(shipped, EnsemblePolicy) and shipped.member_seeds == [1, 1001]
+    assert "ensemble" in (to / "index.csv").read_text().splitlines()[1].split(",")

@@ -63,8 +63,10 @@ def test_paper_preset_trains_the_recipes_with_the_tightening_stages(tmp_path):
     assert transfer.config["init_from"] == str(first.agent_path) and first.config.get("init_from") is None
     assert plan.runs["global/FD-5/low/s0"].config["init"] == "imitation"
     assert plan.runs["approach/FD-5/low/s0"].config["env_kwargs"]["start"] == "handover"  # not a shipped lead
-    # the single policy: the whole hierarchy of its setting, the transfer's source included
-    assert single_policy_steps(paper, "FD-5", "low") == 8000 + 80000 + 50000 + 30000 + 10 * 8000
+    # the single policy: the whole hierarchy of its setting, the global ensemble's 3 members (A35) and the
+    # transfer's source included
+    assert plan.runs["global/FD-5/low/s0"].config["ensemble"] == 3
+    assert single_policy_steps(paper, "FD-5", "low") == 3 * 8000 + 80000 + 50000 + 30000 + 10 * 8000
     assert single_policy_steps(paper, "FD-5", "high") == single_policy_steps(paper, "FD-5", "low") + 50000
     assert plan.runs["single/FD-5/high/s0"].config["steps"] == single_policy_steps(paper, "FD-5", "high")
     other = _plan(paper, tmp_path / "b", settings)
