@@ -738,6 +738,7 @@ class Trainer:
         if state.get("format_version") != FORMAT_VERSION:
             raise ResumeError(f"{str(path)!r} has format_version {state.get('format_version')}, expected {FORMAT_VERSION}")
         old, new = state["config"], self.config.model_dump(mode="json")
+        old = {**{k: _field_default(k) for k in new if k not in old}, **old}  # a run from before a field was added
         changed = sorted(k for k in set(old) | set(new) if k not in RESUMABLE_KEYS and old.get(k) != new.get(k))
         if changed:
             raise ResumeError(f"cannot resume {str(self.out_dir)!r} with a different config: {', '.join(changed)} "
@@ -878,6 +879,13 @@ def expert_data_source(config: TrainConfig) -> str | None:
                          "(behaviour-cloning) data: set one of init = 'imitation', init = 'scripted' or "
                          "demos = 'scripted'")
     return chosen[0] if chosen else None
+
+
+def _field_default(name: str) -> Any:
+    """The JSON value of :class:`TrainConfig` field ``name``'s default (what a config written before the field
+    existed meant)."""
+    value = TrainConfig.model_fields[name].get_default(call_default_factory=True)
+    return value.model_dump(mode="json") if hasattr(value, "model_dump") else value
 
 
 def build_trainer(

@@ -210,3 +210,24 @@ def test_ship_exports_an_ensemble_run_member_by_member(tmp_path):
     shipped = load_policy(to / "tighten" / "FD-5-low-s1.pt")
     assert isinstance(shipped, EnsemblePolicy) and shipped.member_seeds == [1, 1001]
     assert "ensemble" in (to / "index.csv").read_text().splitlines()[1].split(",")
+
+
+def test_a_run_from_before_the_ensemble_fields_still_resumes(tmp_path):
+    """resume.pt of a run whose config predates ``ensemble`` (no such keys) resumes: a missing key means its
+    default."""
+    import torch
+
+    from agents.run_config import make_config
+    from agents.trainer import build_trainer
+
+    over = {"policy": "tighten", "steps": 20, "eval_every": 0, "eval_episodes": 0, "checkpoint_every": 10,
+            "ddpg": {"learning_starts": 5, "batch_size": 8}}
+    build_trainer(make_config(overrides=over), tmp_path / "run", quiet=True).run()
+    path = tmp_path / "run" / "resume.pt"
+    state = torch.load(path, weights_only=False)
+    for key in ("ensemble", "ensemble_seed_stride"):
+        state["config"].pop(key)
+    torch.save(state, path)
+    summary = build_trainer(make_config(overrides={**over, "steps": 30}), tmp_path / "run", resume=True,
+                            quiet=True).run()
+    assert summary["env_steps"] == 30
