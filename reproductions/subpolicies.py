@@ -179,9 +179,12 @@ def ship_ensemble(members: list[Path], root: str | Path, *, policy: str, damper:
     progress(f"validating the ensemble {dst}")
     validation = evaluate_file(dst, validation_episodes, VALIDATION_SEED)["success_rate"]
 
-    def total(key: str) -> float | str:
+    def total(key: str) -> float | int | str:  # the members' budgets summed ("" if one is unknown)
         values = [e[key] for e in entries]
-        return sum(float(v) for v in values) if all(v != "" for v in values) else ""
+        if any(v == "" for v in values):
+            return ""
+        summed = sum(float(v) for v in values)
+        return int(summed) if summed.is_integer() else round(summed, 1)
 
     return {"policy": policy, "damper": damper, "difficulty": difficulty, "seed": seed, "path": dst,
             "actor": "ensemble", "validation_success": validation, "members": entries,
