@@ -64,14 +64,15 @@ class EnsembleTrainer:
         agent = export_ensemble([self.member_dir(m) / AGENT_FILE for m in self.members], self.out_dir / AGENT_FILE,
                                 seed=self.config.seed)
         wall = sum(float(s["wall_time_s"]) for s in summaries)
+        env_steps = sum(int(s["env_steps"]) for s in summaries)
         summary = {
             "out_dir": str(self.out_dir), "env_id": summaries[0]["env_id"], "policy": self.config.policy,
             "algo": self.config.algo, "ensemble": self.config.ensemble,
             "member_seeds": [m.seed for m in self.members], "workers": self.config.workers, "seed": self.config.seed,
-            "env_steps": sum(int(s["env_steps"]) for s in summaries),
+            "env_steps": env_steps,
             "episodes": sum(int(s["episodes"]) for s in summaries),
             "updates": sum(int(s["updates"]) for s in summaries),
-            "wall_time_s": wall, "steps_per_s": sum(int(s["env_steps"]) for s in summaries) / wall if wall else None,
+            "wall_time_s": wall, "steps_per_s": env_steps / wall if wall else None,
             "last_eval": None, "member_last_evals": [s.get("last_eval") for s in summaries],
             "agent_checkpoint": str(agent), "best_checkpoint": None, "best_eval_return": None,
             "this_call_wall_s": time.perf_counter() - t0,
