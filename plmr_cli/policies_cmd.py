@@ -96,6 +96,7 @@ def ensemble(
             raise UserError(f"invalid member {str(run)!r}: allowed a training run folder with agent.pt and "
                             "config.json, or a policy checkpoint file")
     shipped = read_index(to / "index.csv") if (to / "index.csv").is_file() else []
+    shipped += _stored_member_rows(members)
     try:
         entry = ship_ensemble(list(members), to, policy=policy.value, damper=damper.value,
                               difficulty=difficulty.value, seed=seed, shipped=shipped, progress=_say)
@@ -105,6 +106,21 @@ def ensemble(
     _index_entry(to, entry, "plmr policies ensemble")
     typer.echo(f"shipped {entry['path']} (ensemble of {members_text}; validation success "
                f"{entry['validation_success']:.2f})")
+
+
+def _stored_member_rows(members: list[Path]) -> list[dict]:
+    """The rows of the ``members.json`` files kept beside (or one folder above) member checkpoints that no index
+    lists (e.g. results/policies/members/), so that their budgets and validation reach the ensemble's row."""
+    import json
+
+    listings = {folder / "members.json" for m in members if m.is_file() for folder in (m.parent, m.parent.parent)}
+    rows = []
+    for listing in sorted(p for p in listings if p.is_file()):
+        try:
+            rows += [r for r in json.loads(listing.read_text()) if isinstance(r, dict) and "path" in r]
+        except (OSError, ValueError) as exc:
+            raise UserError(f"invalid member listing {str(listing)!r}: {exc}") from None
+    return rows
 
 
 def _index_entry(to: Path, entry: dict, written_by: str) -> None:

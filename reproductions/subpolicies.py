@@ -334,9 +334,21 @@ def readme_text(index: list[dict[str, Any]], commit: str, checkpoint_bytes: int 
         wall = r.get("train_wall_s")
         wall_min = f"{float(wall) / 60:.1f}" if wall not in (None, "") else ""
         lines.append(f"| {r['policy']} | {r['damper']} | {r['difficulty']} | {r['seed']} | {r.get('actor', '')} | "
-                     f"{r.get('heldout_episodes', '')} | {r.get('heldout_success', '')} | {r.get('heldout_collision', '')} | "
+                     f"{_count(r.get('heldout_episodes'))} | {_count(r.get('heldout_success'))} | "
+                     f"{_count(r.get('heldout_collision'))} | "
                      f"{r.get('train_env_steps', '')} | {wall_min} | `{r['path']}` |")
     return "\n".join(lines) + "\n"
+
+
+def _count(value: Any) -> str:
+    """A table cell for a count that may arrive as ``81``, ``81.0``, ``"81"`` or blank: ``"81"`` (blank stays blank)."""
+    if value in (None, ""):
+        return ""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return str(int(number)) if number.is_integer() else f"{number:g}"
 
 
 def plot_wind_sweep(rows: list[dict[str, Any]], out_png: Path) -> None:

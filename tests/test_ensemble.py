@@ -124,6 +124,31 @@ def test_cli_evaluates_and_ships_an_ensemble(tighten_runs, tmp_path, capsys):
     assert (to / "index.csv").read_bytes() == before
 
 
+def test_stored_members_bring_their_budgets_from_their_listing(tighten_runs, tmp_path, capsys):
+    """Member checkpoints kept outside the index (results/policies/members/) carry their validation and budget in
+    a members.json beside them; the ensemble's row sums them, and a broken listing is a one-line error."""
+    from plmr_cli.main import main
+
+    stored = tmp_path / "members" / "tighten"
+    stored.mkdir(parents=True)
+    files = [export_policy(tighten_runs[n] / "agent.pt", stored / f"FD-5-low-s{i}.pt") for i, n in enumerate("ab")]
+    listing = [{"path": str(f), "validation_success": "0.5", "train_env_steps": "30", "train_wall_s": "1.5"}
+               for f in files]
+    (tmp_path / "members" / "members.json").write_text(json.dumps(listing))
+    to = tmp_path / "shipped"
+    assert main(["policies", "ensemble", *map(str, files), "--policy", "tighten", "--damper", "FD-5",
+                 "--difficulty", "low", "--seed", "0", "--to", str(to)]) == 0
+    assert "seed 0 online 0.50, seed 1 online 0.50" in capsys.readouterr().out
+    header, row = [line.split(",") for line in (to / "index.csv").read_text().splitlines()]
+    entry = dict(zip(header, row))
+    assert (entry["train_env_steps"], entry["train_wall_s"]) == ("60", "3")
+    (tmp_path / "members" / "members.json").write_text("{not json")
+    assert main(["policies", "ensemble", *map(str, files), "--policy", "tighten", "--damper", "FD-5",
+                 "--difficulty", "low", "--seed", "0", "--to", str(to)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "invalid member listing" in err
+
+
 def test_an_ensemble_run_trains_its_members_and_resumes(tmp_path, capsys):
     """``ensemble = 2`` in a run config: two member runs at seed and seed + stride, one ensemble agent.pt that
     acts as the mean of the members' online actors; a member is the run it would be alone."""
