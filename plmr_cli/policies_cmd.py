@@ -110,7 +110,8 @@ def ensemble(
 
 def _stored_member_rows(members: list[Path]) -> list[dict]:
     """The rows of the ``members.json`` files kept beside (or one folder above) member checkpoints that no index
-    lists (e.g. results/policies/members/), so that their budgets and validation reach the ensemble's row."""
+    lists (members trained apart and kept outside results/policies/), so that their budgets and validation reach
+    the ensemble's row."""
     import json
 
     listings = {folder / "members.json" for m in members if m.is_file() for folder in (m.parent, m.parent.parent)}

@@ -125,7 +125,7 @@ def test_cli_evaluates_and_ships_an_ensemble(tighten_runs, tmp_path, capsys):
 
 
 def test_stored_members_bring_their_budgets_from_their_listing(tighten_runs, tmp_path, capsys):
-    """Member checkpoints kept outside the index (results/policies/members/) carry their validation and budget in
+    """Member checkpoints kept outside the index (trained apart, not shipped) carry their validation and budget in
     a members.json beside them; the ensemble's row sums them, and a broken listing is a one-line error."""
     from plmr_cli.main import main
 
