@@ -23,9 +23,8 @@ ACTORS = ("online", "target")
 
 def export_policy(src: str | Path, dst: str | Path, *, actor: str = "online",
                   sub_policies: dict[str, str] | None = None) -> Path:
-    """Write the policy checkpoint of trainer checkpoint ``src`` to ``dst`` (see the module doc)."""
-    if actor not in ACTORS:
-        raise ValueError(f"actor {actor!r}: allowed {', '.join(ACTORS)}")
+    """Write the policy checkpoint of trainer checkpoint ``src`` to ``dst`` (see the module doc); ``actor`` is
+    checked by :func:`acting_state`, before anything is written."""
     src = Path(src)
     payload = _read_payload(src)
     out = {k: copy.deepcopy(v) for k, v in payload.items() if k != "state"}
