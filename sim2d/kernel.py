@@ -5,11 +5,11 @@ moment) and its Chipmunk calls (forces, torques, sub-steps, read-out, link place
 function, compiled on first use with the system C compiler into a per-user cache (``$PLMR_KERNEL_DIR``,
 else ``plmr/kernel`` under ``$XDG_CACHE_HOME`` or ``~/.cache``; never the results cache ``$PLMR_CACHE_DIR``) and loaded through cffi (a dependency of
 pymunk). The C code performs the Python code's floating-point operations one for one, in the same order,
-on IEEE doubles (``-ffp-contract=off``, no fast-math), with the same libm ``sin``/``cos``. numpy's
-``arctan2`` and ``hypot`` of the nodes' relative wind are computed in C only where a check at load finds
-libm's equal to numpy's (:attr:`Kernel.libm_is_numpy`, true on common x86-64 builds); elsewhere numpy
-computes them between the two halves of the step. The results are bit-identical to the Python step
-(``tests/test_env_speed_kernel.py`` compares the two, and the stored reference rollouts pin both).
+on IEEE doubles (``-ffp-contract=off``, no fast-math), with the same libm ``sin``/``cos``, ``atan2`` and
+``hypot``. The relative wind's angle and speed are libm's ``atan2`` and ``hypot`` in every path (the Python step
+calls ``math.atan2``): numpy's own ``arctan2`` is a SIMD version on some CPUs (AVX-512 builds) that differs from
+libm's in the last bit, which would make the physics depend on the machine. The results are bit-identical to the
+Python step (``tests/test_env_speed_kernel.py`` compares the two, and the stored reference rollouts pin both).
 
 The same library also decides, after each step, the self-collision pairs and the inputs of the physics
 fault check (:meth:`sim2d.world.World.self_collisions`, ``World._faulty_now``), and the start sampler's
@@ -480,7 +480,7 @@ int plmr_step_a(double *S, void **P) {
     return 0;
 }
 
-/* numpy's arctan2 and hypot of the relative wind, where they are libm's (see plmr_relwind_test) */
+/* the relative wind's angle and speed: libm's atan2 and hypot, as math.atan2 in the Python step */
 static void relwind(double *S) {
     int nn = 4 * (int)S[K_SCAL + 3] + 5;
     for (int i = 0; i < nn; i++) {
@@ -592,14 +592,14 @@ int plmr_step_b(double *S, void **P, void *space) {
     return 0;
 }
 
-/* one whole step (libm mode only) */
+/* one whole step */
 int plmr_step(double *S, void **P, void *space) {
     if (plmr_step_a(S, P)) return -1;
     relwind(S);
     return plmr_step_b(S, P, space);
 }
 
-/* n whole steps with the torques I_U, the wind of step j at winds[2j], winds[2j+1] (libm mode only) */
+/* n whole steps with the torques I_U, the wind of step j at winds[2j], winds[2j+1] */
 int plmr_run(double *S, void **P, void *space, int n, const double *winds) {
     for (int j = 0; j < n; j++) {
         S[I_WIND] = winds[2 * j];
@@ -679,27 +679,6 @@ class Kernel:
         self.step_a, self.step_b, self.step, self.run = lib.plmr_step_a, lib.plmr_step_b, lib.plmr_step, lib.plmr_run
         self.collides = lib.plmr_collides
         self.clearances, self.proximity, self.pack_scene = lib.plmr_clearances, lib.plmr_proximity, lib.plmr_pack_scene
-        #: whether numpy's float64 arctan2 and hypot are libm's here (then a whole step runs in C)
-        self.libm_is_numpy = self._libm_is_numpy()
-
-    def _libm_is_numpy(self, n: int = 6000) -> bool:
-        """Compare the library's atan2 / hypot with numpy's on relative winds of every scale (numpy may use
-        its own SIMD versions on some CPUs; then the step computes them with numpy, between two C calls)."""
-        import numpy as np
-
-        rng = np.random.default_rng(20261217)
-        scale = 10.0 ** rng.uniform(-8, 2, n)
-        x, y = rng.standard_normal(n) * scale, rng.standard_normal(n) * scale
-        x[:8], y[:8] = [0.0, -0.0, 1.0, -1.0, 0.0, 3.0, -2.0, 1e-300], [0.0, 0.0, 0.0, -0.0, -1.0, 4.0, 1e-300, -2.0]
-        a, h = np.empty(n), np.empty(n)
-        ffi = self.ffi
-
-        def ptr(v):
-            return ffi.from_buffer("double[]", v)
-
-        self.lib.plmr_relwind_test(ptr(x), ptr(y), ptr(a), ptr(h), n)
-        same = lambda u, v: bool(np.array_equal(u.view(np.int64), v.view(np.int64)))  # noqa: E731 (bits, signed zeros)
-        return same(a, np.arctan2(y, x)) and same(h, np.hypot(x, y))
 
     def pointer(self, cdata) -> object:
         """A pymunk cffi pointer (``body._body``, ``space._space``) as this library's ``void *``."""

@@ -234,7 +234,9 @@ class _StepKernel:
         ffi = kernel.ffi
         self.step_a, self.step_b, self.step, self.run = kernel.step_a, kernel.step_b, kernel.step, kernel.run
         self.unpack = ffi.unpack
-        self.libm = kernel.libm_is_numpy  #: a whole step in C (else numpy's arctan2 / hypot between two halves)
+        #: whole steps in one C call (False, for tests: the step's two C halves with the relative wind's angle and
+        #: speed computed in Python between them)
+        self.whole_steps = True
         self._ffi = ffi
         L = K.LAYOUT
         self.S = S = ffi.new("double[]", L["SIZE"][0])
@@ -412,9 +414,9 @@ class World:
     #
     # All per-step 2-D arithmetic is done on plain Python floats (numpy's per-call overhead
     # dominates on arrays of 4-17 elements). It reproduces the former vectorised formulation
-    # operation for operation, in the same order, so the numbers are bit-identical: numpy's
-    # arctan2 / hypot (which differ from libm's in the last bit) are still called, once per step
-    # on all nodes, and sums follow numpy's summation order (see :func:`_np_sum`).
+    # operation for operation, in the same order, so the numbers are bit-identical: the relative
+    # wind's angle is libm's atan2 (``math.atan2``; numpy's SIMD arctan2 differs in the last bit on
+    # some CPUs), its speed numpy's hypot (libm's), and sums follow numpy's summation order (see :func:`_np_sum`).
     @staticmethod
     def _constants(params: SceneParams, rig: _Rig) -> dict:
         """The World attributes that depend on the parameters only (computed once per rig; the
@@ -572,9 +574,8 @@ class World:
         for row in st:  # platform, then the conductor nodes
             vx.append(wx - row[3])
             vy.append(wy - row[4])
-        v = np.array((vx, vy))
-        sigma = np.arctan2(v[1], v[0]).tolist()
-        speed = np.hypot(v[0], v[1]).tolist()
+        sigma = list(map(math.atan2, vy, vx))  # libm's, as the compiled step (sim2d.kernel)
+        speed = np.hypot(vx, vy).tolist()
         nl, npl = self._n_link_nodes, self._n_per_link
         arho = self._area_rho_f
         terms = []
@@ -649,14 +650,14 @@ class World:
         if winds is not None:
             n = len(winds) // 2
             failed = k.run(S, k.P, k.space, n, k.new_doubles(winds))
-        elif k.libm:
+        elif k.whole_steps:
             n = 1
             failed = k.step(S, k.P, k.space)
         else:
             n = 1
             failed = k.step_a(S, k.P)
             if not failed:
-                np.arctan2(k.vy, k.vx, out=k.sig)
+                k.sig[:] = list(map(math.atan2, k.vy.tolist(), k.vx.tolist()))
                 np.hypot(k.vx, k.vy, out=k.spd)
                 failed = k.step_b(S, k.P, k.space)
         if failed:  # as math.sin / math.cos of an infinite angle in the Python step
@@ -848,7 +849,7 @@ class World:
         t, wind = self.time, self.last_wind
         zeros = [0.0] * 4
         k = rig.kernel
-        if k is not None and k.libm and steps > 0:  # all steps in one call (the same wind draws, at once)
+        if k is not None and k.whole_steps and steps > 0:  # all steps in one call (the same wind draws, at once)
             self._step_kernel(k, zeros, self.wind.advance(CONTROL_DT, steps))
         else:
             for _ in range(steps):

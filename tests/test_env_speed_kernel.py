@@ -31,7 +31,7 @@ def _rollout(policy: str, kwargs: dict, mode: str, steps: int = 150, seed: int =
     def record(obs, info):
         w = env.unwrapped.episode.world
         if mode == "split" and w._rig.kernel is not None:
-            w._rig.kernel.libm = False  # numpy's arctan2 / hypot between the two C halves
+            w._rig.kernel.whole_steps = False  # the relative wind in Python between the two C halves
         h.update(np.asarray(obs, np.float32).tobytes())
         bodies = (w.platform, *w.conductors, *w.links)
         h.update(repr([(tuple(b.position), b.angle, tuple(b.velocity), b.angular_velocity) for b in bodies]).encode())
@@ -73,7 +73,7 @@ def test_settle_in_one_call_matches_step_by_step(monkeypatch):
         env.reset(seed=3)
         w = env.unwrapped.episode.world
         if not one_call:
-            w._rig.kernel.libm = False  # settle then steps one by one
+            w._rig.kernel.whole_steps = False  # settle then steps one by one
         w.set_q(w.q + 0.01)
         w.settle()
         return w._snapshot()[:6], w.wind.state(), env.unwrapped.np_random.random()
@@ -82,10 +82,23 @@ def test_settle_in_one_call_matches_step_by_step(monkeypatch):
 
 
 @needs_kernel
-def test_the_libm_check_compares_with_numpy():
+def test_the_relative_wind_angle_is_libm_s_in_every_path():
+    """The compiled step's atan2 / hypot are libm's, as ``math.atan2`` and numpy's hypot in the Python step, on
+    relative winds of every scale, signed zeros included (numpy's own SIMD arctan2 may differ in the last bit)."""
+    import math
+
     k = kernel.load()
-    assert isinstance(k.libm_is_numpy, bool)
-    assert k._libm_is_numpy(1000) == k.libm_is_numpy
+    rng = np.random.default_rng(20261217)
+    n = 6000
+    scale = 10.0 ** rng.uniform(-8, 2, n)
+    x, y = rng.standard_normal(n) * scale, rng.standard_normal(n) * scale
+    x[:8], y[:8] = [0.0, -0.0, 1.0, -1.0, 0.0, 3.0, -2.0, 1e-300], [0.0, 0.0, 0.0, -0.0, -1.0, 4.0, 1e-300, -2.0]
+    a, h = np.empty(n), np.empty(n)
+    ptr = lambda v: k.ffi.from_buffer("double[]", v)  # noqa: E731
+    k.lib.plmr_relwind_test(ptr(x), ptr(y), ptr(a), ptr(h), n)
+    bits = lambda v: np.asarray(v, np.float64).view(np.int64)  # noqa: E731 (signed zeros count)
+    assert np.array_equal(bits(a), bits(list(map(math.atan2, y.tolist(), x.tolist()))))
+    assert np.array_equal(bits(h), bits(np.hypot(x, y)))
 
 
 @needs_kernel
