@@ -194,6 +194,14 @@ def lead_policy_path(template: str, config: TrainConfig, option: str = "lead_pol
                          "{seed}") from None
 
 
+def with_lead_path(kwargs: Mapping[str, Any], config: TrainConfig) -> dict[str, Any]:
+    """``kwargs`` with a ``lead_policy`` named by setting and seed (a recipe's, A29) filled in from ``config``."""
+    out = dict(kwargs)
+    if isinstance(out.get("lead_policy"), str):
+        out["lead_policy"] = lead_policy_path(out["lead_policy"], config)
+    return out
+
+
 def init_from_checkpoint(agent: OffPolicyAgent, config: TrainConfig) -> dict[str, Any]:
     """``init_from``: the run's actor (and target actor) become those of a trained checkpoint of the same
     policy and spaces (departure A31: transfer, e.g. of a tightening policy learned on another damper). The
@@ -242,9 +250,8 @@ class EnvFactory:
             from sim2d.interface import interface_kwargs
 
             kwargs = {**interface_kwargs(config.policy, config.interface), **kwargs}
-        if isinstance(kwargs.get("lead_policy"), str):  # a recipe names the lead by setting and seed (A29)
-            kwargs["lead_policy"] = lead_policy_path(kwargs["lead_policy"], config)
-        return cls(config.policy, config.damper, config.difficulty, config.env_id, kwargs, dict(config.sub_policies))
+        return cls(config.policy, config.damper, config.difficulty, config.env_id, with_lead_path(kwargs, config),
+                   dict(config.sub_policies))
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
@@ -905,7 +912,7 @@ def build_trainer(
         return EnsembleTrainer(config, out_dir, resume=resume, quiet=quiet, progress=progress)  # type: ignore[return-value]
     expert = expert_data_source(config)
     factory = EnvFactory.from_config(config)
-    train_factory = factory.with_kwargs(config.train_env_kwargs)
+    train_factory = factory.with_kwargs(with_lead_path(config.train_env_kwargs, config))
     probe = _probe_env(factory, "env_kwargs")
     try:
         agent = build_agent(config, probe)

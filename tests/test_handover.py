@@ -103,3 +103,19 @@ def test_env_factory_loads_the_lead_by_a_path_with_the_run_s_setting_and_seed(tm
     assert info["start_kind"] in ("rollout", "handover")
     with pytest.raises(ValueError, match="lead_policy 'x-{bad}.pt'"):
         EnvFactory.from_config(TrainConfig(policy="approach", env_kwargs={"start": "rollout", "lead_policy": "x-{bad}.pt"}))
+
+
+@pytest.mark.skipif(not SHIPPED_GLOBAL.is_file(), reason="no shipped global policy")
+def test_training_envs_name_their_lead_by_setting_and_seed_too(tmp_path):
+    """``train_env_kwargs`` may start from a lead's hand-overs as the evaluation env may (approach_refine.toml):
+    the run builds (its training env probed with the lead loaded) where the unfilled path could not be read."""
+    from agents.run_config import TrainConfig
+    from agents.trainer import build_trainer, with_lead_path
+
+    template = str(ROOT / "results" / "policies" / "global" / "{damper}-{difficulty}-s{seed}.pt")
+    kwargs = {"start": "rollout", "lead_policy": template, "rollout_share": 0.5}
+    config = TrainConfig(policy="approach", seed=0, steps=10, train_env_kwargs=kwargs)
+    assert with_lead_path(kwargs, config) == {**kwargs, "lead_policy": str(SHIPPED_GLOBAL)}
+    trainer = build_trainer(config, tmp_path / "run", quiet=True)
+    assert trainer.source.env_factory.env_kwargs["lead_policy"] == str(SHIPPED_GLOBAL)
+    trainer.source.close()
