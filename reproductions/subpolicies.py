@@ -288,12 +288,20 @@ def wind_sweep_rows(index: Iterable[dict[str, Any]], repo_root: Path, episodes: 
     return rows
 
 
+def cell(value: Any) -> Any:
+    """How a value is written to the published CSVs and tables: a float to 4 significant digits (``81.0`` and
+    ``81.00000000000001`` as ``81``), ``None`` blank (as the csv module writes it), anything else as it is."""
+    if value is None:
+        return ""
+    return f"{value:.4g}" if isinstance(value, float) else value
+
+
 def csv_text(fields: tuple[str, ...], rows: list[dict[str, Any]]) -> str:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in row.items()})
+        writer.writerow({k: cell(v) for k, v in row.items()})
     return buf.getvalue()
 
 
@@ -334,21 +342,10 @@ def readme_text(index: list[dict[str, Any]], commit: str, checkpoint_bytes: int 
         wall = r.get("train_wall_s")
         wall_min = f"{float(wall) / 60:.1f}" if wall not in (None, "") else ""
         lines.append(f"| {r['policy']} | {r['damper']} | {r['difficulty']} | {r['seed']} | {r.get('actor', '')} | "
-                     f"{_count(r.get('heldout_episodes'))} | {_count(r.get('heldout_success'))} | "
-                     f"{_count(r.get('heldout_collision'))} | "
+                     f"{cell(r.get('heldout_episodes', ''))} | {cell(r.get('heldout_success', ''))} | "
+                     f"{cell(r.get('heldout_collision', ''))} | "
                      f"{r.get('train_env_steps', '')} | {wall_min} | `{r['path']}` |")
     return "\n".join(lines) + "\n"
-
-
-def _count(value: Any) -> str:
-    """A table cell for a count that may arrive as ``81``, ``81.0``, ``"81"`` or blank: ``"81"`` (blank stays blank)."""
-    if value in (None, ""):
-        return ""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        return str(value)
-    return str(int(number)) if number.is_integer() else f"{number:g}"
 
 
 def plot_wind_sweep(rows: list[dict[str, Any]], out_png: Path) -> None:

@@ -29,12 +29,13 @@ def test_index_has_the_published_columns_and_small_files():
     assert all(not Path(r["path"]).is_absolute() for r in ROWS)
 
 
-def test_readme_table_prints_counts_as_whole_numbers_however_they_arrive():
+def test_readme_table_prints_counts_as_the_index_csv_does():
     from reproductions.subpolicies import readme_text
 
     row = {"policy": "global", "damper": "FD-5", "difficulty": "low", "seed": "0", "actor": "ensemble",
            "path": "results/policies/global/FD-5-low-s0.pt", "train_env_steps": "24000", "train_wall_s": "60"}
-    table = readme_text([{**row, "heldout_episodes": 100, "heldout_success": 81.0, "heldout_collision": "12.0"},
+    table = readme_text([{**row, "heldout_episodes": 100, "heldout_success": 81.0,
+                          "heldout_collision": 12.000000000000002},
                          {**row, "seed": "1", "heldout_episodes": "", "heldout_success": None}], "abc")
     assert "| 100 | 81 | 12 | 24000 | 1.0 |" in table
     assert "| ensemble |  |  |  | 24000 |" in table
