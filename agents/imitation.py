@@ -373,12 +373,13 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
 
 def init_actor_from_expert(agent: Any, config: Any, *, env_factory: Any = None, seed: int = 0,
                            out_dir: str | Path | None = None, imitation: ImitationConfig | None = None,
-                           cache_dir: str | Path | None = None) -> dict[str, Any]:
+                           cache_dir: str | Path | None = None, log: Any = None, progress: Any = None) -> dict[str, Any]:
     """``plmr train --policy global --init imitation``: :func:`pretrain_global_actor` for the run's
     damper and difficulty (``config`` is the :class:`agents.run_config.TrainConfig`); the info dict is
-    stored in the run's checkpoint metadata and written to ``out_dir/imitation.json``."""
+    stored in the run's checkpoint metadata and written to ``out_dir/imitation.json``; ``log`` and ``progress``
+    go to :func:`pretrain_global_actor`."""
     info = pretrain_global_actor(agent, config.damper, config.difficulty, imitation=imitation, seed=seed,
-                                 cache_dir=cache_dir)
+                                 cache_dir=cache_dir, log=log, progress=progress)
     if out_dir is not None:
         atomic_write_json(Path(out_dir) / "imitation.json", info)
     return info

@@ -84,6 +84,7 @@ from agents.io import (
     output_lock,
 )
 from agents.parallel import EpisodeRecord, ExperienceSource, InlineSource, make_source
+from agents.progress import LineProgress
 from agents.run_config import ConfigError, TrainConfig, config_to_toml
 
 EVAL_SEED_OFFSET = 1_000_000  #: eval episode i of a run with seed s is reset with s + EVAL_SEED_OFFSET + i
@@ -336,15 +337,18 @@ def run_imitation_config(config: TrainConfig, env_factory: EnvFactory) -> Any:
 
 
 def init_from_expert(agent: OffPolicyAgent, config: TrainConfig, env_factory: EnvFactory,
-                     out_dir: Path) -> dict[str, Any] | None:
-    """``init = "imitation"``: call ``agents.imitation.init_actor_from_expert`` (Sect. 2.2.3)."""
+                     out_dir: Path, *, quiet: bool = False) -> dict[str, Any] | None:
+    """``init = "imitation"``: call ``agents.imitation.init_actor_from_expert`` (Sect. 2.2.3); unless ``quiet``
+    its phases and the expert's roll-outs report on stderr (a cold cache takes tens of minutes)."""
     try:
         from agents.imitation import init_actor_from_expert  # type: ignore[import-not-found]
     except ImportError as exc:
         raise ConfigError("init 'imitation' needs agents.imitation.init_actor_from_expert, which is not "
                           f"available in this installation ({exc})") from None
+    report = {} if quiet else {"log": lambda msg: print(msg, file=sys.stderr, flush=True),
+                               "progress": LineProgress("imitation: expert dataset (planner roll-outs)", "episodes")}
     return init_actor_from_expert(agent, config, env_factory=env_factory, seed=config.seed, out_dir=out_dir,
-                                  imitation=run_imitation_config(config, env_factory))
+                                  imitation=run_imitation_config(config, env_factory), **report)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -927,7 +931,7 @@ def build_trainer(
     if expert == "imitation":
         imitation = run_imitation_config(config, factory)
         if not resume:
-            info = init_from_expert(agent, config, factory, Path(out_dir))
+            info = init_from_expert(agent, config, factory, Path(out_dir), quiet=quiet)
             extra["imitation"] = info if isinstance(info, dict) else {}
             if config.imitation.replay_demos:
                 from agents.imitation import demonstrations

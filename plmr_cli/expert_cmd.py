@@ -15,9 +15,10 @@ from pathlib import Path
 
 import typer
 
+from agents.progress import LineProgress
 from plmr_cli.errors import UserError
 from plmr_cli.main import app
-from plmr_cli.common import DamperName, DifficultyName, LineProgress, check_cache_env, check_creatable, strict_json
+from plmr_cli.common import DamperName, DifficultyName, check_cache_env, check_creatable, strict_json
 
 expert_app = typer.Typer(help="Imitation expert of the global policy: planner dataset, random forest, evaluation.",
                          no_args_is_help=True)

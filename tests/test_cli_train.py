@@ -112,3 +112,21 @@ def test_env_kwargs_an_env_refuses_exit_2_with_one_line(tmp_path, capsys, line, 
     err = _one_line_error(capsys)
     assert all(n in err for n in needles), err
     assert not (out / "resume.pt").exists()
+
+
+def test_init_imitation_reports_the_expert_phase_on_stderr(tmp_path, capsys, monkeypatch):
+    """A cold expert cache costs tens of minutes before the first DDPG step: ``plmr train --init imitation``
+    says what it is doing (the phases) and how far the planner's roll-outs are, in a log as on a terminal."""
+    monkeypatch.setenv("PLMR_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("PLMR_PROGRESS_EVERY", "0.000001")
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('policy = "global"\ninit = "imitation"\nsteps = 5\neval_every = 0\n[ddpg]\nlearning_starts = 2\n'
+                   "bc_alpha = 0.0\nactor_warmup_updates = 0\n[imitation]\nepisodes = 2\ndagger_rounds = 0\n"
+                   "epochs = 1\ncritic_steps = 0\nmode_refits = 0\nreplay_demos = false\n")
+    assert main(["train", "--config", str(cfg), "--workers", "1", "--out", str(tmp_path / "run")]) == 0
+    err = capsys.readouterr().err
+    assert "imitation: dataset of 2 planner-expert episodes" in err, err
+    assert "imitation: expert dataset (planner roll-outs): 2/2 episodes (100%)" in err, err
+    capsys.readouterr()
+    assert main(["train", "--config", str(cfg), "--workers", "1", "--quiet", "--out", str(tmp_path / "again")]) == 0
+    assert "imitation:" not in capsys.readouterr().err

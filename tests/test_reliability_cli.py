@@ -312,7 +312,7 @@ def test_expert_collect_reports_progress(tmp_path, capsys, monkeypatch):
 
 
 def test_line_progress_is_rate_limited(monkeypatch, capsys):
-    from plmr_cli.common import LineProgress
+    from agents.progress import LineProgress
 
     monkeypatch.setenv("PLMR_PROGRESS_EVERY", "1000")
     progress = LineProgress("work", "items")
