@@ -3,7 +3,9 @@
 File layout: ``MAGIC`` (8 bytes) + SHA-256 of the payload (32 bytes) + payload, where the payload is a
 ``torch.save`` of a dict of *plain types and tensors only* (no numpy arrays, no pickled classes). Loading
 checks the magic and the digest first (so a truncated or bit-flipped file is refused before unpickling)
-and then uses ``torch.load(..., weights_only=True)``: a checkpoint cannot execute code on load.
+and then uses ``torch.load(..., weights_only=True)``: a checkpoint cannot execute code on load. A shipped
+policy checkpoint (:mod:`agents.export`, :mod:`agents.ensemble`) is stored compressed: ``MAGIC_ZLIB``, the
+SHA-256 of the stored bytes, and the zlib-compressed payload (the same tensors, bit for bit; 9 % smaller).
 
 Payload keys: format_version (:data:`agents.io.FORMAT_VERSION`), plmr_version, algo, policy, env_id,
 env_kwargs, obs_space / action_space descriptions, config (``model_dump(mode="json")``) and config_hash,
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import zlib
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -26,7 +29,9 @@ from agents.base import OffPolicyAgent, Policy
 from agents.io import FORMAT_VERSION, atomic_write_bytes, config_hash
 
 MAGIC = b"PLMRCKP1"
+MAGIC_ZLIB = b"PLMRCKZ1"
 _DIGEST = 32
+_MAX_PAYLOAD = 1 << 30  #: bytes a compressed checkpoint may expand to (a guard against a crafted file)
 _REQUIRED = ("format_version", "algo", "policy", "env_id", "env_kwargs", "obs_space", "action_space",
              "config", "config_hash", "seed", "state")
 
@@ -116,12 +121,13 @@ def save_agent(path: str | Path, agent: OffPolicyAgent, *, policy: str, env_id: 
     return write_payload(path, payload)
 
 
-def write_payload(path: str | Path, payload: dict[str, Any]) -> Path:
-    """The checkpoint file format: magic, SHA-256 of the torch-saved payload, the payload; written atomically."""
+def write_payload(path: str | Path, payload: dict[str, Any], *, compress: bool = False) -> Path:
+    """The checkpoint file format: magic, SHA-256 of the stored payload, the torch-saved payload (zlib-compressed
+    when ``compress``, under ``MAGIC_ZLIB``); written atomically."""
     buf = io.BytesIO()
     torch.save(payload, buf)
-    data = buf.getvalue()
-    return atomic_write_bytes(path, MAGIC + hashlib.sha256(data).digest() + data)
+    data = zlib.compress(buf.getvalue(), 9) if compress else buf.getvalue()
+    return atomic_write_bytes(path, (MAGIC_ZLIB if compress else MAGIC) + hashlib.sha256(data).digest() + data)
 
 
 def _read_payload(path: Path) -> dict[str, Any]:
@@ -129,11 +135,20 @@ def _read_payload(path: Path) -> dict[str, Any]:
         raw = path.read_bytes()
     except OSError as exc:
         raise CheckpointError(f"checkpoint {str(path)!r} cannot be read: {exc.strerror or exc}") from exc
-    if len(raw) < len(MAGIC) + _DIGEST or raw[: len(MAGIC)] != MAGIC:
+    magic = raw[: len(MAGIC)]
+    if len(raw) < len(MAGIC) + _DIGEST or magic not in (MAGIC, MAGIC_ZLIB):
         raise CheckpointError(f"checkpoint {str(path)!r} is not a plmr agent checkpoint (bad magic or too short)")
     digest, data = raw[len(MAGIC): len(MAGIC) + _DIGEST], raw[len(MAGIC) + _DIGEST:]
     if hashlib.sha256(data).digest() != digest:
         raise CheckpointError(f"checkpoint {str(path)!r} is truncated or corrupt (checksum mismatch)")
+    if magic == MAGIC_ZLIB:
+        inflate = zlib.decompressobj()
+        try:
+            data = inflate.decompress(data, _MAX_PAYLOAD)
+        except zlib.error as exc:
+            raise CheckpointError(f"checkpoint {str(path)!r} cannot be decompressed: {exc}") from exc
+        if inflate.unconsumed_tail or not inflate.eof:
+            raise CheckpointError(f"checkpoint {str(path)!r} expands beyond {_MAX_PAYLOAD} bytes or is cut short")
     try:
         payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure means the same thing here

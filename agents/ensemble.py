@@ -95,4 +95,4 @@ def export_ensemble(member_paths: list[str | Path], dst: str | Path, *, seed: in
     out["extra"] = {"member_seeds": seeds, "combine": "mean",
                     "member_sha256": [hashlib.sha256(p.read_bytes()).hexdigest() for p in paths],
                     "member_extra": [dict(p.get("extra") or {}) for p in payloads]}
-    return write_payload(dst, out)
+    return write_payload(dst, out, compress=True)

@@ -37,7 +37,7 @@ def export_policy(src: str | Path, dst: str | Path, *, actor: str = "online",
         out["env_kwargs"] = factory
     out["extra"] = {**dict(out.get("extra") or {}), "exported_from": str(src), "exported_actor": actor,
                     "source_sha256": hashlib.sha256(src.read_bytes()).hexdigest()}
-    return write_payload(dst, out)
+    return write_payload(dst, out, compress=True)
 
 
 def acting_state(payload: dict[str, Any], actor: str, src: Path) -> dict[str, Any]:

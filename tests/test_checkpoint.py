@@ -131,6 +131,37 @@ def test_missing_truncated_and_corrupt_files_refused(tmp_path):
         load_agent(foreign)
 
 
+def test_compressed_checkpoint_loads_the_same_tensors_and_refuses_damage(tmp_path):
+    """Shipped policy checkpoints are zlib-compressed (MAGIC_ZLIB): the same payload, bit for bit, and a damaged
+    or crafted stream is refused with a one-line CheckpointError, never unpickled."""
+    import hashlib
+    import zlib
+
+    from agents.checkpoint import MAGIC_ZLIB, _read_payload, write_payload
+
+    plain = save_agent(tmp_path / "m.ckpt", _ddqn(), policy="master", env_id="plmr/Master-v0", env_kwargs={},
+                       config=DQNConfig())
+    payload = _read_payload(plain)
+    packed = write_payload(tmp_path / "z.ckpt", payload, compress=True)
+    assert packed.read_bytes().startswith(MAGIC_ZLIB) and packed.stat().st_size < plain.stat().st_size
+    again = _read_payload(packed)
+    assert again.keys() == payload.keys()
+    for name, tensor in payload["state"]["qnet"].items():
+        assert torch.equal(again["state"]["qnet"][name], tensor)
+    assert load_policy(packed).predict(np.zeros(5, np.float32)) == \
+        load_policy(plain).predict(np.zeros(5, np.float32))
+    raw = packed.read_bytes()
+    flipped = bytearray(raw)
+    flipped[-5] ^= 0xFF
+    (tmp_path / "flip.ckpt").write_bytes(bytes(flipped))
+    with pytest.raises(CheckpointError, match=r"flip\.ckpt.*truncated or corrupt"):
+        load_agent(tmp_path / "flip.ckpt")
+    cut = zlib.compress(b"x" * 100)[:-4]  # a valid digest over a cut stream
+    (tmp_path / "cut.ckpt").write_bytes(MAGIC_ZLIB + hashlib.sha256(cut).digest() + cut)
+    with pytest.raises(CheckpointError, match=r"cut\.ckpt.*(cannot be decompressed|cut short)"):
+        load_agent(tmp_path / "cut.ckpt")
+
+
 def test_format_version_mismatch_refused(tmp_path, monkeypatch):
     import agents.checkpoint as ckpt
 
