@@ -19,6 +19,8 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import dataclass
 from typing import Any
 
+from agents.pools import stop_pool
+
 
 class ReproduceError(RuntimeError):
     """A job failed or the request is impossible; one line naming the job."""
@@ -183,7 +185,7 @@ def execute(jobs: list[Job], workers: int, progress: Progress, *, backend: str =
                 raise ReproduceError(f"jobs with unmet dependencies: {', '.join(pending[:3])}")
     finally:
         if pool is not None:
-            pool.shutdown(wait=False, cancel_futures=True)
+            stop_pool(pool)
     for key, err in failed.items():
         results[key] = {"failed": err}
     return results

@@ -331,3 +331,35 @@ def test_a_budget_below_learning_starts_warns_that_nothing_is_learned(tmp_path, 
     assert len(err.splitlines()) == 1 and "learning_starts 50" in err and "no gradient updates" in err
     assert main(["train", "--config", str(cfg), "--steps", "60", "--out", str(tmp_path / "run2")]) == 0
     assert "warning" not in capsys.readouterr().err
+
+
+def test_sigterm_during_the_expert_roll_outs_ends_the_command_and_its_workers(tmp_path):
+    """SIGTERM while two workers roll the planner out: the command says it was interrupted and exits 143 within
+    seconds, having stopped its workers (shutdown alone let them roll out what they had queued first), and
+    nothing is cached."""
+    import contextlib
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    cache = tmp_path / "cache"
+    cmd = [sys.executable, "-m", "plmr_cli", "expert", "collect", "--episodes", "60", "--workers", "2",
+           "--difficulty", "high", "--cache", str(cache)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            env={**os.environ, "PLMR_PROGRESS_EVERY": "0.000001"})
+    for line in proc.stderr:  # the first progress line: the pool is running episodes
+        if "expert dataset" in line:
+            break
+    proc.send_signal(signal.SIGTERM)  # to the command alone, as `kill PID` does
+    t0 = time.monotonic()
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "interrupted" in err and time.monotonic() - t0 < 10, f"{time.monotonic() - t0:.0f} s after SIGTERM"
+    time.sleep(0.5)
+    assert not list(cache.rglob("dataset-*.npz"))

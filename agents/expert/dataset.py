@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_serializer
 from agents.expert.planner import PlannerConfig, PlannerExpert, PlannerStats
 from agents.imitation_config import drop_defaults
 from agents.io import atomic_save_npz, atomic_write_json, config_hash, manifest
+from agents.pools import stop_pool
 
 DATASET_FORMAT = 1
 
@@ -232,6 +233,7 @@ def _worker_init(cfg: DatasetConfig, driver_blob: bytes | None, beta: float) -> 
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent process handles Ctrl-C and stops the pool
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the forked parent's handler, which would only raise here
     driver = pickle.loads(driver_blob) if driver_blob is not None else None
     if driver is not None:
         import torch
@@ -337,7 +339,7 @@ def _rollout_in_pool(cfg: DatasetConfig, env: Any, expert: PlannerExpert, mix: n
             if progress is not None:
                 progress(i + 1, cfg.episodes)
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
+        stop_pool(pool)
         raise
     pool.shutdown(wait=True)
 
@@ -386,7 +388,7 @@ def evaluate_planner(damper: str, difficulty: str, episodes: int, reset_seed: in
             if progress is not None:
                 progress(i + 1, episodes)
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
+        stop_pool(pool)
         raise
     pool.shutdown(wait=True)
     return {**summarize(rows), "seed": int(reset_seed), "wall_time_s": time.perf_counter() - start, "rows": rows,
