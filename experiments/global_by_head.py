@@ -26,6 +26,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--index", type=Path, default=Path("results/policies/index.csv"))
     parser.add_argument("--out", type=Path, default=Path("results/subpolicies/global_by_head.csv"))
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of episode 0 (default: the held-out episodes, 3,000,000; 1,000,000 validates)")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes {args.episodes}: allowed >= 1")
@@ -43,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     if not entries:
         print(f"no shipped global policy of {args.damper} {args.difficulty} in {args.index}", file=sys.stderr)
         return 2
+    first = HELDOUT_SEED if args.seed is None else args.seed
     rows, per_head = [], {}
     for entry in entries:
         path = Path(entry["path"])
@@ -50,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         env = EnvFactory(**trainer_env_factory(load_meta(path)))()
         outcomes: dict[str, list[tuple[bool, bool]]] = {}
         for i in range(args.episodes):
-            obs, info = env.reset(seed=HELDOUT_SEED + i)
+            obs, info = env.reset(seed=first + i)
             done = False
             while not done:
                 obs, _, terminated, truncated, info = env.step(
@@ -62,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
             arr = np.array(got, float)
             per_head.setdefault(head, []).append(arr[:, 0])
             rows.append({"policy": "global", "damper": args.damper, "difficulty": args.difficulty,
-                         "seed": entry["seed"], "head": head, "episodes": len(got),
+                         "seed": entry["seed"], "episode_seed": first, "head": head, "episodes": len(got),
                          "success": round(100 * float(arr[:, 0].mean()), 1),
                          "collision": round(100 * float(arr[:, 1].mean()), 1), "path": entry["path"]})
     for head, values in sorted(per_head.items()):
@@ -71,10 +74,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"global {args.damper} {args.difficulty} {head}: {100 * np.mean([v.mean() for v in values]):.1f} % "
               f"[{100 * lo:.1f}, {100 * hi:.1f}] (seeds {seeds} %, {sum(v.size for v in values)} episodes)")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    kept = []  # the other settings' rows of an earlier run stay
+    kept = []  # the rows of an earlier run's other settings and episode seeds stay
     if args.out.is_file():
         with args.out.open(newline="") as fh:
-            kept = [r for r in csv.DictReader(fh) if (r["damper"], r["difficulty"]) != (args.damper, args.difficulty)]
+            kept = [r for r in csv.DictReader(fh)
+                    if (r["damper"], r["difficulty"], r.get("episode_seed")) != (args.damper, args.difficulty, str(first))]
     tmp_out = args.out.with_name(args.out.name + ".tmp")
     with tmp_out.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
