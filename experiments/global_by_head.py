@@ -13,7 +13,6 @@ head, the mean over seeds with its 95 % bootstrap CI (two-level: seeds, then epi
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
@@ -38,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     from agents.evaluate import predict_action, to_env_action
     from agents.trainer import EnvFactory
     from reproductions.stats import bootstrap_ci
-    from reproductions.subpolicies import HELDOUT_SEED, read_index
+    from reproductions.subpolicies import HELDOUT_SEED, read_index, replace_rows
 
     entries = [r for r in read_index(args.index)
                if (r["policy"], r["damper"], r["difficulty"]) == ("global", args.damper, args.difficulty)]
@@ -73,18 +72,8 @@ def main(argv: list[str] | None = None) -> int:
         seeds = " / ".join(f"{100 * v.mean():.0f}" for v in values)
         print(f"global {args.damper} {args.difficulty} {head}: {100 * np.mean([v.mean() for v in values]):.1f} % "
               f"[{100 * lo:.1f}, {100 * hi:.1f}] (seeds {seeds} %, {sum(v.size for v in values)} episodes)")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    kept = []  # the rows of an earlier run's other settings and episode seeds stay
-    if args.out.is_file():
-        with args.out.open(newline="") as fh:
-            kept = [r for r in csv.DictReader(fh)
-                    if (r["damper"], r["difficulty"], r.get("episode_seed")) != (args.damper, args.difficulty, str(first))]
-    tmp_out = args.out.with_name(args.out.name + ".tmp")
-    with tmp_out.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(kept + rows)
-    tmp_out.replace(args.out)
+    setting = (args.damper, args.difficulty, str(first))  # the rows of other settings and episode seeds stay
+    replace_rows(args.out, rows, lambda r: (r["damper"], r["difficulty"], r.get("episode_seed")) == setting)
     print(f"wrote {args.out}")
     return 0
 

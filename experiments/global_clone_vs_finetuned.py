@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import csv
 import sys
 import tempfile
 from pathlib import Path
@@ -57,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from agents.checkpoint import _read_payload, write_payload
     from reproductions.stats import bootstrap_ci
-    from reproductions.subpolicies import HELDOUT_SEED, evaluate_file, read_index
+    from reproductions.subpolicies import HELDOUT_SEED, evaluate_file, read_index, replace_rows
 
     rows = []
     entries = [r for r in read_index(args.index)
@@ -89,17 +88,9 @@ def main(argv: list[str] | None = None) -> int:
                                          - np.array([r["success"] for r in result["clone"]["rows"]], float))})
     lo, hi = bootstrap_ci([r.pop("_diff") for r in rows])
     mean = float(np.mean([r["fine_tuned_success"] - r["clone_success"] for r in rows]))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    kept = []  # the other settings' rows of an earlier run stay
-    if args.out.is_file():
-        with args.out.open(newline="") as fh:
-            kept = [r for r in csv.DictReader(fh) if (r["damper"], r["difficulty"]) != (args.damper, args.difficulty)]
-    tmp_out = args.out.with_name(args.out.name + ".tmp")
-    with tmp_out.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(sorted(kept + rows, key=lambda r: (r["damper"], r["difficulty"] != "low", int(r["seed"]))))
-    tmp_out.replace(args.out)
+    setting = (args.damper, args.difficulty)  # the other settings' rows of an earlier run stay
+    replace_rows(args.out, rows, lambda r: (r["damper"], r["difficulty"]) == setting,
+                 order=lambda r: (r["damper"], r["difficulty"] != "low", int(r["seed"])))
     for r in rows:
         print(f"seed {r['seed']}: clone {r['clone_success']:.0f} %, fine-tuned {r['fine_tuned_success']:.0f} %")
     print(f"fine-tuned - clone: {mean:+.1f} points, 95 % CI over seeds [{lo:+.1f}, {hi:+.1f}] -> {args.out}")

@@ -11,7 +11,6 @@ its members (percentage points) with its 95 % bootstrap CI over the ensembles.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
@@ -35,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     from agents.evaluate import evaluate_policy
     from agents.trainer import EnvFactory
     from reproductions.stats import bootstrap_ci
-    from reproductions.subpolicies import HELDOUT_SEED, read_index, start_kwargs
+    from reproductions.subpolicies import HELDOUT_SEED, read_index, replace_rows, start_kwargs
 
     index = read_index(args.index)
     entries = [r for r in index if (r["policy"], r["damper"], r["difficulty"], r["actor"]) ==
@@ -65,18 +64,8 @@ def main(argv: list[str] | None = None) -> int:
               + ", ".join(f"{name} {100 * res['success_rate']:.0f} %" for name, res in results.items()))
     lo, hi = bootstrap_ci(gains)
     mean = float(np.mean([g.mean() for g in gains]))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    kept = []  # the other settings' rows of an earlier run stay
-    if args.out.is_file():
-        with args.out.open(newline="") as fh:
-            kept = [r for r in csv.DictReader(fh)
-                    if (r["policy"], r["damper"], r["difficulty"]) != (args.policy, args.damper, args.difficulty)]
-    tmp_out = args.out.with_name(args.out.name + ".tmp")
-    with tmp_out.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(kept + rows)
-    tmp_out.replace(args.out)
+    setting = (args.policy, args.damper, args.difficulty)  # the other settings' rows of an earlier run stay
+    replace_rows(args.out, rows, lambda r: (r["policy"], r["damper"], r["difficulty"]) == setting)
     print(f"ensemble - mean of its members: {mean:+.1f} points, 95 % CI over ensembles [{lo:+.1f}, {hi:+.1f}] "
           f"-> {args.out}")
     return 0

@@ -305,6 +305,26 @@ def csv_text(fields: tuple[str, ...], rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
+def replace_rows(path: Path, rows: list[dict[str, Any]], rerun: Callable[[dict[str, str]], bool],
+                 order: Callable[[dict[str, Any]], Any] | None = None) -> Path:
+    """Write ``rows`` to the CSV ``path`` (atomically) in place of its earlier rows for which ``rerun(row)`` holds,
+    e.g. the setting a study was just run again on; its other rows stay, in ``order`` if given. The columns are
+    ``rows[0]``'s."""
+    from agents.io import atomic_write_text
+
+    kept = []
+    if path.is_file():
+        with path.open(newline="") as fh:
+            kept = [r for r in csv.DictReader(fh) if not rerun(r)]
+    merged = kept + list(rows)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(sorted(merged, key=order) if order is not None else merged)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return atomic_write_text(path, buf.getvalue())
+
+
 def read_index(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as fh:
         return list(csv.DictReader(fh))

@@ -149,3 +149,16 @@ def test_ship_candidates_offer_the_best_master_and_both_ddpg_actors(tmp_path):
     assert ship_candidates(tmp_path, "tighten") == {"online": (tmp_path / "agent.pt", "online"),
                                                     "target": (tmp_path / "agent.pt", "target")}
     assert ship_candidates(tmp_path, "global", "target") == {"target": (tmp_path / "agent.pt", "target")}
+
+
+def test_replace_rows_rewrites_only_the_rerun_setting(tmp_path):
+    """The studies of results/subpolicies/ rerun one setting at a time: its rows are replaced, the others stay."""
+    from reproductions.subpolicies import replace_rows
+
+    out = tmp_path / "study.csv"
+    replace_rows(out, [{"damper": "FD-5", "seed": 0, "success": 70.0}, {"damper": "FDZ-5F", "seed": 0, "success": 60.0}],
+                 lambda r: True)
+    replace_rows(out, [{"damper": "FD-5", "seed": 0, "success": 75.0}], lambda r: r["damper"] == "FD-5",
+                 order=lambda r: r["damper"])
+    assert out.read_text() == "damper,seed,success\nFD-5,0,75.0\nFDZ-5F,0,60.0\n"
+    assert not list(tmp_path.glob("*.tmp*"))
