@@ -340,7 +340,7 @@ def readme_text(index: list[dict[str, Any]], commit: str, checkpoint_bytes: int 
     lines = [
         "# Shipped policies",
         "",
-        "Small policy checkpoints (the acting network alone, `agents/export.py`) of the published training runs,",
+        "Small policy checkpoints (the acting network alone, zlib-compressed, `agents/export.py`) of the published runs,",
         "each evaluable as `plmr evaluate PATH --episodes N --seed S --json` from the repository root; a master",
         "names its three sub-policies by paths relative to the root, so `plmr reproduce table2|fig5 --policies",
         "results/policies` re-evaluates the hierarchy without training. Which network ships was chosen on",
