@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from agents.checkpoint import load_meta, load_policy, trainer_env_factory
-    from agents.evaluate import predict_action, to_env_action
+    from agents.evaluate import run_episode
     from agents.trainer import EnvFactory
     from reproductions.stats import bootstrap_ci
     from reproductions.subpolicies import HELDOUT_SEED, read_index, replace_rows
@@ -52,13 +52,9 @@ def main(argv: list[str] | None = None) -> int:
         env = EnvFactory(**trainer_env_factory(load_meta(path)))()
         outcomes: dict[str, list[tuple[bool, bool]]] = {}
         for i in range(args.episodes):
-            obs, info = env.reset(seed=first + i)
-            done = False
-            while not done:
-                obs, _, terminated, truncated, info = env.step(
-                    to_env_action(env.action_space, predict_action(policy, obs, deterministic=True)))
-                done = terminated or truncated
-            outcomes.setdefault(info["head"], []).append((bool(info["success"]), bool(info["collision"])))
+            head = env.reset(seed=first + i)[1]["head"]  # the target head is drawn at reset
+            row = run_episode(policy, env, first + i)
+            outcomes.setdefault(head, []).append((row["success"], row["collision"]))
         outcomes["all"] = [o for head in sorted(outcomes) for o in outcomes[head]]
         for head, got in sorted(outcomes.items()):
             arr = np.array(got, float)
