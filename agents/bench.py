@@ -21,7 +21,10 @@ Everything is measured in the one call, on the same env, single-threaded (``torc
   one process (:mod:`agents.seed_batch_run`, ``plmr train --seeds``), seed-env-steps/s over the learning
   loops (``seed_batch_speedup``);
 * **collection**: :class:`agents.parallel.ProcessSource` with 1 and 2 workers acting with the actor plus
-  noise, no learning, timed after every worker has delivered its first chunk (start-up excluded).
+  noise, no learning, timed after every worker has delivered its first chunk (start-up excluded);
+* **ceilings** (:func:`ceilings`): the most ``ratio_vs_sb3`` and ``seed_batch_speedup`` could be on this CPU
+  with these nets if everything but the env and the update's matmul FLOPs cost nothing and the update ran at
+  the matmul peak. A ceiling below its target says the target cannot be met here by a faster loop.
 
 The env is ``plmr/GlobalAvoid-v0`` when :mod:`sim2d` can build it, otherwise ``Pendulum-v1``; the result
 says which (``env_id``) and why (``env_note``).
@@ -55,6 +58,25 @@ def check_targets(result: dict[str, Any]) -> dict[str, Any]:
         met = value >= bound if kind == "min" else value <= bound
         out[key] = {kind: bound, "value": value, "met": bool(met and not math.isnan(value))}
     return out
+
+
+def ceilings(result: dict[str, Any]) -> dict[str, float]:
+    """Upper bounds of the two end-to-end ratios from the run's own measurements.
+
+    The fastest a training step of ours can be is its env time plus its updates' FLOPs at this CPU's
+    single-thread matmul peak: ``floor_ms = env_ms + updates_per_step * update_flops / peak``. Then
+    ``ratio_vs_sb3 <= sb3_ms / floor_ms``, and, since a batch of seeds still steps one env per seed and
+    does every seed's FLOPs, ``seed_batch_speedup <= sequential_ms / floor_ms`` (per seed-env-step).
+    """
+    steps = float(result.get("steps", math.nan))
+    env_ms = 1e3 * result.get("ours_env_s", math.nan) / steps
+    updates_per_step = result.get("ours_updates", math.nan) / steps
+    flops_ms = 1e3 * updates_per_step * result.get("update_flops", math.nan) / (1e9 * result.get("matmul_peak_gflops", math.nan))
+    floor_ms = env_ms + flops_ms
+    sb3_ms = 1e3 / result.get("sb3_steps_per_s", math.nan)
+    sequential_ms = 1e3 / result.get("seed_sequential_steps_per_s", math.nan)
+    return {"floor_ms_per_step": floor_ms, "env_ms_per_step": env_ms, "update_flops_ms_at_peak": flops_ms,
+            "ratio_vs_sb3": sb3_ms / floor_ms, "seed_batch_speedup": sequential_ms / floor_ms}
 
 
 def pick_env() -> tuple[str, str]:
@@ -358,6 +380,7 @@ def run_train_bench(steps: int = 1000, seed: int = 0, repeats: int = 2) -> dict[
         result.update(workers_1_steps_per_s=w1, workers_2_steps_per_s=w2, workers_speedup=w2 / w1,
                       collection_runs={str(k): v for k, v in runs.items()})
         result["targets"] = check_targets(result)
+        result["ceilings"] = ceilings(result)
         result["machine"] = {"cpus": os.cpu_count(), "platform": platform.platform(),
                              "processor": platform.processor() or platform.machine(), "torch": torch.__version__,
                              "load_avg_1min_start": load_start,
@@ -402,6 +425,12 @@ def format_train_bench(result: dict[str, Any]) -> str:
         ("machine", f"{m.get('cpus')} CPUs, {m.get('processor')}, torch {m.get('torch')}, "
                     f"load avg {f(m.get('load_avg_1min_start'))} -> {f(m.get('load_avg_1min_end'))}"),
     ]
+    c = result.get("ceilings")
+    if c:
+        rows.append(("ceilings at the matmul peak (env + update FLOPs only)",
+                     f"ratio_vs_sb3 <= {f(c['ratio_vs_sb3'], 'x')}, seed_batch_speedup <= {f(c['seed_batch_speedup'], 'x')}"
+                     f" (floor {f(c['floor_ms_per_step'])} ms/step: env {f(c['env_ms_per_step'])}"
+                     f" + FLOPs {f(c['update_flops_ms_at_peak'])})"))
     t = result.get("targets", {})
     if t:
         rows.append(("targets", "; ".join(f"{k} {'>=' if 'min' in v else '<='} {v.get('min', v.get('max'))}: "

@@ -64,6 +64,17 @@ def test_bench_targets_are_issue_17s_and_nan_is_not_met():
     assert check_targets({"loop_over_update": 1.31})["loop_over_update"]["met"] is False
 
 
+def test_bench_ceilings_follow_from_the_measured_floor():
+    from agents.bench import ceilings
+
+    # 1000 steps, 0.3 s in the env, 900 updates of 40 MFLOP at a 100 GFLOP/s peak: 0.3 + 0.36 ms per step.
+    c = ceilings({"steps": 1000, "ours_env_s": 0.3, "ours_updates": 900.0, "update_flops": 4e7,
+                  "matmul_peak_gflops": 100.0, "sb3_steps_per_s": 1e3 / 3.3, "seed_sequential_steps_per_s": 1e3 / 1.65})
+    assert c["floor_ms_per_step"] == pytest.approx(0.66)
+    assert c["ratio_vs_sb3"] == pytest.approx(5.0) and c["seed_batch_speedup"] == pytest.approx(2.5)
+    assert math.isnan(ceilings({"steps": 1000})["ratio_vs_sb3"])
+
+
 @pytest.mark.slow
 def test_run_train_bench_keys():
     from agents.bench import run_train_bench
