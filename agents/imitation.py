@@ -90,8 +90,12 @@ def _first_linear(actor: torch.nn.Module) -> torch.nn.Linear:
 
 def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, *, epochs: int, batch_size: int,
                     lr: float, weight_decay: float = 0.0, seed: int = 0, normalise_inputs: bool = False,
-                    min_std: float = 0.01, lr_schedule: str = "constant") -> list[float]:
+                    min_std: float = 0.01, lr_schedule: str = "constant",
+                    weights: np.ndarray | None = None) -> list[float]:
     """Minimise eq. 5 (normalised torques) by Adam; returns the mean loss of every epoch.
+
+    ``weights`` (one per sample, e.g. :func:`clearance_weights`) weight each sample's squared error; None: eq. 5
+    as written.
 
     ``lr_schedule="cosine"`` anneals the learning rate from ``lr`` to 0 over the ``epochs`` passes
     (per mini-batch, ``torch.optim.lr_scheduler.CosineAnnealingLR``).
@@ -113,13 +117,14 @@ def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray,
             first.bias.add_(w @ torch.as_tensor(mean))
             first.weight.mul_(torch.as_tensor(std))
         losses = behaviour_clone(actor, (obs - mean) / std, target, epochs=epochs, batch_size=batch_size, lr=lr,
-                                 weight_decay=weight_decay, seed=seed, lr_schedule=lr_schedule)
+                                 weight_decay=weight_decay, seed=seed, lr_schedule=lr_schedule, weights=weights)
         with torch.no_grad():  # fold the standardisation back into the first layer
             first.weight.div_(torch.as_tensor(std))
             first.bias.sub_(first.weight @ torch.as_tensor(mean))
         return losses
     x = torch.as_tensor(obs)
     y = (torch.as_tensor(np.asarray(target, np.float32)) - bias) / scale
+    w = None if weights is None else torch.as_tensor(np.asarray(weights, np.float32))
     opt = torch.optim.Adam(actor.parameters(), lr=lr, weight_decay=weight_decay)
     batches = epochs * math.ceil(len(x) / batch_size)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(batches, 1)) if lr_schedule == "cosine" else None
@@ -132,7 +137,10 @@ def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray,
         for k in range(0, len(x), batch_size):
             idx = perm[k:k + batch_size]
             pred = (actor(x[idx]) - bias) / scale
-            loss = imitation_loss(pred, y[idx])
+            if w is None:
+                loss = imitation_loss(pred, y[idx])
+            else:
+                loss = torch.mean(w[idx] * torch.sum((pred - y[idx]) ** 2, dim=1))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -142,6 +150,23 @@ def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray,
         losses.append(total / max(len(x), 1))
     actor.eval()
     return losses
+
+
+def clearance_weights(obs: np.ndarray, cfg: ImitationConfig) -> np.ndarray | None:
+    """Eq. 5's sample weights towards tight states: 1 + k (1 - c)^2 with k = ``cfg.clearance_weight`` and c the
+    smallest of the arm's 5 sensed clearances (:mod:`sim2d.proximity`, 0..1), normalised to mean 1; where the
+    clone's tracking error costs a collision (between two sub-conductors) it is fitted more closely. None when
+    ``clearance_weight`` is 0."""
+    if cfg.clearance_weight <= 0:
+        return None
+    if not cfg.proximity:
+        raise ValueError(f"imitation.clearance_weight {cfg.clearance_weight}: allowed only with proximity sensing "
+                         "(interface = \"bolt\"); set it to 0")
+    from sim2d.proximity import PROXIMITY_SIZE
+
+    tight = 1.0 - np.asarray(obs, np.float64)[:, -PROXIMITY_SIZE:-4].min(axis=1)
+    w = 1.0 + cfg.clearance_weight * np.clip(tight, 0.0, 1.0) ** 2
+    return (w / w.mean()).astype(np.float32)
 
 
 def mode_seeking_refits(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray, cfg: ImitationConfig,
@@ -169,6 +194,8 @@ def mode_seeking_refits(actor: torch.nn.Module, obs: np.ndarray, target: np.ndar
         err = np.mean(((pred - bias) / scale - (y - bias) / scale) ** 2, axis=1)
         w = np.exp(-err / (2.0 * cfg.mode_sigma ** 2))
         means.append(float(w.mean()))
+        tight = clearance_weights(x, cfg)
+        w = w if tight is None else w * tight
         idx = rng.choice(len(x), len(x), p=w / w.sum())
         behaviour_clone(actor, x[idx], y[idx], epochs=cfg.dagger_epochs, batch_size=cfg.batch_size, lr=cfg.lr / 3,
                         weight_decay=cfg.weight_decay, seed=seed + k + 1, normalise_inputs=cfg.normalise_inputs,
@@ -322,7 +349,8 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
     with seeded_torch(seed):
         losses = behaviour_clone(agent.actor, ds.obs[train], y_all[train], epochs=cfg.epochs,
                                  batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed,
-                                 normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)
+                                 normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule,
+                                 weights=clearance_weights(ds.obs[train], cfg))
         mode_seeking_refits(agent.actor, ds.obs[train], y_all[train], cfg, seed)
         info["eq5_heldout_after_bc"] = eq5_loss(agent.actor, ds.obs[test], y_all[test], scale)
         info["bc_train_loss"] = [losses[0], losses[-1]]
@@ -344,7 +372,8 @@ def pretrain_global_actor(agent: Any, damper: str = "FD-5", difficulty: str = "l
             x_all, y_all_agg = np.concatenate(obs_agg), np.concatenate(y_agg)
             behaviour_clone(agent.actor, x_all, y_all_agg, epochs=cfg.dagger_epochs,
                             batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay, seed=seed + r + 1,
-                            normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule)
+                            normalise_inputs=cfg.normalise_inputs, lr_schedule=cfg.lr_schedule,
+                            weights=clearance_weights(x_all, cfg))
             mode_seeking_refits(agent.actor, x_all, y_all_agg, cfg, seed + 100 * (r + 1))
         if iterates:
             info["dagger_kept"] = _keep_best_iterate(agent.actor, iterates, damper, difficulty, cfg, seed)

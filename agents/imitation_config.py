@@ -113,9 +113,11 @@ class ImitationConfig(BaseModel):
     proximity: bool = Field(False, description="The global env senses the arm's clearances (sim2d.proximity, A32): D, DAgger and the clone use the 34-dim observation. A training run sets it from its env.")
     mode_refits: int = Field(0, ge=0, le=20, description="Mode-seeking refits after every cloning phase (A32): the samples are redrawn with weights exp(-|mu(S) - u*|^2 / (2 mode_sigma^2)) (normalised torques, mean over joints) and cloned again for dagger_epochs at lr / 3, so the actor keeps one way round an obstacle instead of averaging the planner's two.")
     mode_sigma: float = Field(0.2, gt=0.0, le=10.0, description="Width of the mode-seeking weights (normalised torque units).")
+    clearance_weight: float = Field(0.0, ge=0.0, le=100.0, description="Eq. 5 weighted towards tight states (needs proximity): sample weight 1 + clearance_weight (1 - c)^2, c the arm's smallest sensed clearance (0..1 of sim2d.proximity.CLIP), normalised to mean 1 (0: unweighted).")
 
     @model_serializer(mode="wrap")
     def _hash_stable(self, handler):
         """Leave the A32 settings out while they are at their defaults, so the cache keys of D and of the clones
         made before they existed still hold."""
-        return drop_defaults(handler(self), self, ("proximity", "mode_refits", "mode_sigma"))
+        return drop_defaults(handler(self), self, ("proximity", "mode_refits", "mode_sigma",
+                                                    "clearance_weight"))

@@ -202,11 +202,42 @@ def test_new_settings_at_their_defaults_leave_the_cache_keys_unchanged():
     from agents.io import config_hash
 
     cfg = ImitationConfig()
-    assert not {"proximity", "mode_refits", "mode_sigma"} & set(cfg.model_dump())
+    assert not {"proximity", "mode_refits", "mode_sigma", "clearance_weight"} & set(cfg.model_dump())
     ds = DatasetConfig(damper="FD-5", difficulty="low", episodes=800, action_noise=0.2, planner=cfg.planner)
     assert "proximity" not in ds.model_dump()
     assert config_hash(ds) != config_hash(ds.model_copy(update={"proximity": True}))
     assert ImitationConfig(mode_refits=2).model_dump()["mode_refits"] == 2
+
+
+def test_clearance_weights_fit_the_tight_states_closer():
+    from agents.imitation import behaviour_clone, clearance_weights
+    from agents.imitation_config import ImitationConfig
+    from agents.networks import Actor
+
+    rng = np.random.default_rng(0)
+    n = 2000
+    x = np.zeros((n, 2 + PROXIMITY_SIZE), np.float32)
+    x[:, :2] = rng.uniform(-1, 1, (n, 2))
+    x[:, 2:7] = 1.0
+    x[n // 2:, 4] = 0.05  # the second half passes an obstacle 5 mm from the forearm
+    freq = np.where(np.arange(n) < n // 2, 2.0, 5.0)[:, None]  # the tight half's labels vary faster
+    y = (0.5 * np.sin(freq * x[:, :1]) * np.ones((1, 2))).astype(np.float32)
+    assert clearance_weights(x, ImitationConfig(proximity=True)) is None
+    w = clearance_weights(x, ImitationConfig(proximity=True, clearance_weight=8.0))
+    assert w.mean() == pytest.approx(1.0) and w[-1] / w[0] == pytest.approx(1 + 8 * 0.95 ** 2)
+    with pytest.raises(ValueError, match="clearance_weight 8.0"):
+        clearance_weights(x, ImitationConfig(clearance_weight=8.0))
+    errors = {}
+    for name, weights in (("plain", None), ("ones", np.ones(n, np.float32)), ("tight", w)):
+        torch.manual_seed(0)
+        actor = Actor(x.shape[1], 2, [-1, -1], [1, 1], hidden=(8,))
+        behaviour_clone(actor, x, y, epochs=5, batch_size=64, lr=3e-3, seed=0, weights=weights)
+        with torch.no_grad():
+            err = ((actor(torch.as_tensor(x)).numpy() - y) ** 2).sum(1)
+        errors[name] = (err[: n // 2].mean(), err[n // 2:].mean())
+    assert errors["ones"] == errors["plain"]  # unit weights are eq. 5 as written, bit for bit
+    assert errors["tight"][1] < 0.9 * errors["plain"][1]  # the tight half is fitted closer
+    assert errors["tight"][0] > errors["plain"][0]  # at the open half's expense
 
 
 def test_mode_seeking_refits_pick_one_way_round_instead_of_the_average():
