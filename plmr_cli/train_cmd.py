@@ -270,6 +270,13 @@ def evaluate(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object (aggregates and rows)."),
     actor: ActorKind = typer.Option(ActorKind.online, "--actor",
                                     help="DDPG: the online actor, or the target actor (its Polyak average, A25)."),
+    difficulty: DifficultyName | None = typer.Option(
+        None, "--difficulty", help="Evaluate on this difficulty instead of the checkpoint's own (its targets and "
+                                   "winds, sim2d/data/difficulty.toml; e.g. a high-trained policy on low tasks)."),
+    beaufort: int | None = typer.Option(
+        None, "--beaufort", min=0, max=5, help="Fix the mean wind at this Beaufort level's mid-band speed (0-5, "
+                                               "as the wind sweep; direction and gusts stay random; 4 and 5 lie "
+                                               "beyond every training range). Default: the difficulty's random wind."),
 ) -> None:
     """Evaluate a trained policy deterministically on separately seeded episodes."""
     from agents.checkpoint import CheckpointError, load_agent
@@ -283,13 +290,16 @@ def evaluate(
         if meta["algo"] != "ddpg":
             raise UserError(f"--actor target: allowed only for a DDPG checkpoint, {str(checkpoint)!r} is {meta['algo']}")
         policy = agent.target_policy()
-    factory = _factory_from_meta(meta, checkpoint)
+    factory = _with_task(_factory_from_meta(meta, checkpoint), difficulty, beaufort)
     try:
         result = evaluate_policy(policy, factory, episodes, seed)
     except CheckpointError as exc:  # a master's sub-policy checkpoint
         raise UserError(str(exc)) from None
+    task = {} if factory.env_id is not None else {"damper": factory.damper, "difficulty": factory.difficulty}
+    if beaufort is not None:
+        task.update(beaufort=beaufort, wind_speed_ms=factory.env_kwargs["wind"])
     result = {"checkpoint": str(checkpoint), "policy": meta["policy"], "algo": meta["algo"],
-              "env_id": meta["env_id"], "actor": actor.value, **result}
+              "env_id": meta["env_id"], "actor": actor.value, **task, **result}
     if as_json:
         typer.echo(json.dumps(strict_json(result)))
         return
@@ -300,10 +310,30 @@ def evaluate(
         ("path length (m, successes)", f"{_fmt(result['path_length_mean'])} ± {_fmt(result['path_length_std'])}"),
         ("completion time (s, successes)", f"{_fmt(result['completion_time_mean'])} ± {_fmt(result['completion_time_std'])}"),
     ]
-    typer.echo(f"{meta['policy']} ({meta['algo']}) on {meta['env_id']}, seeds {seed}..{seed + episodes - 1}")
+    where = "".join(f", {task[k]}" for k in ("damper", "difficulty") if k in task)
+    wind = f", Beaufort {beaufort} ({task['wind_speed_ms']} m/s mean wind)" if beaufort is not None else ""
+    typer.echo(f"{meta['policy']} ({meta['algo']}) on {meta['env_id']}{where}{wind}, seeds {seed}..{seed + episodes - 1}")
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         typer.echo(f"  {key:<{width}}  {value}")
+
+
+def _with_task(factory: Any, difficulty: DifficultyName | None, beaufort: int | None) -> Any:
+    """``factory`` on another difficulty and/or at a fixed mean wind (``plmr evaluate --difficulty/--beaufort``)."""
+    if difficulty is None and beaufort is None:
+        return factory
+    if factory.env_id is not None:
+        flag = "--difficulty" if difficulty is not None else "--beaufort"
+        raise UserError(f"{flag}: allowed only for a checkpoint of a plmr env, this one is of {factory.env_id!r}")
+    import dataclasses
+
+    from reproductions.subpolicies import BEAUFORT_SWEEP
+
+    if difficulty is not None:
+        factory = dataclasses.replace(factory, difficulty=difficulty.value)
+    if beaufort is not None:
+        factory = factory.with_kwargs({"wind": BEAUFORT_SWEEP[beaufort]})
+    return factory
 
 
 def _factory_from_meta(meta: dict[str, Any], checkpoint: Path) -> Any:

@@ -47,13 +47,30 @@ def test_tiny_train_then_evaluate(tmp_path, capsys):
     assert main(["evaluate", str(out / "agent.pt"), "--episodes", "2", "--json", "--actor", "target"]) == 0
     target = json.loads(capsys.readouterr().out)
     assert target["actor"] == "target" and target["return_mean"] != result["return_mean"]  # another actor
+    assert main(["evaluate", str(out / "agent.pt"), "--difficulty", "high"]) == 2  # no plmr task to change
+    assert "--difficulty: allowed only for a checkpoint of a plmr env" in _one_line_error(capsys)
     assert main(["evaluate", str(out / "resume.pt")]) == 2  # not an agent checkpoint
     assert "not a plmr agent checkpoint" in _one_line_error(capsys)
     assert main(["train", "--config", str(cfg), "--out", str(out), "--quiet"]) == 2  # already holds a run
     assert "--resume" in _one_line_error(capsys)
 
 
+def test_evaluate_a_shipped_policy_on_another_difficulty_and_wind(capsys):
+    shipped = "results/policies/tighten/FD-5-low-s0.pt"
+    results = {}
+    for extra in ([], ["--difficulty", "high", "--beaufort", "0"], ["--difficulty", "high", "--beaufort", "5"]):
+        assert main(["evaluate", shipped, "--episodes", "2", "--seed", "7", "--json", *extra]) == 0
+        results[" ".join(extra)] = json.loads(capsys.readouterr().out)
+    plain, calm, storm = results.values()
+    assert plain["difficulty"] == "low" and "beaufort" not in plain
+    assert calm["difficulty"] == storm["difficulty"] == "high"
+    assert (calm["beaufort"], calm["wind_speed_ms"], storm["wind_speed_ms"]) == (0, 0.0, 9.35)
+    assert calm["return_mean"] != storm["return_mean"] != plain["return_mean"]  # the task really changed
+
+
 @pytest.mark.parametrize(("argv", "needle"), [
+    (["evaluate", "results/policies/tighten/FD-5-low-s0.pt", "--beaufort", "6"], "--beaufort"),
+    (["evaluate", "results/policies/tighten/FD-5-low-s0.pt", "--difficulty", "extreme"], "--difficulty"),
     (["train", "--workers", "65"], "--workers"),
     (["train", "--policy", "walk"], "--policy"),
     (["train", "--algo", "ppo"], "--algo"),
