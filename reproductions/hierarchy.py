@@ -128,9 +128,9 @@ def sub_policy_steps(preset: Preset, policy: str, damper: str, difficulty: str) 
     t = preset.train
     steps = preset.budgets.by_policy()[policy] * ensemble_size(preset, policy)
     transfer = t.transfer.get(policy)
-    if transfer is not None and (damper, difficulty) != transfer.setting:
+    if transfer is not None and transfer.applies(damper, difficulty):
         steps += transfer.steps
-    return steps + sum(stage.steps for stage in t.stages.get(policy, ()))
+    return steps + sum(stage.steps for stage in t.stages.get(policy, ()) if stage.applies(damper, difficulty))
 
 
 def single_policy_steps(preset: Preset, damper: str = "FD-5", difficulty: str = "low") -> int:
@@ -246,12 +246,12 @@ def _plan_sub_policy(plan: Plan, preset: Preset, cache_dir: Path, name: str, dam
     chain: list[tuple[str | None, int]] = [(None, first_steps)]
     transfer = t.transfer.get(name)
     start = None
-    if transfer is not None and (damper, diff) != transfer.setting:
+    if transfer is not None and transfer.applies(damper, diff):
         src_damper, src_diff = transfer.setting
         cfg = train_config(preset, name, src_damper, src_diff, seed, first_steps)
         start = plan.add(_run(f"{name}:{t.recipes[name]}", name, src_damper, src_diff, seed, cfg, cache_dir))
         chain = [(transfer.recipe, transfer.steps)]
-    chain += [(stage.recipe, stage.steps) for stage in t.stages.get(name, ())]
+    chain += [(stage.recipe, stage.steps) for stage in t.stages.get(name, ()) if stage.applies(damper, diff)]
     for i, (recipe, steps) in enumerate(chain):
         last = i == len(chain) - 1
         cfg = train_config(preset, name, damper, diff, seed, steps, init=init, recipe=recipe,

@@ -76,30 +76,52 @@ class Stage(_Strict):
 
     recipe: str = Field(description="Recipe of reproductions/recipes/ of this stage.")
     steps: int = Field(ge=1, description="Env steps of this stage.")
+    settings: list[str] = Field(default_factory=list,
+                                description="Only these settings (DAMPER/DIFFICULTY) get it; empty: every setting.")
 
     @field_validator("recipe")
     @classmethod
     def _known(cls, value: str) -> str:
         return _check_recipe_name(value, "stage recipe")
 
+    @field_validator("settings")
+    @classmethod
+    def _settings(cls, value: list[str]) -> list[str]:
+        for item in value:
+            _check_setting(item, "stage setting")
+        return value
+
+    def applies(self, damper: str, difficulty: str) -> bool:
+        """Whether the setting (``damper``, ``difficulty``) gets this stage."""
+        return not self.settings or f"{damper}/{difficulty}" in self.settings
+
 
 class Transfer(Stage):
-    """A sub-policy of every setting but ``source`` starts from ``source``'s first stage of the same seed
-    (A31: FDZ-5F's tightening from FD-5 low's) and trains ``steps`` env steps with ``recipe``."""
+    """A sub-policy of every setting but ``source`` (or of ``settings`` only) starts from ``source``'s first stage
+    of the same seed (A31: FDZ-5F's tightening from FD-5 low's; A37: FD-5 high's approach) and trains ``steps`` env
+    steps with ``recipe``."""
 
     source: str = Field(description="The setting transferred from, as DAMPER/DIFFICULTY (e.g. FD-5/low).")
 
     @field_validator("source")
     @classmethod
     def _setting(cls, value: str) -> str:
-        damper, difficulty = _setting_of(value)
-        if damper not in ("FD-5", "FDZ-5F") or difficulty not in ("low", "high"):
-            raise ValueError(f"transfer source {value!r}: allowed FD-5/low, FD-5/high, FDZ-5F/low, FDZ-5F/high")
-        return value
+        return _check_setting(value, "transfer source")
 
     @property
     def setting(self) -> tuple[str, str]:
         return _setting_of(self.source)
+
+    def applies(self, damper: str, difficulty: str) -> bool:
+        """Whether the setting (``damper``, ``difficulty``) is a transfer's target (never its source)."""
+        return (damper, difficulty) != self.setting and super().applies(damper, difficulty)
+
+
+def _check_setting(value: str, where: str) -> str:
+    damper, difficulty = _setting_of(value)
+    if damper not in ("FD-5", "FDZ-5F") or difficulty not in ("low", "high"):
+        raise ValueError(f"{where} {value!r}: allowed FD-5/low, FD-5/high, FDZ-5F/low, FDZ-5F/high")
+    return value
 
 
 def _setting_of(source: str) -> tuple[str, str]:

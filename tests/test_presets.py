@@ -67,7 +67,16 @@ def test_paper_preset_trains_the_recipes_with_the_tightening_stages(tmp_path):
     # transfer's source included
     assert plan.runs["global/FD-5/low/s0"].config["ensemble"] == 3
     assert single_policy_steps(paper, "FD-5", "low") == 3 * 8000 + 80000 + 50000 + 30000 + 10 * 8000
-    assert single_policy_steps(paper, "FD-5", "high") == single_policy_steps(paper, "FD-5", "low") + 50000
+    # FD-5 high's approach is a transfer of FD-5 low's (A37, settings = ["FD-5/high"]); no other setting's is
+    approach = plan.runs["approach/FD-5/high/s0"]
+    assert approach.config["init_from"] == str(plan.runs["approach/FD-5/low/s0"].agent_path)
+    assert approach.config["steps"] == 30000 and approach.config["ddpg"]["actor_lr"] == 1e-4
+    assert "approach:approach/FD-5/high/s0" not in plan.runs
+    fdz = _plan(paper, tmp_path / "c", [("FDZ-5F", "high")])
+    assert fdz.runs["approach/FDZ-5F/high/s0"].config.get("init_from") is None
+    assert fdz.runs["tighten:tighten_transfer/FDZ-5F/high/s0"].config["init_from"]  # the tightening's still applies
+    assert single_policy_steps(paper, "FD-5", "high") == single_policy_steps(paper, "FD-5", "low") + 50000 + 30000
+    assert single_policy_steps(paper, "FDZ-5F", "high") == single_policy_steps(paper, "FD-5", "low") + 50000
     assert plan.runs["single/FD-5/high/s0"].config["steps"] == single_policy_steps(paper, "FD-5", "high")
     other = _plan(paper, tmp_path / "b", settings)
     assert {k: r.key for k, r in plan.runs.items()} == {k: r.key for k, r in other.runs.items()}
@@ -80,6 +89,8 @@ def test_paper_preset_trains_the_recipes_with_the_tightening_stages(tmp_path):
     ({"recipes": {"tighten": "tighten"}, "stages": {"tighten": [{"recipe": "tighten_reseat", "steps": 0}]}}, "steps"),
     ({"recipes": {"tighten": "tighten"},
       "transfer": {"tighten": {"source": "FD-5/medium", "recipe": "tighten_transfer", "steps": 5}}}, "FD-5/medium"),
+    ({"recipes": {"tighten": "tighten"}, "stages": {"tighten": [{"recipe": "tighten_reseat", "steps": 10,
+                                                                  "settings": ["FDZ-5F/hard"]}]}}, "FDZ-5F/hard"),
 ])
 def test_bad_stages_are_refused_in_one_line(train, match):
     data = load_preset("quick").model_dump(by_alias=True)
