@@ -187,6 +187,7 @@ def mode_seeking_refits(actor: torch.nn.Module, obs: np.ndarray, target: np.ndar
     bias = actor.action_bias.detach().numpy()
     x = np.asarray(obs, np.float32)
     y = np.asarray(target, np.float32)
+    tight = clearance_weights(x, cfg)  # fixed by the states: the same for every refit
     means = []
     for k in range(cfg.mode_refits):
         with torch.no_grad():
@@ -194,7 +195,6 @@ def mode_seeking_refits(actor: torch.nn.Module, obs: np.ndarray, target: np.ndar
         err = np.mean(((pred - bias) / scale - (y - bias) / scale) ** 2, axis=1)
         w = np.exp(-err / (2.0 * cfg.mode_sigma ** 2))
         means.append(float(w.mean()))
-        tight = clearance_weights(x, cfg)
         w = w if tight is None else w * tight
         idx = rng.choice(len(x), len(x), p=w / w.sum())
         behaviour_clone(actor, x[idx], y[idx], epochs=cfg.dagger_epochs, batch_size=cfg.batch_size, lr=cfg.lr / 3,
