@@ -23,8 +23,8 @@ import numpy as np
 
 from agents.base import predict_action
 
-#: provenance keys that every member must share (what the actor was trained on and with)
-SHARED_KEYS = ("algo", "policy", "env_id", "env_kwargs", "obs_space", "action_space", "config_hash")
+#: provenance keys that every member must share (what the actor was trained on and with; each member is DDPG)
+SHARED_KEYS = ("policy", "env_id", "env_kwargs", "obs_space", "action_space", "config_hash")
 
 
 class EnsemblePolicy:
@@ -66,33 +66,48 @@ class EnsemblePolicy:
 def export_ensemble(member_paths: list[str | Path], dst: str | Path, *, seed: int, actor: str = "online") -> Path:
     """Write the ensemble of the DDPG checkpoints ``member_paths`` to ``dst``; ``seed`` names the ensemble (e.g.
     its training seed). A policy checkpoint (:mod:`agents.export`) brings the actor it holds, a trainer's
-    ``agent.pt`` its ``actor`` (online or target)."""
+    ``agent.pt`` its ``actor`` (online or target), and an ensemble checkpoint every one of its members (so a
+    shipped ensemble grows by new runs without its members' runs)."""
     from agents.checkpoint import CheckpointError, _read_payload, write_payload
-    from agents.export import acting_state
 
     paths = [Path(p) for p in member_paths]
-    if len(paths) < 2:
-        raise CheckpointError(f"an ensemble needs at least 2 member checkpoints, got {len(paths)}")
     if len({p.resolve() for p in paths}) != len(paths):
         raise CheckpointError("ensemble members must be distinct files, got a repeated path")
     payloads = [_read_payload(p) for p in paths]
+    members = [m for path, payload in zip(paths, payloads) for m in _members_of(path, payload, actor)]
+    if len(members) < 2:
+        raise CheckpointError(f"an ensemble needs at least 2 member checkpoints, got {len(members)}")
     first = payloads[0]
     for path, payload in zip(paths, payloads):
-        if payload["algo"] != "ddpg":
-            raise CheckpointError(f"checkpoint {str(path)!r} is {payload['algo']}: allowed only DDPG members")
         for key in SHARED_KEYS:
             if payload[key] != first[key]:
                 raise CheckpointError(f"checkpoint {str(path)!r} differs from {str(paths[0])!r} in {key}: "
                                       "allowed only members of one recipe, policy and env")
-    seeds = [int(p["seed"]) for p in payloads]
+    seeds = [m["seed"] for m in members]
     if len(set(seeds)) != len(seeds):
         raise CheckpointError(f"ensemble members must have distinct training seeds, got {seeds}")
     out = {k: copy.deepcopy(v) for k, v in first.items() if k not in ("state", "extra")}
     out["algo"] = "ensemble"
     out["seed"] = int(seed)
-    out["state"] = {"members": [acting_state(p, actor if "critic" in p["state"] else "online", path)
-                                for p, path in zip(payloads, paths)]}
-    out["extra"] = {"member_seeds": seeds, "combine": "mean",
-                    "member_sha256": [hashlib.sha256(p.read_bytes()).hexdigest() for p in paths],
-                    "member_extra": [dict(p.get("extra") or {}) for p in payloads]}
+    out["state"] = {"members": [m["state"] for m in members]}
+    out["extra"] = {"member_seeds": seeds, "combine": "mean", "member_sha256": [m["sha256"] for m in members],
+                    "member_extra": [m["extra"] for m in members]}
     return write_payload(dst, out, compress=True)
+
+
+def _members_of(path: Path, payload: dict[str, Any], actor: str) -> list[dict[str, Any]]:
+    """The members that checkpoint ``payload`` (read from ``path``) brings: its own actor, or an ensemble's."""
+    from agents.checkpoint import CheckpointError
+    from agents.export import acting_state
+
+    if payload["algo"] == "ensemble":
+        extra = payload["extra"]
+        return [{"state": state, "seed": int(s), "sha256": digest, "extra": dict(more)}
+                for state, s, digest, more in zip(payload["state"]["members"], extra["member_seeds"],
+                                                   extra["member_sha256"], extra["member_extra"])]
+    if payload["algo"] != "ddpg":
+        raise CheckpointError(f"checkpoint {str(path)!r} is {payload['algo']}: allowed only DDPG members "
+                              "or an ensemble of them")
+    return [{"state": acting_state(payload, actor if "critic" in payload["state"] else "online", path),
+             "seed": int(payload["seed"]), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+             "extra": dict(payload.get("extra") or {})}]

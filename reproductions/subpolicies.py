@@ -142,8 +142,8 @@ def ship_ensemble(members: list[Path], root: str | Path, *, policy: str, damper:
                   progress: Callable[[str], None] = lambda text: None) -> dict[str, Any]:
     """Ship the mean-action ensemble of ``members`` (A35) into ``root`` as seed ``seed``'s policy, validated on
     :data:`VALIDATION_SEED` episodes. A member is a training run's folder, whose actor is chosen as
-    :func:`ship_policy` chooses it (or ``actor``), or a policy checkpoint file, taken as it is with its budget
-    from its row in ``shipped`` (an index). Returns the index entry (``actor`` = ``ensemble``, budgets summed)."""
+    :func:`ship_policy` chooses it (or ``actor``), or a policy checkpoint file (an ensemble's brings all its
+    members), taken as it is with its budget from its row in ``shipped`` (an index). Returns the index entry (``actor`` = ``ensemble``, budgets summed)."""
     import json
     import tempfile
 
@@ -161,7 +161,8 @@ def ship_ensemble(members: list[Path], root: str | Path, *, policy: str, damper:
                     raise CheckpointError(f"member {str(member)!r} holds policy {meta['policy']!r}, allowed {policy!r}")
                 row = next((r for r in shipped if Path(r["path"]).resolve() == member.resolve()), {})
                 entries.append({"path": member, "seed": int(meta["seed"]),
-                                "actor": (meta.get("extra") or {}).get("exported_actor", "online"),
+                                "actor": "ensemble" if meta["algo"] == "ensemble"
+                                else (meta.get("extra") or {}).get("exported_actor", "online"),
                                 "validation_success": float(row.get("validation_success") or math.nan),
                                 "train_env_steps": row.get("train_env_steps", ""),
                                 "train_wall_s": row.get("train_wall_s", "")})

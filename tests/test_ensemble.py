@@ -73,6 +73,30 @@ def test_ensemble_refuses_members_that_do_not_belong_together(tighten_runs, tmp_
         np.testing.assert_array_equal(mixed.predict(obs), small.predict(obs))
 
 
+def test_an_ensemble_grows_by_new_members(tighten_runs, tmp_path):
+    """An ensemble checkpoint as a member brings all its members: {a, b} + c acts as {a, b, c}, keeps their seeds and
+    provenance, and a seed already in it is refused."""
+    from agents.run_config import make_config
+    from agents.trainer import build_trainer
+
+    cfg = make_config(overrides={"policy": "tighten", "steps": 30, "seed": 5, "eval_every": 0, "eval_episodes": 0,
+                                 "ddpg": {"learning_starts": 10, "batch_size": 8}})
+    build_trainer(cfg, tmp_path / "c", quiet=True).run()
+    a, b = _members(tighten_runs, tmp_path)
+    c = export_policy(tmp_path / "c" / "agent.pt", tmp_path / "c.pt")
+    pair = export_ensemble([a, b], tmp_path / "pair.pt", seed=0)
+    grown = export_ensemble([pair, c], tmp_path / "grown.pt", seed=0)
+    flat = export_ensemble([a, b, c], tmp_path / "flat.pt", seed=0)
+    got, want = load_policy(grown), load_policy(flat)
+    assert got.member_seeds == want.member_seeds == [0, 1, 5]
+    assert load_agent(grown)[1]["extra"]["member_sha256"] == load_agent(flat)[1]["extra"]["member_sha256"]
+    obs = np.random.default_rng(2).normal(size=(4, 34)).astype(np.float32)
+    np.testing.assert_array_equal(got.predict(obs), want.predict(obs))
+    with pytest.raises(CheckpointError, match="distinct training seeds"):
+        export_ensemble([pair, a], tmp_path / "x.pt", seed=0)
+    assert not (tmp_path / "x.pt").exists()
+
+
 def test_ensemble_checkpoint_is_checked_like_any_other(tighten_runs, tmp_path):
     out = export_ensemble(_members(tighten_runs, tmp_path), tmp_path / "ens.pt", seed=0)
     raw = bytearray(out.read_bytes())
