@@ -1,4 +1,4 @@
-"""``plmr policies ship|ensemble|evaluate``: the shipped trained policies (results/policies/) and their report."""
+"""``plmr policies ship|ensemble|evaluate|recheck``: the shipped trained policies (results/policies/) and their report."""
 from __future__ import annotations
 
 import json
@@ -232,3 +232,41 @@ def evaluate(
          "dampers": sorted(dampers), "difficulties": sorted(difficulties)},
         seeds=[HELDOUT_SEED], wall_clock_s=time.perf_counter() - t0))
     typer.echo(json.dumps({"heldout": len(held), "sweep_rows": len(sweep), "out": str(out)}))
+
+
+@policies_app.command("recheck")
+def recheck(
+    folder: Path = typer.Option(Path("results/policies"), "--dir", help="The shipped policies' folder (index.csv)."),
+    table2: Path = typer.Option(Path("results/table2/per_seed.csv"), "--table2",
+                                help="Table 2's per-seed rows: the masters' published success."),
+    out: Path = typer.Option(Path("results/policies/recheck.csv"), "--out", help="The CSV to write (and its "
+                                                                                  ".json manifest beside it)."),
+    seed: int = typer.Option(5_000_000, "--seed", min=0, help="Seed of the first fresh episode (episode i: seed + i)."),
+    episodes: int = typer.Option(100, "--episodes", min=1, max=100_000, help="Fresh episodes per policy."),
+    policy: list[PolicyName] = typer.Option([], "--policy", help="Only these policies (default: all indexed)."),
+) -> None:
+    """Every shipped policy on fresh episodes against the success it publishes (index.csv, Table 2), with a
+    two-proportion z-test: does it reproduce within sampling error? (reproductions/recheck.py)"""
+    from agents.io import atomic_write_json, atomic_write_text, manifest
+    from reproductions.recheck import FIELDS, overlaps_used, recheck_rows, summary_line
+    from reproductions.subpolicies import csv_text, read_index
+
+    used = overlaps_used(seed, episodes)
+    if used is not None:
+        raise UserError(f"invalid --seed {seed}: its {episodes} episodes overlap those from {used:,} (actor choice, "
+                        f"Table 2 or held-out); allowed a seed outside {used:,}..{used + 99_999:,}, e.g. 5000000")
+    index_path = folder / "index.csv"
+    if not index_path.is_file():
+        raise UserError(f"invalid --dir {str(folder)!r}: allowed a folder with index.csv (plmr policies ship)")
+    if not table2.is_file():
+        raise UserError(f"invalid --table2 {str(table2)!r}: allowed Table 2's per_seed.csv (plmr reproduce table2)")
+    wanted = {p.value for p in policy}
+    t0 = time.perf_counter()
+    rows = recheck_rows(read_index(index_path), Path("."), episodes, seed, read_index(table2), wanted, progress=_say)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, csv_text(FIELDS, rows))
+    atomic_write_json(out.with_suffix(".json"), manifest(
+        {"dir": str(folder), "table2": str(table2), "episodes": episodes, "policies": sorted(wanted)},
+        seeds=[seed], wall_clock_s=time.perf_counter() - t0))
+    typer.echo(summary_line(rows))
+    typer.echo(f"wrote {out}")

@@ -47,9 +47,12 @@ def policy_file(root: Path, policy: str, damper: str, difficulty: str, seed: int
     return root / policy / f"{damper}-{difficulty}-s{seed}.pt"
 
 
-def evaluate_file(path: str | Path, episodes: int, seed: int, **env_extra: Any) -> dict[str, Any]:
+def evaluate_file(path: str | Path, episodes: int, seed: int, difficulty: str | None = None,
+                  **env_extra: Any) -> dict[str, Any]:
     """Evaluate the policy checkpoint ``path`` in the env it was trained on (the env factory its training run
-    stored in it), with ``env_extra`` keyword arguments on top."""
+    stored in it), on ``difficulty`` instead of its own if given, with ``env_extra`` keyword arguments on top."""
+    import dataclasses
+
     from agents.checkpoint import CheckpointError, load_meta, load_policy, trainer_env_factory
     from agents.evaluate import evaluate_policy
     from agents.trainer import EnvFactory
@@ -57,7 +60,10 @@ def evaluate_file(path: str | Path, episodes: int, seed: int, **env_extra: Any) 
     stored = trainer_env_factory(load_meta(path))
     if stored is None:
         raise CheckpointError(f"checkpoint {str(path)!r} stores no training run's env (not from plmr train)")
-    return evaluate_policy(load_policy(path), EnvFactory(**stored).with_kwargs(env_extra), episodes, seed)
+    factory = EnvFactory(**stored)
+    if difficulty is not None:
+        factory = dataclasses.replace(factory, difficulty=difficulty)
+    return evaluate_policy(load_policy(path), factory.with_kwargs(env_extra), episodes, seed)
 
 
 def curve_method(run_dir: Path) -> tuple[str, str] | None:

@@ -162,3 +162,51 @@ def test_replace_rows_rewrites_only_the_rerun_setting(tmp_path):
                  order=lambda r: r["damper"])
     assert out.read_text() == "damper,seed,success\nFD-5,0,75.0\nFDZ-5F,0,60.0\n"
     assert not list(tmp_path.glob("*.tmp*"))
+
+
+def test_recheck_z_test_and_reserved_seeds():
+    """The recheck's two-proportion z-test, and the episode seeds it refuses (those of actor choice, Table 2, held-out)."""
+    from reproductions.recheck import overlaps_used, two_proportion_z
+
+    assert two_proportion_z(50.0, 100, 50.0, 100) == 0.0
+    assert two_proportion_z(0.0, 100, 0.0, 100) == 0.0 and two_proportion_z(100.0, 100, 100.0, 50) == 0.0
+    assert two_proportion_z(80.0, 100, 60.0, 100) == pytest.approx(-3.086, abs=1e-3)
+    assert two_proportion_z(60.0, 100, 80.0, 100) == pytest.approx(3.086, abs=1e-3)
+    assert overlaps_used(3_000_000, 100) == 3_000_000 and overlaps_used(2_999_950, 100) == 3_000_000
+    assert overlaps_used(1_099_999, 1) == 1_000_000 and overlaps_used(1_100_000, 100) is None
+    assert overlaps_used(5_000_000, 100) is None
+
+
+def test_policies_recheck_reevaluates_on_fresh_episodes(tmp_path, monkeypatch, capsys):
+    """`plmr policies recheck`: an operation policy against its index.csv number, a master against its Table 2 row,
+    on fresh episodes; a reserved --seed is a one-line error that writes nothing."""
+    pick = [r for r in ROWS if (r["damper"], r["difficulty"], r["seed"]) == ("FD-5", "low", "0")
+            and r["policy"] in ("global", "master")]
+    if len(pick) < 2:
+        pytest.skip("no shipped FD-5 low seed-0 global and master")
+    from plmr_cli.main import main
+    from reproductions.recheck import FIELDS
+    from reproductions.subpolicies import INDEX_FIELDS, csv_text, read_index
+
+    folder = tmp_path / "policies"
+    folder.mkdir()
+    (folder / "index.csv").write_text(csv_text(INDEX_FIELDS, pick))
+    per_seed = tmp_path / "per_seed.csv"
+    per_seed.write_text("damper,difficulty,architecture,training_seed,episodes,success_pct\n"
+                        "FD-5,low,hierarchical,0,100,89.0\nFD-5,low,single-policy,0,100,0.0\n")
+    monkeypatch.chdir(ROOT)
+    out = tmp_path / "recheck.csv"
+    args = ["policies", "recheck", "--dir", str(folder), "--table2", str(per_seed), "--out", str(out)]
+    assert main([*args, "--seed", "3000050", "--episodes", "2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "3000050" in err and "3,000,000" in err
+    assert not out.exists()
+    assert main([*args, "--seed", "5000000", "--episodes", "2"]) == 0
+    rows = read_index(out)
+    assert tuple(rows[0]) == FIELDS and [r["policy"] for r in rows] == ["global", "master"]
+    glob, master = rows
+    assert glob["published_in"] == "index.csv" and glob["published_success"] == pick[0]["heldout_success"]
+    assert master["published_in"] == "table2/per_seed.csv" and float(master["published_success"]) == 89.0
+    assert {r["episodes"] for r in rows} == {"2"} and {r["within_sampling_error"] for r in rows} <= {"True", "False"}
+    assert (tmp_path / "recheck.json").is_file()
+    assert "of 2 shipped policies reproduce" in capsys.readouterr().out
