@@ -357,6 +357,9 @@ def readme_text(index: list[dict[str, Any]], commit: str, checkpoint_bytes: int 
         "training, selection or Table 2 run uses. A local policy's held-out columns start where the same setting's",
         "and seed's shipped lead policy really hands over (the global's for the approach, the approach's for the",
         "tightening, A29); `results/subpolicies/heldout.csv` adds its success from the whole hand-over region (A27).",
+        "`recheck.csv` (`plmr policies recheck`, `reproductions/recheck.py`) evaluates every policy again on fresh",
+        "episodes (from seed 5,000,000) against these numbers and each master against its Table 2 row, by a",
+        "two-proportion z-test: a policy that reproduces its number within sampling error has |z| <= 1.96.",
         f"Table written by `{written_by}` at commit {commit}"
         + (" (a policy shipped since the last `plmr policies evaluate` has blank held-out columns)."
            if written_by != "plmr policies evaluate" else "."),
