@@ -4,8 +4,11 @@ must end above its clone, with a 95 % CI over seeds").
 For every shipped global policy of a setting (results/policies/index.csv), the cloned actor its training
 run started from (eq. 5 + DAgger, Sect. 2.2.3) is read from the imitation expert's cache (the run records
 its path as ``extra.imitation.bc_checkpoint``; ``$PLMR_CACHE_DIR``, git-ignored: a fresh machine must
-rebuild it by re-running the training), put into a copy of the shipped checkpoint, and both are evaluated
-on the same held-out episodes (seed 3,000,000). Writes OUT (CSV, one row per seed) and prints the mean
+rebuild it by re-running the training, e.g. ``plmr train --config RECIPE --seed S --steps 1``, which clones
+and caches, and fine-tunes one step), put into a copy of the shipped checkpoint, and both are evaluated
+on the same held-out episodes (seed 3,000,000). An ensemble (A35) is compared with the ensemble of its
+members' clones (``actor = ensemble`` rows; the older ``single`` rows are the single actors shipped before
+the ensembles, at the paths they had then). Writes OUT (CSV, one row per seed) and prints the mean
 difference (fine-tuned - clone, percentage points) with its 95 % bootstrap CI over seeds.
 
     python experiments/global_clone_vs_finetuned.py --damper FD-5 --difficulty low --episodes 100
@@ -64,33 +67,46 @@ def main(argv: list[str] | None = None) -> int:
     if not entries:
         print(f"no shipped global policy of {args.damper} {args.difficulty} in {args.index}", file=sys.stderr)
         return 2
+    def clone_actor(bc_path: Path) -> dict:
+        return torch.load(bc_path, map_location="cpu", weights_only=False)["actor"]
+
     with tempfile.TemporaryDirectory() as tmp:
         for entry in entries:
             payload = _read_payload(Path(entry["path"]))
-            bc_path = find_clone(payload, args.damper, args.difficulty, int(entry["seed"])) or Path("(none)")
-            if not bc_path.is_file():
-                print(f"seed {entry['seed']}: its clone {str(bc_path)!r} is not in the cache (re-run its training)",
+            ensemble = payload["algo"] == "ensemble"
+            members = ([({"extra": e}, int(s)) for e, s in zip(payload["extra"]["member_extra"],
+                                                                payload["extra"]["member_seeds"])]
+                       if ensemble else [(payload, int(entry["seed"]))])
+            bc_paths = [find_clone(m, args.damper, args.difficulty, s) or Path("(none)") for m, s in members]
+            missing = [f"{s}: {str(b)!r}" for (_, s), b in zip(members, bc_paths) if not b.is_file()]
+            if missing:
+                print(f"seed {entry['seed']}: clones not in the cache (re-run their training): {', '.join(missing)}",
                       file=sys.stderr)
                 return 2
             clone = {k: copy.deepcopy(v) for k, v in payload.items()}
-            clone["state"] = {"actor": torch.load(bc_path, map_location="cpu", weights_only=False)["actor"],
-                              "n_updates": 0}
+            if ensemble:
+                clone["state"] = {"members": [{"actor": clone_actor(b), "n_updates": 0} for b in bc_paths]}
+            else:
+                clone["state"] = {"actor": clone_actor(bc_paths[0]), "n_updates": 0}
             clone_path = write_payload(Path(tmp) / f"clone-{entry['seed']}.pt", clone)
             result = {name: evaluate_file(path, args.episodes, HELDOUT_SEED)
                       for name, path in (("clone", clone_path), ("fine_tuned", Path(entry["path"])))}
             rows.append({"damper": args.damper, "difficulty": args.difficulty, "seed": entry["seed"],
+                         "actor": "ensemble" if ensemble else "single",
                          "episodes": args.episodes, "clone_success": 100 * result["clone"]["success_rate"],
                          "fine_tuned_success": 100 * result["fine_tuned"]["success_rate"],
                          "clone_collision": 100 * result["clone"]["collision_rate"],
                          "fine_tuned_collision": 100 * result["fine_tuned"]["collision_rate"],
-                         "path": entry["path"], "clone_from": str(bc_path),
+                         "path": entry["path"], "clone_from": ";".join(map(str, bc_paths)),
                          "_diff": 100 * (np.array([r["success"] for r in result["fine_tuned"]["rows"]], float)
                                          - np.array([r["success"] for r in result["clone"]["rows"]], float))})
     lo, hi = bootstrap_ci([r.pop("_diff") for r in rows])
     mean = float(np.mean([r["fine_tuned_success"] - r["clone_success"] for r in rows]))
-    setting = (args.damper, args.difficulty)  # the other settings' rows of an earlier run stay
-    replace_rows(args.out, rows, lambda r: (r["damper"], r["difficulty"]) == setting,
-                 order=lambda r: (r["damper"], r["difficulty"] != "low", int(r["seed"])))
+    kinds = {r["actor"] for r in rows}  # the other settings' and kinds' rows of an earlier run stay
+    setting = (args.damper, args.difficulty)
+    replace_rows(args.out, rows, lambda r: (r["damper"], r["difficulty"]) == setting
+                 and r.get("actor", "single") in kinds,
+                 order=lambda r: (r["damper"], r["difficulty"] != "low", r.get("actor", "single"), int(r["seed"])))
     for r in rows:
         print(f"seed {r['seed']}: clone {r['clone_success']:.0f} %, fine-tuned {r['fine_tuned_success']:.0f} %")
     print(f"fine-tuned - clone: {mean:+.1f} points, 95 % CI over seeds [{lo:+.1f}, {hi:+.1f}] -> {args.out}")
