@@ -255,14 +255,29 @@ def recheck(
     if used is not None:
         raise UserError(f"invalid --seed {seed}: its {episodes} episodes overlap those from {used:,} (actor choice, "
                         f"Table 2 or held-out); allowed a seed outside {used:,}..{used + 99_999:,}, e.g. 5000000")
+    from agents.checkpoint import CheckpointError
+    from reproductions.recheck import TABLE2_COLUMNS
+    from reproductions.subpolicies import INDEX_FIELDS
+
     index_path = folder / "index.csv"
     if not index_path.is_file():
         raise UserError(f"invalid --dir {str(folder)!r}: allowed a folder with index.csv (plmr policies ship)")
-    if not table2.is_file():
-        raise UserError(f"invalid --table2 {str(table2)!r}: allowed Table 2's per_seed.csv (plmr reproduce table2)")
     wanted = {p.value for p in policy}
+    index = _read_table(index_path, INDEX_FIELDS, "--dir", "index.csv of plmr policies ship")
+    missing = [r["path"] for r in index if (not wanted or r["policy"] in wanted) and not Path(r["path"]).is_file()]
+    if missing:
+        raise UserError(f"invalid --dir {str(folder)!r}: index.csv names {len(missing)} missing checkpoint(s), e.g. "
+                        f"{missing[0]!r} (run from the repository root); allowed only existing files")
+    per_seed = []
+    if not wanted or "master" in wanted:
+        if not table2.is_file():
+            raise UserError(f"invalid --table2 {str(table2)!r}: allowed Table 2's per_seed.csv (plmr reproduce table2)")
+        per_seed = _read_table(table2, TABLE2_COLUMNS, "--table2", "Table 2's per_seed.csv")
     t0 = time.perf_counter()
-    rows = recheck_rows(read_index(index_path), Path("."), episodes, seed, read_index(table2), wanted, progress=_say)
+    try:
+        rows = recheck_rows(index, Path("."), episodes, seed, per_seed, wanted, progress=_say)
+    except CheckpointError as exc:
+        raise UserError(str(exc)) from None
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, csv_text(FIELDS, rows))
     atomic_write_json(out.with_suffix(".json"), manifest(
@@ -270,3 +285,20 @@ def recheck(
         seeds=[seed], wall_clock_s=time.perf_counter() - t0))
     typer.echo(summary_line(rows))
     typer.echo(f"wrote {out}")
+
+
+def _read_table(path: Path, columns: tuple[str, ...], flag: str, allowed: str) -> list[dict[str, str]]:
+    """The rows of the CSV ``path``, refused in one line unless it has ``columns``."""
+    import csv
+
+    from reproductions.subpolicies import read_index
+
+    try:
+        rows = read_index(path)
+        header = rows[0].keys() if rows else next(csv.reader(path.open(newline="")), [])
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise UserError(f"invalid {flag} {str(path)!r}: {exc}; allowed {allowed}") from None
+    lacking = [c for c in columns if c not in header]
+    if lacking:
+        raise UserError(f"invalid {flag} {str(path)!r}: no column {', '.join(lacking)}; allowed {allowed}")
+    return rows

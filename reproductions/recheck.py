@@ -21,6 +21,8 @@ RECHECK_SEED = 5_000_000  #: episodes nobody tuned on (issues #15, #16)
 #: seeds of the episodes that choose actors (1M), make Table 2 (2M) and the held-out numbers (3M)
 USED_SEEDS = (1_000_000, 2_000_000, 3_000_000)
 USED_SPAN = 100_000  #: episodes reserved after each used seed
+#: the columns of Table 2's per_seed.csv that the recheck reads
+TABLE2_COLUMNS = ("damper", "difficulty", "architecture", "training_seed", "episodes", "success_pct")
 FIELDS = ("policy", "damper", "difficulty", "seed", "start", "published_in", "published_episodes",
           "published_success", "episode_seed", "episodes", "success", "difference", "z", "within_sampling_error",
           "path")

@@ -210,3 +210,14 @@ def test_policies_recheck_reevaluates_on_fresh_episodes(tmp_path, monkeypatch, c
     assert {r["episodes"] for r in rows} == {"2"} and {r["within_sampling_error"] for r in rows} <= {"True", "False"}
     assert (tmp_path / "recheck.json").is_file()
     assert "of 2 shipped policies reproduce" in capsys.readouterr().out
+    before = out.read_bytes()
+    (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
+    bad_index = tmp_path / "gone"
+    bad_index.mkdir()
+    (bad_index / "index.csv").write_text(csv_text(INDEX_FIELDS, [{**pick[0], "path": "results/policies/nope.pt"}]))
+    for extra, words in ((["--table2", str(tmp_path / "bad.csv")], "no column damper"),
+                         (["--dir", str(bad_index)], "missing checkpoint")):
+        assert main([*args, *extra, "--episodes", "1"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and words in err, err
+    assert out.read_bytes() == before  # nothing half-written
