@@ -182,6 +182,7 @@ def evaluate(
 ) -> None:
     """Held-out success and collision of every shipped policy, and its wind sweep (Beaufort 0-5; the masters,
     i.e. the whole hierarchy, in the sweep only: their held-out success is Table 2's)."""
+    from agents.checkpoint import CheckpointError
     from agents.io import atomic_write_json, atomic_write_text, manifest
     from reproductions.subpolicies import (HELDOUT_FIELDS, HELDOUT_SEED, INDEX_FIELDS, SWEEP_FIELDS, csv_text,
                                            headline_rows, heldout_rows, plot_wind_sweep, read_index,
@@ -195,11 +196,15 @@ def evaluate(
     dampers, difficulties = {d.value for d in damper}, {x.value for x in difficulty}
     chosen = [r for r in index if (not wanted or r["policy"] in wanted) and (not dampers or r["damper"] in dampers)
               and (not difficulties or r["difficulty"] in difficulties)]
+    _refuse_missing(folder, chosen)
     masters = [r for r in chosen if r["policy"] == "master"]  # the hierarchy: in the wind sweep only
     chosen = [r for r in chosen if r["policy"] != "master"]  # (its held-out success is Table 2's)
     repo_root = Path(".")
     t0 = time.perf_counter()
-    held = heldout_rows(chosen, repo_root, episodes, progress=_say, shipped=index)
+    try:
+        held = heldout_rows(chosen, repo_root, episodes, progress=_say, shipped=index)
+    except CheckpointError as exc:
+        raise UserError(str(exc)) from None
     by_path = headline_rows(held)
     for r in index:
         if r["path"] in by_path:
@@ -217,7 +222,10 @@ def evaluate(
     held_all = merged("heldout.csv", held)
     atomic_write_text(out / "heldout.csv", csv_text(HELDOUT_FIELDS, held_all))
     swept = chosen + masters
-    sweep = wind_sweep_rows(swept, repo_root, sweep_episodes, progress=_say, shipped=index) if sweep_episodes else []
+    try:
+        sweep = wind_sweep_rows(swept, repo_root, sweep_episodes, progress=_say, shipped=index) if sweep_episodes else []
+    except CheckpointError as exc:  # e.g. a master's sub-policy file
+        raise UserError(f"{exc} (held-out rows written; the wind sweep was not)") from None
     evaluated |= {r["path"] for r in masters} if sweep else set()
     if sweep:
         for r in sweep:
@@ -264,10 +272,7 @@ def recheck(
         raise UserError(f"invalid --dir {str(folder)!r}: allowed a folder with index.csv (plmr policies ship)")
     wanted = {p.value for p in policy}
     index = _read_table(index_path, INDEX_FIELDS, "--dir", "index.csv of plmr policies ship")
-    missing = [r["path"] for r in index if (not wanted or r["policy"] in wanted) and not Path(r["path"]).is_file()]
-    if missing:
-        raise UserError(f"invalid --dir {str(folder)!r}: index.csv names {len(missing)} missing checkpoint(s), e.g. "
-                        f"{missing[0]!r} (run from the repository root); allowed only existing files")
+    _refuse_missing(folder, [r for r in index if not wanted or r["policy"] in wanted])
     per_seed = []
     if not wanted or "master" in wanted:
         if not table2.is_file():
@@ -302,3 +307,11 @@ def _read_table(path: Path, columns: tuple[str, ...], flag: str, allowed: str) -
     if lacking:
         raise UserError(f"invalid {flag} {str(path)!r}: no column {', '.join(lacking)}; allowed {allowed}")
     return rows
+
+
+def _refuse_missing(folder: Path, rows: list[dict[str, str]]) -> None:
+    """One line, before any evaluation, when ``folder``'s index.csv names checkpoints that are not there."""
+    missing = [r["path"] for r in rows if not Path(r["path"]).is_file()]
+    if missing:
+        raise UserError(f"invalid --dir {str(folder)!r}: index.csv names {len(missing)} missing checkpoint(s), e.g. "
+                        f"{missing[0]!r} (run from the repository root); allowed only existing files")

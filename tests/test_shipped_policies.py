@@ -221,3 +221,7 @@ def test_policies_recheck_reevaluates_on_fresh_episodes(tmp_path, monkeypatch, c
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and words in err, err
     assert out.read_bytes() == before  # nothing half-written
+    assert main(["policies", "evaluate", "--dir", str(bad_index), "--out", str(tmp_path / "ev"), "--episodes", "1",
+                 "--sweep-episodes", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "missing checkpoint" in err and not (tmp_path / "ev").exists()
