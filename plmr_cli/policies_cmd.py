@@ -1,4 +1,5 @@
-"""``plmr policies ship|ensemble|evaluate|recheck``: the shipped trained policies (results/policies/) and their report."""
+"""``plmr policies ship|ensemble|evaluate|recheck``: the shipped trained policies (results/policies/), their
+report and its recheck on fresh episodes."""
 from __future__ import annotations
 
 import json
@@ -223,7 +224,8 @@ def evaluate(
     atomic_write_text(out / "heldout.csv", csv_text(HELDOUT_FIELDS, held_all))
     swept = chosen + masters
     try:
-        sweep = wind_sweep_rows(swept, repo_root, sweep_episodes, progress=_say, shipped=index) if sweep_episodes else []
+        sweep = (wind_sweep_rows(swept, repo_root, sweep_episodes, progress=_say, shipped=index)
+                 if sweep_episodes else [])
     except CheckpointError as exc:  # e.g. a master's sub-policy file
         raise UserError(f"{exc} (held-out rows written; the wind sweep was not)") from None
     evaluated |= {r["path"] for r in masters} if sweep else set()
