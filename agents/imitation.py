@@ -137,10 +137,7 @@ def behaviour_clone(actor: torch.nn.Module, obs: np.ndarray, target: np.ndarray,
         for k in range(0, len(x), batch_size):
             idx = perm[k:k + batch_size]
             pred = (actor(x[idx]) - bias) / scale
-            if w is None:
-                loss = imitation_loss(pred, y[idx])
-            else:
-                loss = torch.mean(w[idx] * torch.sum((pred - y[idx]) ** 2, dim=1))
+            loss = imitation_loss(pred, y[idx], None if w is None else w[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

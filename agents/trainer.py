@@ -60,6 +60,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -301,6 +302,10 @@ class EnvFactory:
             return self
         return EnvFactory(self.policy, self.damper, self.difficulty, self.env_id, {**self.env_kwargs, **extra},
                           dict(self.sub_policies))
+
+    def with_difficulty(self, difficulty: str) -> EnvFactory:
+        """This factory on another difficulty (its targets and winds, sim2d/data/difficulty.toml)."""
+        return dataclasses.replace(self, difficulty=difficulty)
 
     def as_dict(self) -> dict[str, Any]:
         return {"policy": self.policy, "damper": self.damper, "difficulty": self.difficulty, "env_id": self.env_id,

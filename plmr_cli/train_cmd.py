@@ -325,12 +325,10 @@ def _with_task(factory: Any, difficulty: DifficultyName | None, beaufort: int | 
     if factory.env_id is not None:
         flag = "--difficulty" if difficulty is not None else "--beaufort"
         raise UserError(f"{flag}: allowed only for a checkpoint of a plmr env, this one is of {factory.env_id!r}")
-    import dataclasses
-
     from reproductions.subpolicies import BEAUFORT_SWEEP
 
     if difficulty is not None:
-        factory = dataclasses.replace(factory, difficulty=difficulty.value)
+        factory = factory.with_difficulty(difficulty.value)
     if beaufort is not None:
         factory = factory.with_kwargs({"wind": BEAUFORT_SWEEP[beaufort]})
     return factory

@@ -51,8 +51,6 @@ def evaluate_file(path: str | Path, episodes: int, seed: int, difficulty: str | 
                   **env_extra: Any) -> dict[str, Any]:
     """Evaluate the policy checkpoint ``path`` in the env it was trained on (the env factory its training run
     stored in it), on ``difficulty`` instead of its own if given, with ``env_extra`` keyword arguments on top."""
-    import dataclasses
-
     from agents.checkpoint import CheckpointError, load_meta, load_policy, trainer_env_factory
     from agents.evaluate import evaluate_policy
     from agents.trainer import EnvFactory
@@ -62,7 +60,7 @@ def evaluate_file(path: str | Path, episodes: int, seed: int, difficulty: str | 
         raise CheckpointError(f"checkpoint {str(path)!r} stores no training run's env (not from plmr train)")
     factory = EnvFactory(**stored)
     if difficulty is not None:
-        factory = dataclasses.replace(factory, difficulty=difficulty)
+        factory = factory.with_difficulty(difficulty)
     return evaluate_policy(load_policy(path), factory.with_kwargs(env_extra), episodes, seed)
 
 
