@@ -13,6 +13,7 @@ from plmr_cli.common import DifficultyName as Difficulty
 from plmr_cli.common import PolicyName
 from plmr_cli.errors import UserError
 from plmr_cli.main import app
+from reproductions.recheck import RECHECK_SEED
 
 policies_app = typer.Typer(help="Ship trained policies as small checkpoints and evaluate the shipped ones.",
                            no_args_is_help=True)
@@ -251,24 +252,23 @@ def recheck(
                                 help="Table 2's per-seed rows: the masters' published success."),
     out: Path = typer.Option(Path("results/policies/recheck.csv"), "--out", help="The CSV to write (and its "
                                                                                   ".json manifest beside it)."),
-    seed: int = typer.Option(5_000_000, "--seed", min=0, help="Seed of the first fresh episode (episode i: seed + i)."),
+    seed: int = typer.Option(RECHECK_SEED, "--seed", min=0,
+                             help="Seed of the first fresh episode (episode i: seed + i)."),
     episodes: int = typer.Option(100, "--episodes", min=1, max=100_000, help="Fresh episodes per policy."),
     policy: list[PolicyName] = typer.Option([], "--policy", help="Only these policies (default: all indexed)."),
 ) -> None:
     """Every shipped policy on fresh episodes against the success it publishes (index.csv, Table 2), with a
     two-proportion z-test: does it reproduce within sampling error? (reproductions/recheck.py)"""
+    from agents.checkpoint import CheckpointError
     from agents.io import atomic_write_json, atomic_write_text, manifest
-    from reproductions.recheck import FIELDS, overlaps_used, recheck_rows, summary_line
-    from reproductions.subpolicies import csv_text, read_index
+    from reproductions.recheck import FIELDS, TABLE2_COLUMNS, USED_SPAN, overlaps_used, recheck_rows, summary_line
+    from reproductions.subpolicies import INDEX_FIELDS, csv_text
 
     used = overlaps_used(seed, episodes)
     if used is not None:
         raise UserError(f"invalid --seed {seed}: its {episodes} episodes overlap those from {used:,} (actor choice, "
-                        f"Table 2 or held-out); allowed a seed outside {used:,}..{used + 99_999:,}, e.g. 5000000")
-    from agents.checkpoint import CheckpointError
-    from reproductions.recheck import TABLE2_COLUMNS
-    from reproductions.subpolicies import INDEX_FIELDS
-
+                        f"Table 2 or held-out); allowed a seed outside {used:,}..{used + USED_SPAN - 1:,}, "
+                        f"e.g. {RECHECK_SEED}")
     index_path = folder / "index.csv"
     if not index_path.is_file():
         raise UserError(f"invalid --dir {str(folder)!r}: allowed a folder with index.csv (plmr policies ship)")
@@ -298,11 +298,10 @@ def _read_table(path: Path, columns: tuple[str, ...], flag: str, allowed: str) -
     """The rows of the CSV ``path``, refused in one line unless it has ``columns``."""
     import csv
 
-    from reproductions.subpolicies import read_index
-
     try:
-        rows = read_index(path)
-        header = rows[0].keys() if rows else next(csv.reader(path.open(newline="")), [])
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            header, rows = reader.fieldnames or [], list(reader)
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise UserError(f"invalid {flag} {str(path)!r}: {exc}; allowed {allowed}") from None
     lacking = [c for c in columns if c not in header]

@@ -61,10 +61,10 @@ def recheck_rows(index: list[dict[str, str]], repo_root: Path, episodes: int, se
     """One row per operation policy of ``index`` (rows of ``index.csv``) with a published held-out success, and one
     per Table 2 hierarchical row (``table2_per_seed``) that a master of ``index`` serves; only ``policies`` if
     given (the local policies' leads are still found in the whole ``index``)."""
-    wanted = set(policies)
     from reproductions.shipped import rows_for
     from reproductions.subpolicies import evaluate_file
 
+    wanted = set(policies)
     rows = []
 
     def add(entry: dict[str, str], start: str, published_in: str, n0: int, p0: float, result: dict[str, Any],
