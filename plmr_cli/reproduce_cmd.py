@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from plmr_cli.common import check_cache_env, check_mpl_backend, check_writable
+from plmr_cli.common import DamperName, DifficultyName, check_cache_env, check_mpl_backend, check_writable
 from plmr_cli.errors import UserError
 from plmr_cli.main import app
 
@@ -36,6 +36,13 @@ def reproduce(
     artefact: Artefact = typer.Argument(..., help="What to reproduce: fig4, fig5, table2 or all (+ claims.md)."),
     preset: PresetName = typer.Option(PresetName.quick, "--preset", help="Budgets, seeds and workers (reproductions/presets/*.toml)."),
     seeds: int | None = typer.Option(None, "--seeds", min=1, max=100, help="Training seeds (default: the preset's)."),
+    first_seed: int | None = typer.Option(None, "--first-seed", min=0, max=1_000_000,
+                                          help="First training seed (default: the preset's, 0): e.g. 10 trains seeds "
+                                               "10, 11, ... that no shipped policy used."),
+    dampers: list[DamperName] | None = typer.Option(None, "--damper", help="Only this Table 2 damper (repeatable; "
+                                                    "default: the preset's)."),
+    difficulties: list[DifficultyName] | None = typer.Option(None, "--difficulty", help="Only this Table 2 "
+                                                             "difficulty (repeatable; default: the preset's)."),
     workers: int | None = typer.Option(None, "--workers", min=1, max=64, help="Jobs run in parallel (default: the preset's)."),
     out: Path = typer.Option(Path("results"), "--out", help="Results folder (artefacts; the policy cache goes in OUT/cache)."),
     cache_dir: Path | None = typer.Option(None, "--cache", help="Policy cache folder (default OUT/cache)."),
@@ -57,9 +64,14 @@ def reproduce(
     from reproductions.runner import reproduce as run
 
     try:
-        chosen = load_preset(preset.value).with_overrides(seeds=seeds, workers=workers)
+        chosen = load_preset(preset.value).with_overrides(
+            seeds=seeds, workers=workers, first_seed=first_seed, dampers=[d.value for d in dampers or []],
+            difficulties=[d.value for d in difficulties or []])
     except (PresetError, ValueError) as exc:
         raise UserError(str(exc).splitlines()[0]) from None
+    if policies is not None and chosen.first_seed != 0:
+        raise UserError(f"invalid --first-seed {chosen.first_seed}: --policies evaluates the shipped policies' own "
+                        "seeds (allowed: 0, or no --policies)")
     if address is not None and backend is not BackendName.ray:
         raise UserError(f"invalid --address {address!r}: allowed only with --backend ray")
     if address is not None and not address.strip():

@@ -46,7 +46,7 @@ def _fresh(folder: Path, plan_hash: str, resume: bool) -> bool:
 def _manifest(req: Request, planned: Planned, kind: str, jobs: list[Job], results: dict[str, Any], t0: float,
               plan_hash: str, **extra: Any) -> dict[str, Any]:
     p = req.preset
-    return manifest(p.model_dump(by_alias=True), seeds=list(range(p.seeds)), kind=kind, plan_hash=plan_hash,
+    return manifest(p.model_dump(by_alias=True), seeds=list(p.seed_range), kind=kind, plan_hash=plan_hash,
                     preset=p.name, budgets=budget_table(p), apce_workers_per_run=p.train.apce_workers,
                     parallel_jobs=p.workers, imitation={"available": planned.plan.imitation_available,
                                                         "reason": planned.plan.imitation_reason,
@@ -67,16 +67,16 @@ def write_fig4(req: Request, planned: Planned, results: dict[str, Any], plan_has
     folder = req.out / "fig4"
     d, diff = p.fig4.damper, train_difficulty(p, p.fig4.difficulty)
     unavailable = {}
-    imit_id = f"global-imitation/{d}/{diff}/s0"
+    imit_id = f"global-imitation/{d}/{diff}/s{p.first_seed}"
     if imit_id not in planned.plan.runs:
         unavailable["imitation"] = (planned.plan.imitation_reason if not planned.plan.imitation_available else
                                     f"disabled by preset {p.name!r} (fig4.imitation_arm = false)")
     else:
         errs = [results.get(f"train:{planned.plan.runs[f'global-imitation/{d}/{diff}/s{s}'].key}", {}).get("failed")
-                for s in range(p.seeds)]
+                for s in p.seed_range]
         if any(errs):
             unavailable["imitation"] = f"imitation training failed: {next(e for e in errs if e)}"
-    written = fig4.write_fig4(folder, planned.plan.runs, p.seeds, (d, diff), unavailable)
+    written = fig4.write_fig4(folder, planned.plan.runs, p.seed_range, (d, diff), unavailable)
     plots.save(plots.plot_fig4(folder, p.fig4.smooth,
                                f"Fig. 4 (ours, preset {p.name}, trained on {d} {diff}): training curves, mean over "
                                f"{p.seeds} seed(s), band = min–max"), folder / "fig4")

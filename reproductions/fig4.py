@@ -62,7 +62,7 @@ def convert_evals(src: Path, dst: Path, seed: int) -> int:
     return len(rows)
 
 
-def write_fig4(out_dir: Path, runs: dict[str, Any], seeds: int, setting: tuple[str, str],
+def write_fig4(out_dir: Path, runs: dict[str, Any], seeds: range, setting: tuple[str, str],
                unavailable: dict[str, str]) -> dict[str, Any]:
     """Copy every arm's training episodes into ``out_dir``; ``runs`` maps plan run ids to PolicyRun.
 
@@ -81,7 +81,7 @@ def write_fig4(out_dir: Path, runs: dict[str, Any], seeds: int, setting: tuple[s
                 written[f"{panel}/{method}"] = "unavailable"
                 continue
             n = []
-            for seed in range(seeds):
+            for seed in seeds:
                 run = runs[f"{role}/{damper}/{diff}/s{seed}"]
                 weight = MASTER_STEP_WEIGHT if run.policy == "master" else 1
                 n.append(convert_episodes(run.folder / "episodes.csv", folder / f"seed{seed}.csv", seed, weight))

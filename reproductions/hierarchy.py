@@ -206,11 +206,11 @@ def plan_policies(preset: Preset, cache_dir: Path, settings: list[tuple[str, str
     if fig4:
         trained = sorted(set(trained) | {(preset.fig4.damper, train_difficulty(preset, preset.fig4.difficulty))})
     for damper, diff in trained:
-        for seed in range(preset.seeds):
+        for seed in preset.seed_range:
             _plan_setting(plan, preset, cache_dir, damper, diff, seed)
     if fig4:
         damper, diff = preset.fig4.damper, train_difficulty(preset, preset.fig4.difficulty)
-        for seed in range(preset.seeds):
+        for seed in preset.seed_range:
             subs = {name: plan.runs[run_id(name, damper, diff, seed)] for name in SUB_POLICIES}
             _add_master(plan, preset, cache_dir, "dqn", damper, diff, seed, subs)
             for init in ("none", "imitation"):

@@ -58,7 +58,7 @@ def table2_settings(preset: Preset) -> list[tuple[str, str]]:
 
 def needed_run_ids(preset: Preset, artefacts: tuple[str, ...], plan: Plan) -> list[str]:
     ids: list[str] = []
-    seeds = range(preset.seeds)
+    seeds = preset.seed_range
     if "fig4" in artefacts:
         d, diff = preset.fig4.damper, train_difficulty(preset, preset.fig4.difficulty)
         for s in seeds:
@@ -192,7 +192,7 @@ def make_plan(req: Request) -> Planned:
     if "table2" in req.artefacts:
         for damper, diff0 in table2_settings(preset):
             diff = train_difficulty(preset, diff0)
-            for seed in range(preset.seeds):
+            for seed in preset.seed_range:
                 paths, keys = _hier_paths(plan, damper, diff, seed)
                 single = plan.runs[f"single/{damper}/{diff}/s{seed}"]
                 hier_deps = tuple(key_of[f"{r}/{damper}/{diff}/s{seed}"] for r in ("master-ddqn", *SUB_POLICIES))

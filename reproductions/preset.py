@@ -304,7 +304,9 @@ class Preset(_Strict):
 
     name: str
     description: str
-    seeds: int = Field(ge=1, le=100, description="Training seeds 0..seeds-1 for every policy.")
+    seeds: int = Field(ge=1, le=100, description="How many training seeds: first_seed .. first_seed + seeds - 1.")
+    first_seed: int = Field(0, ge=0, le=1_000_000, description="The first training seed (0 in every shipped preset; "
+                                                                "another start trains seeds nobody selected on).")
     workers: int = Field(1, ge=1, le=64, description="Training/evaluation jobs run in parallel (processes).")
     budgets: Budgets
     train: TrainSettings = Field(default_factory=TrainSettings)
@@ -315,18 +317,34 @@ class Preset(_Strict):
 
     @model_validator(mode="after")
     def _fig5_seed(self) -> Preset:
-        if self.fig5.training_seed >= self.seeds:
-            raise ValueError(f"fig5.training_seed {self.fig5.training_seed} must be below seeds {self.seeds}")
+        if self.fig5.training_seed not in self.seed_range:
+            raise ValueError(f"fig5.training_seed {self.fig5.training_seed} must be one of the training seeds "
+                             f"{self.first_seed}..{self.seed_range[-1]}")
         return self
 
-    def with_overrides(self, seeds: int | None = None, workers: int | None = None) -> Preset:
-        """A copy with the command line's ``--seeds`` / ``--workers`` applied."""
+    @property
+    def seed_range(self) -> range:
+        """The training seeds of every policy of the preset."""
+        return range(self.first_seed, self.first_seed + self.seeds)
+
+    def with_overrides(self, seeds: int | None = None, workers: int | None = None, first_seed: int | None = None,
+                       dampers: list[str] | None = None, difficulties: list[str] | None = None) -> Preset:
+        """A copy with the command line's ``--seeds`` / ``--first-seed`` / ``--workers`` / ``--damper`` /
+        ``--difficulty`` applied (the last two: which Table 2 settings are trained and evaluated)."""
         data = self.model_dump(by_alias=True)
         if seeds is not None:
             data["seeds"] = seeds
-            data["fig5"]["training_seed"] = min(data["fig5"]["training_seed"], seeds - 1)
+        if first_seed is not None:
+            data["first_seed"] = first_seed
+        if seeds is not None or first_seed is not None:  # Fig. 5 keeps its seed's place among the training seeds
+            offset = min(data["fig5"]["training_seed"] - self.first_seed, data["seeds"] - 1)
+            data["fig5"]["training_seed"] = data["first_seed"] + max(offset, 0)
         if workers is not None:
             data["workers"] = workers
+        if dampers:
+            data["table2"]["dampers"] = list(dict.fromkeys(dampers))
+        if difficulties:
+            data["table2"]["difficulties"] = list(dict.fromkeys(difficulties))
         return Preset.model_validate(data)
 
 

@@ -137,3 +137,29 @@ def test_reproduce_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
     assert "preset 'paper'" in text and "5 seed(s)" in text and "first estimate" in text
     assert "train tighten steps: 40 job(s)" in text  # 4 settings x 5 seeds x 2 stages (first/transfer, reseat)
     assert not out.exists()
+
+
+def test_first_seed_and_settings_train_other_seeds_of_the_chosen_settings_only(tmp_path, capsys):
+    """``--first-seed 10 --seeds 2 --damper FD-5 --difficulty low``: seeds 10 and 11 of FD-5 low and nothing
+    else; the global ensemble's members 10, 12, 14 and 11, 13, 15 are disjoint from each other and from seeds 0-9;
+    Fig. 5 keeps its place among the training seeds; the shipped-policy mode refuses another first seed."""
+    from plmr_cli.main import main
+
+    paper = load_preset("paper").with_overrides(seeds=2, first_seed=10, dampers=["FD-5"], difficulties=["low"])
+    assert list(paper.seed_range) == [10, 11] and paper.fig5.training_seed == 10
+    plan = _plan(paper, tmp_path / "a", [("FD-5", "low")])
+    seeds = {r.seed for r in plan.runs.values()}
+    assert seeds == {10, 11} and {r.damper for r in plan.runs.values()} == {"FD-5"}
+    members = sorted(s + j * plan.runs[f"global/FD-5/low/s{s}"].config["ensemble_seed_stride"]
+                     for s in (10, 11) for j in range(3))
+    assert members == list(range(10, 16))
+    assert load_preset("paper").with_overrides(seeds=3).fig5.training_seed == 0  # unchanged default
+    with pytest.raises(ValueError, match="training_seed"):
+        parse_preset({**load_preset("paper").model_dump(by_alias=True), "first_seed": 4})
+    out = tmp_path / "results"
+    assert main(["reproduce", "table2", "--preset", "paper", "--seeds", "2", "--first-seed", "10", "--damper", "FD-5",
+                 "--difficulty", "low", "--dry-run", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "2 seed(s)" in text and "train tighten steps: 4 job(s)" in text and not out.exists()
+    assert main(["reproduce", "table2", "--first-seed", "3", "--policies", "results/policies"]) == 2
+    assert "invalid --first-seed 3" in capsys.readouterr().err
