@@ -115,6 +115,16 @@ def inverse_kinematics(
     return sols
 
 
+def trace_path(prev: dict[int, int], end: int, nodes: list[np.ndarray]) -> list[np.ndarray]:
+    """Joint-space waypoints from a shortest-path search's root to node ``end``, by the search's predecessor
+    map ``prev`` (the planners of :mod:`sim2d.scripted` and :mod:`agents.expert.planner`)."""
+    path = [nodes[end]]
+    while end in prev:
+        end = prev[end]
+        path.append(nodes[end])
+    return path[::-1]
+
+
 def within_limits(q: np.ndarray, robot: RobotParams) -> bool:
     return bool(np.all(q >= np.asarray(robot.joint_lower) - 1e-9) and np.all(q <= np.asarray(robot.joint_upper) + 1e-9))
 

@@ -257,11 +257,7 @@ class ScriptedController:
                 dist[i] = d
             done.add(i)
             if i in goal_ids:
-                path = [nodes[i]]
-                while i in prev:
-                    i = prev[i]
-                    path.append(nodes[i])
-                return path[::-1][1:]
+                return geometry.trace_path(prev, i, nodes)[1:]
             for j in range(len(nodes)):
                 if j in done:
                     continue

@@ -477,11 +477,7 @@ class _Forest:
                 continue
             done.add(i)
             if i in self.goal_ids:
-                path = [self.nodes[i]]
-                while i in prev:
-                    i = prev[i]
-                    path.append(self.nodes[i])
-                return path[::-1]
+                return geometry.trace_path(prev, i, self.nodes)
             for j in self.edges[i]:
                 nd = d + float(np.abs(self.nodes[j] - self.nodes[i]) @ weights)
                 if nd < dist.get(j, math.inf):
