@@ -260,7 +260,7 @@ def bench_seed_batch(env_id: str, steps: int, seed: int, learning_starts: int, k
             summary = build_trainer(cfg.model_copy(update={"seed": s}), f"{out}/solo-s{s}", quiet=True,
                                     progress=False).run()
             wall, done = wall + summary["loop_wall_s"], done + summary["loop_wall_s"] * summary["loop_steps_per_s"]
-        batch = SeedBatch(cfg, seeds, f"{out}/batch", quiet=True, progress=False)
+        batch = SeedBatch.of_seeds(cfg, seeds, f"{out}/batch", quiet=True, progress=False)
         batch.run()
     sequential, batched = done / wall, batch.loop_steps / batch.loop_wall_s
     return {"seed_batch_k": k, "seed_sequential_steps_per_s": sequential, "seed_batch_steps_per_s": batched,

@@ -15,6 +15,10 @@ seed that reaches it leaves the batch and the others go on. A batch resumes (``-
 seed's folder holds a checkpoint at the same env step, as an interrupted batch leaves them. One in-process
 worker per seed only (``workers = 1``: exact, as a single run). The master's DQN/DDQN batches too
 (:class:`agents.seed_batch_dqn.BatchedDQN`), its epsilon-greedy acting per seed.
+
+The seeds may also differ in what they start from or drive (``init_from``, a master's ``sub_policies``) and
+be written anywhere (:class:`SeedBatch` takes one config and one folder per seed): ``plmr reproduce`` batches
+the seeds of a preset's policy that way, each into its own cache folder.
 """
 from __future__ import annotations
 
@@ -41,6 +45,10 @@ from agents.trainer import (RESUME_FILE, ResumeError, Trainer, TrainingInterrupt
 def seed_dir(out: str | Path, seed: int) -> Path:
     """The folder of ``seed`` in a batch written to ``out``."""
     return Path(out) / f"s{int(seed)}"
+
+
+#: what the configs of one batch may differ in besides the seed: each seed's own start and sub-policies
+PER_SEED_FIELDS = ("seed", "init_from", "sub_policies")
 
 
 def check_batchable(config: TrainConfig, seeds: Sequence[int]) -> None:
@@ -166,22 +174,49 @@ class _GlobalRNG:
             self.torch, self.numpy = torch.get_rng_state(), np.random.get_state()
 
 
-class SeedBatch:
-    """K :class:`~agents.trainer.Trainer` s (one per seed) driven in lockstep around one :class:`BatchedDDPG`."""
+def check_same_but_seed(configs: Sequence[TrainConfig]) -> None:
+    """A one-line :class:`ConfigError` unless the configs differ only in :data:`PER_SEED_FIELDS`."""
+    if not configs:
+        raise ConfigError("a seed batch needs at least one config")
+    drop = set(PER_SEED_FIELDS)
+    first = configs[0].model_dump(exclude=drop)
+    for c in configs[1:]:
+        other = c.model_dump(exclude=drop)
+        if other != first:
+            key = next(k for k in sorted(set(first) | set(other)) if first.get(k) != other.get(k))
+            raise ConfigError(f"configs of one seed batch differ in {key!r}: allowed only {', '.join(PER_SEED_FIELDS)}")
+    check_batchable(configs[0], [c.seed for c in configs])
 
-    def __init__(self, config: TrainConfig, seeds: Sequence[int], out_dir: str | Path, *, resume: bool = False,
+
+class SeedBatch:
+    """K :class:`~agents.trainer.Trainer` s (one per seed) driven in lockstep around one :class:`BatchedDDPG`.
+
+    ``SeedBatch(configs, folders)``: seed k trains ``configs[k]`` into ``folders[k]`` (the configs differ only in
+    :data:`PER_SEED_FIELDS`); :func:`train_seeds` is the ``plmr train --seeds`` form, one config into ``OUT/s{seed}``.
+    """
+
+    def __init__(self, configs: Sequence[TrainConfig], folders: Sequence[str | Path], *, resume: bool = False,
                  quiet: bool = False, progress: bool | None = None) -> None:
-        check_batchable(config, seeds)
-        self.config, self.seeds, self.out_dir = config, [int(s) for s in seeds], Path(out_dir)
-        self.trainers: list[Trainer] = []
-        for s in self.seeds:
-            cfg = config.model_copy(update={"seed": s})
-            self.trainers.append(build_trainer(cfg, seed_dir(out_dir, s), resume=resume, quiet=True, progress=False))
+        if len(configs) != len(folders):
+            raise ConfigError(f"{len(configs)} configs for {len(folders)} folders: allowed one folder per seed")
+        check_same_but_seed(configs)
+        self.config, self.seeds = configs[0], [int(c.seed) for c in configs]
+        dirs = [Path(f) for f in folders]
+        self.out_dir = dirs[0].parent if len({d.parent for d in dirs}) == 1 else Path(".")
+        self.trainers: list[Trainer] = [build_trainer(c, d, resume=resume, quiet=True, progress=False)
+                                        for c, d in zip(configs, dirs)]
         # One progress bar (or log line) for the batch, as a Trainer decides it for one run.
         self.show_progress = (not quiet and sys.stderr.isatty()) if progress is None else progress
         self.log_progress = not quiet and progress is None and not sys.stdout.isatty()
         self.rngs: list[_GlobalRNG] = []
         self.loop_wall_s, self.loop_steps = 0.0, 0
+
+    @classmethod
+    def of_seeds(cls, config: TrainConfig, seeds: Sequence[int], out_dir: str | Path, **kwargs: Any) -> SeedBatch:
+        """``config`` at each of ``seeds``, into ``out_dir/s{seed}`` (``plmr train --seeds``)."""
+        check_batchable(config, seeds)
+        configs = [config.model_copy(update={"seed": int(s)}) for s in seeds]
+        return cls(configs, [seed_dir(out_dir, s) for s in seeds], **kwargs)
 
     # ---- top level --------------------------------------------------------------------------------
     def run(self) -> list[dict[str, Any]]:
@@ -338,5 +373,6 @@ class SeedBatch:
 
 
 def train_seeds(config: TrainConfig, seeds: Sequence[int], out_dir: str | Path, **kwargs: Any) -> list[dict[str, Any]]:
-    """Build and run a :class:`SeedBatch`; the seeds' summaries."""
-    return SeedBatch(config, seeds, out_dir, **kwargs).run()
+    """Build and run a :class:`SeedBatch` of ``config`` at each of ``seeds`` into ``out_dir/s{seed}``; the seeds'
+    summaries."""
+    return SeedBatch.of_seeds(config, seeds, out_dir, **kwargs).run()

@@ -180,7 +180,7 @@ def train(
         if seed_list is not None:
             from agents.seed_batch_run import SeedBatch
 
-            summaries = SeedBatch(cfg, seed_list, out, resume=resume, quiet=quiet).run()
+            summaries = SeedBatch.of_seeds(cfg, seed_list, out, resume=resume, quiet=quiet).run()
             if not quiet:
                 for summary in summaries:
                     _report(cfg, summary)

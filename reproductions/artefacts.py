@@ -175,7 +175,7 @@ def _unit_rates(jobs: list[Job], results: dict[str, Any]) -> dict[str, float]:
         secs = r.get("train_wall_s") if j.stage == "train" else (None if (j.ready or r.get("cached")) else r.get("wall_s"))
         if secs is None or not j.units:
             continue
-        if j.stage == "train" and j.kwargs["config"].get("init") == "imitation" and not (j.ready or r.get("cached")):
+        if j.stage == "train" and j.kwargs.get("config", {}).get("init") == "imitation" and not (j.ready or r.get("cached")):
             init = tot.setdefault("imitation init (per run)", [0.0, 0.0])  # expert data + cloning, before training
             init[0] += max(0.0, float(r.get("wall_s", 0.0)) - float(secs))
             init[1] += 1

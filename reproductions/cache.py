@@ -98,19 +98,63 @@ def train_cached(config: dict[str, Any], folder: str | Path, resume: bool = Fals
     cached = is_finished(folder)
     if not cached:
         cfg = TrainConfig.model_validate(config)
-        again = resume and (folder / "resume.pt").is_file()
-        if folder.exists() and not again:
-            shutil.rmtree(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        trainer = build_trainer(cfg, folder, resume=again, quiet=True)
+        trainer = build_trainer(cfg, folder, resume=_fresh_folder(folder, resume), quiet=True)
         trainer.run()
+    return _run_result(folder, cached, time.perf_counter() - t0, time.process_time() - c0)
+
+
+def _fresh_folder(folder: Path, resume: bool) -> bool:
+    """Make ``folder`` ready to train into: kept when ``resume`` and it holds a checkpoint (True), else emptied."""
+    again = resume and (folder / "resume.pt").is_file()
+    if folder.exists() and not again:
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    return again
+
+
+def _run_result(folder: Path, cached: bool, wall_s: float, cpu_s: float, share: int = 1) -> dict[str, Any]:
+    """What a training job returns about the finished run in ``folder``; ``share``: the seeds of a batch that
+    shared its process, whose summaries each hold the whole batch's wall-clock."""
     summary = json.loads((folder / "summary.json").read_text())
     return {
-        "path": str(folder / "agent.pt"), "folder": str(folder), "cached": cached,
-        "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+        "path": str(folder / "agent.pt"), "folder": str(folder), "cached": cached, "wall_s": wall_s, "cpu_s": cpu_s,
         "env_steps": int(summary["env_steps"]), "episodes": int(summary["episodes"]),
-        "train_wall_s": float(summary["wall_time_s"]), "imitation": _imitation_note(folder),
+        "train_wall_s": float(summary["wall_time_s"]) / share, "imitation": _imitation_note(folder),
     }
+
+
+def train_batch_cached(configs: list[dict[str, Any]], folders: list[str], resume: bool = False) -> dict[str, Any]:
+    """Train the seeds ``configs`` (one policy's, differing only in ``agents.seed_batch_run.PER_SEED_FIELDS``) into
+    ``folders`` as one seed batch (``agents.seed_batch_run.SeedBatch``), those not already there.
+
+    Returns ``wall_s`` / ``cpu_s`` of this call and ``members``: each folder's :func:`train_cached` result (its
+    ``wall_s`` 0, its ``train_wall_s`` its share of the batch's). An interrupted batch whose seeds stopped at
+    different env steps (it can only have been run seed by seed) resumes seed by seed."""
+    from agents.run_config import TrainConfig
+    from agents.seed_batch_run import SeedBatch
+    from agents.trainer import ResumeError
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    dirs = [Path(f) for f in folders]
+    todo = [k for k, d in enumerate(dirs) if not is_finished(d)]
+    if todo:
+        cfgs = [TrainConfig.model_validate(configs[k]) for k in todo]
+        again = [_fresh_folder(dirs[k], resume) for k in todo]
+        try:
+            SeedBatch(cfgs, [dirs[k] for k in todo], resume=any(again), quiet=True, progress=False).run()
+        except ResumeError:
+            for k in todo:
+                train_cached(configs[k], dirs[k], resume=True)
+    members = {str(d): _run_result(d, k not in todo, 0.0, 0.0, share=len(todo) if k in todo else 1)
+               for k, d in enumerate(dirs)}
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "members": members,
+            "cached": not todo}
+
+
+def batch_member(folder: str, share: int) -> dict[str, Any]:
+    """A seed of a training batch of ``share`` seeds, after the batch: its run's result, as
+    :func:`train_batch_cached` gave it."""
+    return _run_result(Path(folder), False, 0.0, 0.0, share=share)
 
 
 def _imitation_note(folder: Path) -> Any:

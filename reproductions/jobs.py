@@ -26,6 +26,9 @@ class ReproduceError(RuntimeError):
     """A job failed or the request is impossible; one line naming the job."""
 
 
+BATCH_PREFIX = "train-batch:"  #: the key of a job that trains several seeds' runs in one process
+
+
 @dataclass
 class Job:
     key: str
@@ -39,6 +42,7 @@ class Job:
     optional: bool = False  #: a failure is recorded, not raised (dependants are skipped)
     units: int = 0
     unit_kind: str = ""
+    batch: str = ""  #: a seed of this seed batch's job: its result is read in-process once the batch is done
 
 
 def _call(fn: str, kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -78,7 +82,8 @@ class Progress:
             self.done_actual += wall  # wall-clock: what the user waits for (CPU time hides contention)
         if self.quiet:
             return
-        state = f"FAILED ({failed})" if failed else ("cached" if job.ready or (result or {}).get("cached") else f"{wall:6.1f} s")
+        state = f"FAILED ({failed})" if failed else ("cached" if job.ready or (result or {}).get("cached") else
+                                                    "in batch" if job.batch else f"{wall:6.1f} s")
         el = time.perf_counter() - self.t0
         print(f"plmr reproduce: [{self.n_done:>3}/{self.total}] {job.label:<46} {state:<10} "
               f"elapsed {_hms(el)}  ETA {_hms(self.eta(remaining))}", file=sys.stderr, flush=True)
@@ -165,11 +170,11 @@ def execute(jobs: list[Job], workers: int, progress: Progress, *, backend: str =
         else:
             finish(job, result)
 
-    def can_start(job: Job) -> bool:  # cached jobs and the in-process mode always; the pool when a worker is free
-        return job.ready or pool is None or len(running) < workers
+    def can_start(job: Job) -> bool:  # cached jobs, a batch's seeds and the in-process mode always; the pool
+        return job.ready or bool(job.batch) or pool is None or len(running) < workers  # when a worker is free
 
     def start(job: Job) -> None:
-        if job.ready or pool is None:
+        if job.ready or job.batch or pool is None:
             settle(job, lambda: _call(job.fn, job.kwargs))
         else:
             running[pool.submit(_call, job.fn, job.kwargs)] = job
@@ -191,4 +196,4 @@ def execute(jobs: list[Job], workers: int, progress: Progress, *, backend: str =
     return results
 
 
-__all__ = ["BACKENDS", "Job", "Progress", "ReproduceError", "execute", "release"]
+__all__ = ["BACKENDS", "BATCH_PREFIX", "Job", "Progress", "ReproduceError", "execute", "release"]

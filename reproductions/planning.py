@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from agents.io import atomic_write_json
+from agents.io import atomic_write_json, config_hash
 from reproductions import cache
 from reproductions.hierarchy import SUB_POLICIES, Plan, PolicyRun, plan_policies, train_difficulty
-from reproductions.jobs import Job
+from reproductions.jobs import BATCH_PREFIX, Job
 from reproductions.preset import Preset
 
 ARTEFACTS = ("fig4", "fig5", "table2")
@@ -26,6 +26,8 @@ COST_PER_STEP = {"global": 0.011, "approach": 0.007, "tighten": 0.0155, "single"
 #: trained policy's episodes may last longer or shorter)
 COST_PER_EPISODE = {"hierarchical": 0.11, "oracle": 0.14, "single": 0.38, "scripted": 3.2}
 COST_TRACE = {"hierarchical": 1.5, "scripted reference": 6.0}
+#: seed-env-steps/s of a seed batch against its seeds one by one (docs/seed_batch.md: 1.4-1.6 for 3 seeds)
+SEED_BATCH_SPEEDUP = 1.4
 IMITATION_EXTRA_S = 240.0  # expert dataset (once per damper), cloning and DAgger (per seed)
 
 
@@ -39,6 +41,7 @@ class Request:
     quiet: bool = False
     policies: Path | None = None  #: evaluate these shipped policies (reproductions.shipped) instead of training
     dry_run: bool = False  #: plan only: write nothing (not even Fig. 5's cached task seed)
+    seed_batch: bool = True  #: train a policy's seeds in one process where they can be (not with the Ray backend)
 
 
 @dataclass
@@ -50,6 +53,60 @@ class Planned:
     trace_jobs: list[Job] = field(default_factory=list)
     task_jobs: list[Job] = field(default_factory=list)  #: Fig. 5's many-task panel
     fig5_seed: int = 0
+
+
+def _batch_group(job: Job, run: PolicyRun) -> str | None:
+    """The group of training jobs ``job`` can share a seed batch with (``agents.seed_batch_run``), or None: same
+    role, setting and config but for the seed's own fields; an ensemble, expert data (imitation, TD3+BC) and
+    several APCE workers train seed by seed."""
+    from agents.run_config import ConfigError, TrainConfig
+    from agents.seed_batch_run import PER_SEED_FIELDS, check_batchable
+
+    cfg = run.config
+    if job.ready or int(cfg.get("ensemble", 1)) != 1 or cfg.get("init", "none") != "none":
+        return None
+    try:
+        check_batchable(TrainConfig.model_validate(cfg), [run.seed])
+    except ConfigError:
+        return None
+    rest = {k: v for k, v in cfg.items() if k not in PER_SEED_FIELDS}
+    return config_hash({"role": run.role, "damper": run.damper, "difficulty": run.difficulty, "config": rest})
+
+
+def batch_seeds(jobs: list[Job], run_of: dict[str, PolicyRun]) -> list[Job]:
+    """``jobs`` with the training runs that differ only in their seed (:func:`_batch_group`) trained as one seed
+    batch each (``reproductions.cache:train_batch_cached``, issue 17): the batch job takes the runs' deps; each run
+    keeps its job, now reading its folder after the batch (``batch_member``), so nothing that uses a run's result
+    changes. A group of one stays a job of its own."""
+    groups: dict[str, list[Job]] = {}
+    for job in jobs:
+        run = run_of.get(job.key) if job.stage == "train" else None
+        group = _batch_group(job, run) if run is not None else None
+        if group is not None:
+            groups.setdefault(group, []).append(job)
+    out: list[Job] = []
+    batched = {j.key: members for members in groups.values() if len(members) > 1 for j in members}
+    emitted: set[str] = set()
+    for job in jobs:
+        members = batched.get(job.key)
+        if members is None:
+            out.append(job)
+            continue
+        keys = [m.key for m in members]
+        bkey = BATCH_PREFIX + config_hash(keys)
+        if bkey not in emitted:  # the batch goes where its first seed's job was
+            emitted.add(bkey)
+            runs = [run_of[k] for k in keys]
+            deps = tuple(dict.fromkeys(d for m in members for d in m.deps if d not in keys))
+            seeds = ", ".join(str(r.seed) for r in runs)
+            out.append(Job(bkey, f"{members[0].label.rsplit(' seed ', 1)[0]} seeds {seeds}", "train",
+                           "reproductions.cache:train_batch_cached",
+                           {"configs": [r.config for r in runs], "folders": [str(r.folder) for r in runs],
+                            "resume": members[0].kwargs["resume"]},
+                           deps, sum(m.cost for m in members) / SEED_BATCH_SPEEDUP, unit_kind=members[0].unit_kind))
+        out.append(replace(job, fn="reproductions.cache:batch_member", deps=(bkey,), cost=0.0, batch=bkey,
+                           kwargs={"folder": job.kwargs["folder"], "share": len(members)}))
+    return out
 
 
 def table2_settings(preset: Preset) -> list[tuple[str, str]]:
@@ -170,10 +227,11 @@ def make_plan(req: Request) -> Planned:
         if jkey in seen:
             continue
         deps = tuple(f"train:{plan.runs[d].key}" for d in run.deps)
-        if run.config.get("init") == "imitation" and run.seed > 0:
+        if run.config.get("init") == "imitation" and run.seed > preset.first_seed:
             # the expert's dataset and forest are shared by every seed of a setting: let seed 0 build them
             # first instead of two processes planning the same 100 expert episodes side by side
-            first = next((r for r in plan.runs.values() if r.config.get("init") == "imitation" and r.seed == 0
+            first = next((r for r in plan.runs.values() if r.config.get("init") == "imitation"
+                          and r.seed == preset.first_seed
                           and (r.damper, r.difficulty) == (run.damper, run.difficulty)), None)
             if first is not None and first.key != run.key and first.key in needed_keys:
                 deps += (f"train:{first.key}",)
@@ -188,6 +246,8 @@ def make_plan(req: Request) -> Planned:
                   units=run.unit_count, unit_kind=f"{run.policy} {'decisions' if run.policy == 'master' else 'steps'}")
         seen[jkey] = job
         jobs.append(job)
+    if req.seed_batch and preset.train.seed_batch:
+        jobs = batch_seeds(jobs, {f"train:{r.key}": r for r in plan.runs.values()})
     planned = Planned(plan, jobs, {rid: plan.runs[rid] for rid in needed})
     if "table2" in req.artefacts:
         for damper, diff0 in table2_settings(preset):

@@ -151,6 +151,8 @@ class TrainSettings(_Strict):
                     "from the source's first run of the same seed. Needs the policy in recipes.")
 
     apce_workers: int = Field(1, ge=1, le=64, description="APCE workers inside one training run (paper: 16).")
+    seed_batch: bool = Field(True, description="Train the seeds of a policy that differ only in their seed in one "
+                                               "process (agents.seed_batch_run; the same numbers, ~1.4x faster).")
     global_init: Literal["imitation", "none"] = Field(
         "imitation", description="Global policy of the hierarchy: imitation-initialised (paper) or plain DDPG; "
                                  "falls back to 'none' (recorded) when agents.imitation is unavailable.")

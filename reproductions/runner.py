@@ -33,7 +33,7 @@ from typing import Any
 from agents.io import config_hash, output_lock
 from reproductions import cache
 from reproductions.artefacts import _fresh, estimate, p_name, write_fig4, write_fig5, write_table2, write_timings
-from reproductions.jobs import BACKENDS, Job, Progress, ReproduceError, _hms, execute
+from reproductions.jobs import BACKENDS, BATCH_PREFIX, Job, Progress, ReproduceError, _hms, execute
 from reproductions.planning import (
     ARTEFACTS,
     COST_PER_EPISODE,
@@ -78,7 +78,8 @@ def reproduce(artefact: str, preset: Preset, out: str | Path, *, cache_dir: str 
         require_ray()  # before any planning: one line saying how to install it
     out = Path(out)
     cache_dir = Path(cache_dir) if cache_dir is not None else out / "cache"
-    req = Request(artefacts, preset, out, cache_dir, resume, quiet, Path(policies) if policies is not None else None)
+    req = Request(artefacts, preset, out, cache_dir, resume, quiet, Path(policies) if policies is not None else None,
+                  seed_batch=backend != "ray")  # a Ray task's run folders reach the driver only as its result
     backend_opts = {"backend": backend, "address": address}
     t_start = time.perf_counter()
     # the imitation expert (agents.expert) caches its datasets under $PLMR_CACHE_DIR: keep them with ours
@@ -107,10 +108,11 @@ def describe_plan(artefact: str, preset: Preset, out: str | Path, *, cache_dir: 
     except ValueError as exc:
         raise ReproduceError(str(exc)) from None
     kinds: dict[str, list[float]] = {}
+    batches = [j for j in planned.jobs if j.key.startswith(BATCH_PREFIX)]
     for job in planned.jobs:
         kind = {"train": f"train {job.unit_kind}", "eval": job.unit_kind}.get(job.stage, "Fig. 5 traces")
         acc = kinds.setdefault(kind, [0, 0, 0, 0.0])
-        acc[0] += 1
+        acc[0] += job not in batches  # a seed batch's cost is counted once, its seeds as the runs they are
         acc[1] += job.units
         acc[2] += job.ready
         acc[3] += 0.0 if job.ready else job.cost
@@ -119,10 +121,11 @@ def describe_plan(artefact: str, preset: Preset, out: str | Path, *, cache_dir: 
     lines = [f"{'/'.join(artefacts)} with preset {preset.name!r}: {len(planned.jobs)} jobs, {preset.seeds} seed(s), "
              f"{preset.workers} parallel job(s)"]
     lines += [f"  {k}: {int(n)} job(s)" + (f", {int(u):,} in all" if u else "") + f", {int(c)} cached, ~{_hms(sec)} CPU"
+              + (f", {n_b} seed batch(es)" if (n_b := sum(f"train {b.unit_kind}" == k for b in batches)) else "")
               for k, (n, u, c, sec) in sorted(kinds.items())]
     lines.append(f"first estimate: ~{cpu / 3600:.1f} CPU-hours, ~{_hms(cpu / max(1, workers))} wall-clock with "
                  f"{workers} job(s) at a time (per-unit costs measured on a 2-core machine; nothing was run)")
-    if any(j.stage == "train" and j.kwargs["config"].get("init") == "imitation" and not j.ready for j in planned.jobs):
+    if any(j.stage == "train" and j.kwargs.get("config", {}).get("init") == "imitation" and not j.ready for j in planned.jobs):
         lines.append(f"  not in it: the imitation expert's data set and forest, built once per setting unless cached "
                      f"(800 planner episodes: ~20-60 CPU-minutes); its cloning and DAgger are ({IMITATION_EXTRA_S:.0f} s "
                      "per run)")
@@ -152,7 +155,7 @@ def _reproduce(req: Request, artefacts: tuple[str, ...], t_start: float, backend
             return config_hash({"preset": preset.model_dump(by_alias=True), "artefact": a, "jobs": keys,
                                 "fig5_seed": planned.fig5_seed if a == "fig5" else None})
         progress = Progress(planned.jobs, preset.workers, quiet)
-        n_train = sum(j.stage == "train" for j in planned.jobs)
+        n_train = sum(j.stage == "train" and not j.key.startswith(BATCH_PREFIX) for j in planned.jobs)
         n_cached = sum(j.ready for j in planned.jobs)
         progress.say(f"{'/'.join(artefacts)} with preset {preset.name!r}: {len(planned.jobs)} jobs ({n_train} training "
                      f"runs, {n_cached} already cached), {preset.seeds} seed(s), "

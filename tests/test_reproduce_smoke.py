@@ -188,3 +188,27 @@ def test_shipped_train_rates_count_a_seed_batch_once():
                   "train_wall_s": ""})  # no record: no rate
     rates = train_rates(index)
     assert rates == {"approach steps": (30 + 20) / 4000, "master decisions": 100 / 500}
+
+
+def test_a_preset_trains_its_seeds_batched_with_the_numbers_of_seed_by_seed(tmp_path):
+    """Issue 17: the runner trains the seeds of a policy in one seed batch where it can (every policy of the smoke
+    preset: no ensemble, no expert data), and Table 2's per-episode rows are those of the seeds trained one by one."""
+    from reproductions.jobs import BATCH_PREFIX
+    from reproductions.planning import Request, make_plan
+    from reproductions.preset import load_preset
+    from reproductions.runner import reproduce
+
+    preset = load_preset("smoke").with_overrides(seeds=2, first_seed=3, dampers=["FD-5"], difficulties=["low"])
+    solo = preset.model_copy(update={"train": preset.train.model_copy(update={"seed_batch": False})})
+    planned = make_plan(Request(("table2",), preset, tmp_path / "x", tmp_path / "x" / "cache", dry_run=True))
+    batches = [j for j in planned.jobs if j.key.startswith(BATCH_PREFIX)]
+    assert len(batches) == 5 and all(len(j.kwargs["folders"]) == 2 for j in batches)  # global, approach, tighten,
+    assert all(j.batch for j in planned.jobs if j.stage == "train" and j not in batches)  # master, single
+    rows = {}
+    for name, p in (("batched", preset), ("solo", solo)):
+        assert reproduce("table2", p, tmp_path / name, quiet=True)["wall_s"] > 0
+        rows[name] = [{k: v for k, v in r.items() if "wall" not in k}
+                      for r in _rows(tmp_path / name / "table2" / "episodes.csv")]
+    assert rows["batched"] == rows["solo"] and {r["training_seed"] for r in rows["solo"]} == {"3", "4"}
+    timings = _rows(tmp_path / "batched" / "timings.csv")
+    assert any(r["job"].startswith("train approach FD-5/high seeds 3, 4") for r in timings)

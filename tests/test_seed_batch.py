@@ -193,7 +193,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 def _batch(out: Path, steps: int, resume: bool = False) -> list[dict]:
-    return SeedBatch(make_config(overrides={**TINY, "steps": steps}), SEEDS, out, resume=resume, quiet=True).run()
+    return SeedBatch.of_seeds(make_config(overrides={**TINY, "steps": steps}), SEEDS, out, resume=resume, quiet=True).run()
 
 
 def _assert_rows_close(a: list[dict[str, str]], b: list[dict[str, str]], rel: float = 1e-4) -> None:
@@ -264,7 +264,7 @@ def test_a_seed_that_reaches_its_episode_budget_leaves_the_batch(tmp_path):
                                  "checkpoint_every": 0, "ddpg": {"learning_starts": 20, "batch_size": 16,
                                                                  "buffer_size": 500}})
     seeds = [1, 2]
-    summaries = SeedBatch(cfg, seeds, tmp_path / "batch", quiet=True).run()
+    summaries = SeedBatch.of_seeds(cfg, seeds, tmp_path / "batch", quiet=True).run()
     for s, summary in zip(seeds, summaries):
         solo = build_trainer(cfg.model_copy(update={"seed": s}), tmp_path / f"s{s}", quiet=True).run()
         assert (summary["env_steps"], summary["updates"]) == (solo["env_steps"], solo["updates"])
@@ -287,7 +287,7 @@ def test_a_master_batch_equals_its_solo_runs(tmp_path):
         paths[name] = build_trainer(cfg, tmp_path / name, quiet=True).run()["agent_checkpoint"]
     cfg = make_config(overrides={"policy": "master", "steps": 24, "eval_every": 12, "eval_episodes": 1,
                                  "sub_policies": paths, "dqn": {"learning_starts": 8, "batch_size": 8, "buffer_size": 100}})
-    summaries = SeedBatch(cfg, [0, 1], tmp_path / "batch", quiet=True).run()
+    summaries = SeedBatch.of_seeds(cfg, [0, 1], tmp_path / "batch", quiet=True).run()
     for s, summary in zip([0, 1], summaries):
         solo = build_trainer(cfg.model_copy(update={"seed": s}), tmp_path / f"m{s}", quiet=True).run()
         assert summary["algo"] == "ddqn" and summary["updates"] == solo["updates"] > 0
