@@ -19,16 +19,19 @@ from reproductions.jobs import BATCH_PREFIX, Job
 from reproductions.preset import Preset
 
 ARTEFACTS = ("fig4", "fig5", "table2")
-#: initial cost guesses (CPU seconds per unit) for the ETA, replaced by measurements as jobs finish: the shipped
-#: policies' own training runs on this 2-core machine (results/timings.md; 2-3 runs side by side, so on the high side)
-COST_PER_STEP = {"global": 0.011, "approach": 0.007, "tighten": 0.0155, "single": 0.0085, "master": 0.025}
+#: initial cost guesses (CPU seconds per unit) for the ETA, replaced by measurements as jobs finish: the paper
+#: preset's runs on FD-5 low (twenty-fifth session, seeds 10 and 11 one by one, 3-4 jobs on this 2-core machine, so
+#: on the high side: approach 4.0, tightening 3.7-5.2, single 4.2 ms per step, master 10-12 ms per decision; the
+#: global's ensemble of three 754-927 s with its members' cloning, which IMITATION_EXTRA_S holds)
+COST_PER_STEP = {"global": 0.011, "approach": 0.004, "tighten": 0.0045, "single": 0.0045, "master": 0.012}
 #: evaluation episodes of the shipped policies (make reproduce, cold, idle machine, seventeenth session; a freshly
-#: trained policy's episodes may last longer or shorter)
-COST_PER_EPISODE = {"hierarchical": 0.11, "oracle": 0.14, "single": 0.38, "scripted": 3.2}
+#: trained policy's episodes may last longer or shorter); the scripted reference's: 100 in 11.8 s in the paper
+#: preset's FD-5 low run of the twenty-fifth session
+COST_PER_EPISODE = {"hierarchical": 0.11, "oracle": 0.14, "single": 0.38, "scripted": 0.15}
 COST_TRACE = {"hierarchical": 1.5, "scripted reference": 6.0}
 #: seed-env-steps/s of a seed batch against its seeds one by one (docs/seed_batch.md: 1.4-1.6 for 3 seeds)
 SEED_BATCH_SPEEDUP = 1.4
-IMITATION_EXTRA_S = 240.0  # expert dataset (once per damper), cloning and DAgger (per seed)
+IMITATION_EXTRA_S = 180.0  # cloning and DAgger per run or ensemble member (that run: 251-309 s per member in all)
 
 
 @dataclass
