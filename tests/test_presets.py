@@ -66,7 +66,7 @@ def test_paper_preset_trains_the_recipes_with_the_tightening_stages(tmp_path):
     # the single policy: the whole hierarchy of its setting, the global ensemble's 3 members (A35) and the
     # transfer's source included
     assert plan.runs["global/FD-5/low/s0"].config["ensemble"] == 3
-    assert single_policy_steps(paper, "FD-5", "low") == 3 * 8000 + 80000 + 50000 + 30000 + 10 * 8000
+    assert single_policy_steps(paper, "FD-5", "low") == 3 * 8000 + 80000 + 120000 + 30000 + 10 * 8000
     # FD-5 high's approach is a transfer of FD-5 low's (A37, settings = ["FD-5/high"]); no other setting's is
     approach = plan.runs["approach/FD-5/high/s0"]
     assert approach.config["init_from"] == str(plan.runs["approach/FD-5/low/s0"].agent_path)
