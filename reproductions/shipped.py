@@ -9,7 +9,6 @@ SHA-256, so a re-shipped policy is evaluated again.
 from __future__ import annotations
 
 import hashlib
-from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -37,20 +36,32 @@ def rows_for(index: list[dict[str, str]], policy: str, damper: str, difficulty: 
                   key=lambda r: int(r["seed"]))
 
 
+#: relative spread of the wall-clocks that a seed batch's seeds record (each its own finish, seconds apart)
+BATCH_WALL_TOLERANCE = 0.005
+
+
 def train_rates(index: list[dict[str, str]]) -> dict[str, float]:
     """Seconds per training unit (``"<policy> steps"``, ``"master decisions"``) of the shipped policies' own runs.
 
     Seeds trained in one batched process (``plmr train --seeds``) share its wall-clock: rows of one policy
-    and setting with the same steps and wall-clock count as one batch of that many seeds. The global's
+    and setting with the same steps and a wall-clock within :data:`BATCH_WALL_TOLERANCE` of each other (a batch
+    finishes its seeds one after another, seconds apart) count as one batch of that many seeds. The global's
     wall-clock is its fine-tuning alone (the expert's data set and the cloning come before it).
     """
-    batches = Counter((r["policy"], r["damper"], r["difficulty"], r["train_env_steps"], r["train_wall_s"])
-                      for r in index if r.get("train_wall_s") and r.get("train_env_steps"))
+    runs: dict[tuple[str, ...], list[float]] = {}
+    for r in index:
+        if r.get("train_wall_s") and r.get("train_env_steps"):
+            runs.setdefault((r["policy"], r["damper"], r["difficulty"], r["train_env_steps"]), []).append(
+                float(r["train_wall_s"]))
     totals: dict[str, list[float]] = {}
-    for (policy, _, _, steps, wall), seeds in batches.items():
+    for (policy, _, _, steps), walls in runs.items():
         acc = totals.setdefault(f"{policy} {'decisions' if policy == 'master' else 'steps'}", [0.0, 0.0])
-        acc[0] += float(wall)  # one batch's wall-clock trains all its seeds
-        acc[1] += float(steps) * seeds
+        first = None
+        for wall in sorted(walls):
+            if first is None or wall - first > BATCH_WALL_TOLERANCE * first:
+                first = wall  # a new batch (or a run of its own): its wall-clock trains all its seeds
+                acc[0] += wall
+            acc[1] += float(steps)
     return {kind: secs / units for kind, (secs, units) in totals.items() if units > 0}
 
 

@@ -176,11 +176,12 @@ def test_table2_from_shipped_policies_without_training(smoke, tmp_path, monkeypa
 
 
 def test_shipped_train_rates_count_a_seed_batch_once():
-    """Three seeds batched in one process share its wall-clock; a solo run has its own."""
+    """Three seeds batched in one process share its wall-clock (each records it at its own finish, a fraction of a
+    second apart); a solo run has its own."""
     from reproductions.shipped import train_rates
 
     row = {"policy": "approach", "damper": "FD-5", "difficulty": "high", "train_env_steps": "1000", "train_wall_s": "30"}
-    index = [{**row, "seed": str(s)} for s in range(3)]
+    index = [{**row, "seed": str(s), "train_wall_s": wall} for s, wall in enumerate(("30", "30.1", "30.05"))]
     index.append({**row, "difficulty": "low", "seed": "0", "train_wall_s": "20"})
     index.append({"policy": "master", "damper": "FD-5", "difficulty": "low", "seed": "0", "train_env_steps": "500",
                   "train_wall_s": "100"})
