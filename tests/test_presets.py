@@ -53,7 +53,7 @@ def test_paper_preset_trains_the_recipes_with_the_tightening_stages(tmp_path):
     paper = load_preset("paper")
     settings = [("FD-5", "low"), ("FD-5", "high")]
     plan = _plan(paper, tmp_path / "a", settings)
-    first = plan.runs["tighten:tighten/FD-5/low/s0"]
+    first = plan.runs["tighten:tighten_curriculum/FD-5/low/s0"]
     transfer = plan.runs["tighten:tighten_transfer/FD-5/high/s0"]
     for damper, diff, before in (("FD-5", "low", first), ("FD-5", "high", transfer)):
         reseat = plan.runs[f"tighten/{damper}/{diff}/s0"]
@@ -61,12 +61,13 @@ def test_paper_preset_trains_the_recipes_with_the_tightening_stages(tmp_path):
         assert reseat.config["init_from"] == str(before.agent_path) and reseat.deps == (before.run_id,)
         assert plan.runs[f"master-ddqn/{damper}/{diff}/s0"].deps[-1] == reseat.run_id  # the hierarchy's is the last
     assert transfer.config["init_from"] == str(first.agent_path) and first.config.get("init_from") is None
+    assert first.config["train_env_kwargs"]["start_progress"] == "adaptive"  # A28's curriculum (tighten_curriculum)
     assert plan.runs["global/FD-5/low/s0"].config["init"] == "imitation"
     assert plan.runs["approach/FD-5/low/s0"].config["env_kwargs"]["start"] == "handover"  # not a shipped lead
     # the single policy: the whole hierarchy of its setting, the global ensemble's 3 members (A35) and the
     # transfer's source included
     assert plan.runs["global/FD-5/low/s0"].config["ensemble"] == 3
-    assert single_policy_steps(paper, "FD-5", "low") == 3 * 8000 + 80000 + 120000 + 30000 + 10 * 8000
+    assert single_policy_steps(paper, "FD-5", "low") == 3 * 8000 + 80000 + 50000 + 30000 + 10 * 8000
     # FD-5 high's approach is a transfer of FD-5 low's (A37, settings = ["FD-5/high"]); no other setting's is
     approach = plan.runs["approach/FD-5/high/s0"]
     assert approach.config["init_from"] == str(plan.runs["approach/FD-5/low/s0"].agent_path)
