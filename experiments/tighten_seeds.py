@@ -3,7 +3,7 @@ run's periodic evaluations (the trainer's own, 20 episodes from seated starts) a
 episodes (seed 3,000,000, which no training or selection used), from the seated starts the paper preset trains
 and evaluates it on (``recipes/tighten.toml`` with ``env_kwargs.start = "seated"``).
 
-Each RUN is a training folder (``config.json``, ``eval.csv``, ``agent.pt``), e.g. ``runs/t25/s12`` of
+Each RUN is a finished training folder (``config.json``, ``eval.csv``, ``agent.pt``, ``summary.json``), e.g. ``runs/t25/s12`` of
 
     plmr train --config TIGHTEN_SEATED.toml --seeds 12,13,14,15,16 --out runs/t25
 
@@ -42,9 +42,10 @@ def main(argv: list[str] | None = None) -> int:
         at = [int(s) for s in args.at.split(",")]
     except ValueError:
         parser.error(f"--at {args.at!r}: allowed comma-separated env steps, e.g. 50000,80000")
-    missing = [str(r) for r in args.runs if not (r / "agent.pt").is_file() or not (r / "eval.csv").is_file()]
+    files = ("agent.pt", "eval.csv", "summary.json")  # summary.json: written when the run has finished
+    missing = [str(r) for r in args.runs if not all((r / f).is_file() for f in files)]
     if missing:
-        parser.error(f"not a finished training run (agent.pt, eval.csv): {missing[0]}")
+        parser.error(f"not a finished training run ({', '.join(files)}): {missing[0]}")
 
     from agents.checkpoint import load_meta, load_policy, trainer_env_factory
     from agents.evaluate import evaluate_policy
