@@ -214,7 +214,6 @@ class SeedBatch:
     @classmethod
     def of_seeds(cls, config: TrainConfig, seeds: Sequence[int], out_dir: str | Path, **kwargs: Any) -> SeedBatch:
         """``config`` at each of ``seeds``, into ``out_dir/s{seed}`` (``plmr train --seeds``)."""
-        check_batchable(config, seeds)
         configs = [config.model_copy(update={"seed": int(s)}) for s in seeds]
         return cls(configs, [seed_dir(out_dir, s) for s in seeds], **kwargs)
 

@@ -60,8 +60,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -305,7 +304,7 @@ class EnvFactory:
 
     def with_difficulty(self, difficulty: str) -> EnvFactory:
         """This factory on another difficulty (its targets and winds, sim2d/data/difficulty.toml)."""
-        return dataclasses.replace(self, difficulty=difficulty)
+        return replace(self, difficulty=difficulty)
 
     def as_dict(self) -> dict[str, Any]:
         return {"policy": self.policy, "damper": self.damper, "difficulty": self.difficulty, "env_id": self.env_id,

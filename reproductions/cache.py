@@ -98,12 +98,12 @@ def train_cached(config: dict[str, Any], folder: str | Path, resume: bool = Fals
     cached = is_finished(folder)
     if not cached:
         cfg = TrainConfig.model_validate(config)
-        trainer = build_trainer(cfg, folder, resume=_fresh_folder(folder, resume), quiet=True)
+        trainer = build_trainer(cfg, folder, resume=_prepare_folder(folder, resume), quiet=True)
         trainer.run()
     return _run_result(folder, cached, time.perf_counter() - t0, time.process_time() - c0)
 
 
-def _fresh_folder(folder: Path, resume: bool) -> bool:
+def _prepare_folder(folder: Path, resume: bool) -> bool:
     """Make ``folder`` ready to train into: kept when ``resume`` and it holds a checkpoint (True), else emptied."""
     again = resume and (folder / "resume.pt").is_file()
     if folder.exists() and not again:
@@ -127,9 +127,9 @@ def train_batch_cached(configs: list[dict[str, Any]], folders: list[str], resume
     """Train the seeds ``configs`` (one policy's, differing only in ``agents.seed_batch_run.PER_SEED_FIELDS``) into
     ``folders`` as one seed batch (``agents.seed_batch_run.SeedBatch``), those not already there.
 
-    Returns ``wall_s`` / ``cpu_s`` of this call and ``members``: each folder's :func:`train_cached` result (its
-    ``wall_s`` 0, its ``train_wall_s`` its share of the batch's). An interrupted batch whose seeds stopped at
-    different env steps (it can only have been run seed by seed) resumes seed by seed."""
+    Returns ``wall_s`` / ``cpu_s`` of this call and ``cached`` (nothing trained now); each seed's own result is
+    its job's, :func:`batch_member`. An interrupted batch whose seeds stopped at different env steps (it can only
+    have been run seed by seed) resumes seed by seed."""
     from agents.run_config import TrainConfig
     from agents.seed_batch_run import SeedBatch
     from agents.trainer import ResumeError
@@ -139,21 +139,18 @@ def train_batch_cached(configs: list[dict[str, Any]], folders: list[str], resume
     todo = [k for k, d in enumerate(dirs) if not is_finished(d)]
     if todo:
         cfgs = [TrainConfig.model_validate(configs[k]) for k in todo]
-        again = [_fresh_folder(dirs[k], resume) for k in todo]
+        again = [_prepare_folder(dirs[k], resume) for k in todo]
         try:
             SeedBatch(cfgs, [dirs[k] for k in todo], resume=any(again), quiet=True, progress=False).run()
         except ResumeError:
             for k in todo:
                 train_cached(configs[k], dirs[k], resume=True)
-    members = {str(d): _run_result(d, k not in todo, 0.0, 0.0, share=len(todo) if k in todo else 1)
-               for k, d in enumerate(dirs)}
-    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "members": members,
-            "cached": not todo}
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "cached": not todo}
 
 
 def batch_member(folder: str, share: int) -> dict[str, Any]:
-    """A seed of a training batch of ``share`` seeds, after the batch: its run's result, as
-    :func:`train_batch_cached` gave it."""
+    """A seed of a training batch of ``share`` seeds, after the batch: its run's result, as :func:`train_cached`
+    gives it (``wall_s`` 0: the batch's job has it; ``train_wall_s`` its share of the batch's)."""
     return _run_result(Path(folder), False, 0.0, 0.0, share=share)
 
 

@@ -44,6 +44,11 @@ class Job:
     unit_kind: str = ""
     batch: str = ""  #: a seed of this seed batch's job: its result is read in-process once the batch is done
 
+    @property
+    def is_batch(self) -> bool:
+        """Whether this job trains several seeds' runs in one process (its seeds' jobs name it in ``batch``)."""
+        return self.key.startswith(BATCH_PREFIX)
+
 
 def _call(fn: str, kwargs: dict[str, Any]) -> dict[str, Any]:
     mod, name = fn.split(":")

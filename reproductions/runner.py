@@ -33,7 +33,7 @@ from typing import Any
 from agents.io import config_hash, output_lock
 from reproductions import cache
 from reproductions.artefacts import _fresh, estimate, p_name, write_fig4, write_fig5, write_table2, write_timings
-from reproductions.jobs import BACKENDS, BATCH_PREFIX, Job, Progress, ReproduceError, _hms, execute
+from reproductions.jobs import BACKENDS, Job, Progress, ReproduceError, _hms, execute
 from reproductions.planning import (
     ARTEFACTS,
     COST_PER_EPISODE,
@@ -108,11 +108,11 @@ def describe_plan(artefact: str, preset: Preset, out: str | Path, *, cache_dir: 
     except ValueError as exc:
         raise ReproduceError(str(exc)) from None
     kinds: dict[str, list[float]] = {}
-    batches = [j for j in planned.jobs if j.key.startswith(BATCH_PREFIX)]
+    batches = [j for j in planned.jobs if j.is_batch]
     for job in planned.jobs:
         kind = {"train": f"train {job.unit_kind}", "eval": job.unit_kind}.get(job.stage, "Fig. 5 traces")
         acc = kinds.setdefault(kind, [0, 0, 0, 0.0])
-        acc[0] += job not in batches  # a seed batch's cost is counted once, its seeds as the runs they are
+        acc[0] += not job.is_batch  # a seed batch's cost is counted once, its seeds as the runs they are
         acc[1] += job.units
         acc[2] += job.ready
         acc[3] += 0.0 if job.ready else job.cost
@@ -155,7 +155,7 @@ def _reproduce(req: Request, artefacts: tuple[str, ...], t_start: float, backend
             return config_hash({"preset": preset.model_dump(by_alias=True), "artefact": a, "jobs": keys,
                                 "fig5_seed": planned.fig5_seed if a == "fig5" else None})
         progress = Progress(planned.jobs, preset.workers, quiet)
-        n_train = sum(j.stage == "train" and not j.key.startswith(BATCH_PREFIX) for j in planned.jobs)
+        n_train = sum(j.stage == "train" and not j.is_batch for j in planned.jobs)
         n_cached = sum(j.ready for j in planned.jobs)
         progress.say(f"{'/'.join(artefacts)} with preset {preset.name!r}: {len(planned.jobs)} jobs ({n_train} training "
                      f"runs, {n_cached} already cached), {preset.seeds} seed(s), "

@@ -194,7 +194,6 @@ def test_shipped_train_rates_count_a_seed_batch_once():
 def test_a_preset_trains_its_seeds_batched_with_the_numbers_of_seed_by_seed(tmp_path):
     """Issue 17: the runner trains the seeds of a policy in one seed batch where it can (every policy of the smoke
     preset: no ensemble, no expert data), and Table 2's per-episode rows are those of the seeds trained one by one."""
-    from reproductions.jobs import BATCH_PREFIX
     from reproductions.planning import Request, make_plan
     from reproductions.preset import load_preset
     from reproductions.runner import reproduce
@@ -202,7 +201,7 @@ def test_a_preset_trains_its_seeds_batched_with_the_numbers_of_seed_by_seed(tmp_
     preset = load_preset("smoke").with_overrides(seeds=2, first_seed=3, dampers=["FD-5"], difficulties=["low"])
     solo = preset.model_copy(update={"train": preset.train.model_copy(update={"seed_batch": False})})
     planned = make_plan(Request(("table2",), preset, tmp_path / "x", tmp_path / "x" / "cache", dry_run=True))
-    batches = [j for j in planned.jobs if j.key.startswith(BATCH_PREFIX)]
+    batches = [j for j in planned.jobs if j.is_batch]
     assert len(batches) == 5 and all(len(j.kwargs["folders"]) == 2 for j in batches)  # global, approach, tighten,
     assert all(j.batch for j in planned.jobs if j.stage == "train" and j not in batches)  # master, single
     rows = {}
