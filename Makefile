@@ -2,10 +2,12 @@
 PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
-PRESET ?= quick
-# `make reproduce` regenerates the published artefacts from the shipped policies (no training);
-# `make reproduce POLICIES=` trains the preset's policies from scratch instead (PRESET=paper: ~14 h here).
+# `make reproduce` regenerates the published artefacts from the shipped policies (no training), with the paper
+# preset's evaluation protocol (every Table 2 setting, 100 episodes per seed, 100 scripted-reference episodes);
+# `make reproduce POLICIES=` trains the quick preset's policies from scratch instead (~20 min here; PRESET=paper:
+# ~7 h here).
 POLICIES ?= results/policies
+PRESET ?= $(if $(POLICIES),paper,quick)
 
 .PHONY: reproduce test install bench soak clean
 

@@ -77,6 +77,8 @@ def train_config(preset: Preset, policy: str, damper: str, difficulty: str, seed
             data["init_from"] = init_from
         if policy == "global":  # the hierarchy's arm or Fig. 4b's plain / imitation arm
             data["init"] = init
+            if t.imitation:  # the preset's lighter or heavier expert over the recipe's
+                data["imitation"] = {**data.get("imitation", {}), **t.imitation}
         env = dict(data.get("env_kwargs") or {})
         if env.get("start") == "rollout":  # the recipe's lead is a shipped policy, not this plan's: its region (A27)
             from sim2d.subpolicy import LEADS

@@ -106,6 +106,29 @@ def _hms(s: float) -> str:
 BACKENDS = ("local", "ray")
 
 
+def critical_path_order(jobs: list[Job]) -> list[str]:
+    """Job keys, longest critical path first: a job's path is its own estimated cost (0 when cached) plus the
+    longest path among the jobs that need it, so a long independent job (e.g. the single policies' training)
+    starts beside the hierarchy's chain instead of after it. Ties keep the plan order. The order changes when
+    jobs run, never what they compute (each job's result depends on its own config and seeds alone)."""
+    by_key = {j.key: j for j in jobs}
+    needed_by: dict[str, list[str]] = {j.key: [] for j in jobs}
+    for job in jobs:
+        for dep in job.deps:
+            if dep in needed_by:
+                needed_by[dep].append(job.key)
+    path: dict[str, float] = {}
+
+    def length(key: str) -> float:
+        if key not in path:  # plans are shallow (a few stages), so the recursion stays short
+            job = by_key[key]
+            path[key] = (0.0 if job.ready else job.cost) + max((length(k) for k in needed_by[key]), default=0.0)
+        return path[key]
+
+    rank = {j.key: i for i, j in enumerate(jobs)}
+    return sorted(by_key, key=lambda k: (-length(k), rank[k]))
+
+
 def release(pending: list[str], by_key: dict[str, Job], results: dict[str, Any], failed: dict[str, str],
             finish: Callable[[Job, dict[str, Any] | None, str], None], start: Callable[[Job], None],
             can_start: Callable[[Job], bool] = lambda job: True) -> bool:
@@ -145,7 +168,7 @@ def execute(jobs: list[Job], workers: int, progress: Progress, *, backend: str =
     by_key = {j.key: j for j in jobs}
     results: dict[str, dict[str, Any]] = {}
     failed: dict[str, str] = {}
-    pending = list(by_key)
+    pending = critical_path_order(jobs)
     running: dict[Future, Job] = {}
     pool = None
     if workers > 1 and any(not j.ready for j in jobs):
@@ -201,4 +224,5 @@ def execute(jobs: list[Job], workers: int, progress: Progress, *, backend: str =
     return results
 
 
-__all__ = ["BACKENDS", "BATCH_PREFIX", "Job", "Progress", "ReproduceError", "execute", "release"]
+__all__ = ["BACKENDS", "BATCH_PREFIX", "Job", "Progress", "ReproduceError", "critical_path_order", "execute",
+           "release"]

@@ -32,6 +32,8 @@ COST_TRACE = {"hierarchical": 1.5, "scripted reference": 6.0}
 #: seed-env-steps/s of a seed batch against its seeds one by one (docs/seed_batch.md: 1.4-1.6 for 3 seeds)
 SEED_BATCH_SPEEDUP = 1.4
 IMITATION_EXTRA_S = 180.0  # cloning and DAgger per run or ensemble member (that run: 251-309 s per member in all)
+#: CPU seconds per planner episode of the imitation expert's data set D (800 episodes: ~20-60 CPU-minutes)
+PLANNER_EPISODE_CPU_S = (1.5, 4.5)
 
 
 @dataclass

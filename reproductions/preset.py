@@ -165,8 +165,9 @@ class TrainSettings(_Strict):
     save_buffer: bool = Field(False, description="Keep the replay buffer in resume.pt (exact resume, big files).")
     ddpg: dict[str, Any] = Field(default_factory=dict, description="Overrides of agents.config.DDPGConfig.")
     dqn: dict[str, Any] = Field(default_factory=dict, description="Overrides of agents.config.DQNConfig.")
-    imitation: dict[str, Any] = Field(default_factory=dict,
-                                      description="Overrides of agents.imitation.ImitationConfig (imitation-initialised runs).")
+    imitation: dict[str, Any] = Field(
+        default_factory=dict, description="Overrides of agents.imitation.ImitationConfig (imitation-initialised runs; "
+                                          "with a global recipe, over the recipe's own [imitation] table).")
     global_policy: dict[str, Any] = Field(
         default_factory=dict,
         description="Extra settings of every global-policy run (hierarchy and Fig. 4b arms): eval_every, eval_episodes "

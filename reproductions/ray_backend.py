@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.ray_source import INSTALL_HINT
-from reproductions.jobs import Job, Progress, ReproduceError, _call, release
+from reproductions.jobs import Job, Progress, ReproduceError, _call, critical_path_order, release
 
 #: file names written last into a training folder (their presence marks the run finished)
 _LAST = ("agent.pt", "summary.json")
@@ -253,7 +253,7 @@ def _execute(ray: Any, jobs: list[Job], progress: Progress, resume: bool) -> dic
     by_key = {j.key: j for j in jobs}
     results: dict[str, dict[str, Any]] = {}
     failed: dict[str, str] = {}
-    pending = list(by_key)
+    pending = critical_path_order(jobs)
     running: dict[Any, Job] = {}
     clamped: set[int] = set()
     progress.say(f"Ray backend: {total_cpus} CPU(s) in the cluster, {len(ray.nodes())} node(s)")

@@ -40,6 +40,7 @@ from reproductions.planning import (
     COST_PER_STEP,
     COST_TRACE,
     IMITATION_EXTRA_S,
+    PLANNER_EPISODE_CPU_S,
     Planned,
     Request,
     add_eval_job,
@@ -125,10 +126,14 @@ def describe_plan(artefact: str, preset: Preset, out: str | Path, *, cache_dir: 
               for k, (n, u, c, sec) in sorted(kinds.items())]
     lines.append(f"first estimate: ~{cpu / 3600:.1f} CPU-hours, ~{_hms(cpu / max(1, workers))} wall-clock with "
                  f"{workers} job(s) at a time (per-unit costs measured on a 2-core machine; nothing was run)")
-    if any(j.stage == "train" and j.kwargs.get("config", {}).get("init") == "imitation" and not j.ready for j in planned.jobs):
+    imitating = [j.kwargs["config"] for j in planned.jobs
+                 if j.stage == "train" and j.kwargs.get("config", {}).get("init") == "imitation" and not j.ready]
+    if imitating:
+        episodes = max(int(c.get("imitation", {}).get("episodes", 800)) for c in imitating)
+        lo, hi = (episodes * s / 60 for s in PLANNER_EPISODE_CPU_S)
         lines.append(f"  not in it: the imitation expert's data set and forest, built once per setting unless cached "
-                     f"(800 planner episodes: ~20-60 CPU-minutes); its cloning and DAgger are ({IMITATION_EXTRA_S:.0f} s "
-                     "per run)")
+                     f"({episodes} planner episodes: ~{lo:.0f}-{hi:.0f} CPU-minutes); its cloning and DAgger are "
+                     f"({IMITATION_EXTRA_S:.0f} s per run)")
     return lines
 
 

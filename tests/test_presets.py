@@ -45,6 +45,22 @@ def _plan(preset, cache_dir, settings):
     return plan_policies(preset, cache_dir, settings, fig4=False)
 
 
+def test_a_presets_imitation_settings_apply_over_its_global_recipe():
+    """The quick preset's lighter expert (train.imitation) replaces those settings of its global recipe and keeps
+    the rest of the recipe's imitation table; the paper preset, which sets none, trains the recipe's expert."""
+    from reproductions.recipes import load_recipe
+
+    recipe = load_recipe("global")["imitation"]
+    quick = train_config(load_preset("quick"), "global", "FD-5", "low", 0, 8000, init="imitation")
+    paper = train_config(load_preset("paper"), "global", "FD-5", "low", 0, 8000, init="imitation")
+    assert (quick["imitation"]["episodes"], quick["imitation"]["dagger_rounds"]) == (200, 1)
+    assert quick["imitation"]["mode_refits"] == recipe["mode_refits"]
+    assert quick["imitation"]["planner"]["wide_margins"] == recipe["planner"]["wide_margins"]
+    assert (paper["imitation"]["episodes"], paper["imitation"]["dagger_rounds"]) == (recipe["episodes"],
+                                                                                      recipe["dagger_rounds"])
+    assert (quick["ensemble"], paper["ensemble"]) == (1, 3)  # recipes/global_member.toml, recipes/global.toml
+
+
 def test_paper_preset_trains_the_recipes_with_the_tightening_stages(tmp_path):
     """The paper preset's tightening: FD-5 low's first stage, a transfer of it on FD-5 high, then the reseat stage
     in both (A31, A34); each stage starts from the one before and is keyed by it, not by the cache's path."""
@@ -95,7 +111,7 @@ def test_paper_preset_trains_the_recipes_with_the_tightening_stages(tmp_path):
 ])
 def test_bad_stages_are_refused_in_one_line(train, match):
     data = load_preset("quick").model_dump(by_alias=True)
-    data["train"].update(train)
+    data["train"].update({"recipes": {}, "stages": {}, "transfer": {}, **train})
     with pytest.raises(PresetError, match=match) as err:
         parse_preset(data)
     assert "\n" not in str(err.value)

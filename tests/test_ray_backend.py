@@ -171,3 +171,17 @@ def test_train_backend_errors_are_one_line(monkeypatch, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "pip install 'plmr[ray]'" in err
     assert not (tmp_path / "b").exists()
+
+
+def test_both_backends_start_the_longest_critical_path_first():
+    """A long independent job (the single policies' training) goes before the first link of a shorter chain; a
+    cached job counts nothing; ties keep the plan order."""
+    from reproductions.jobs import Job, critical_path_order
+
+    jobs = [Job("global", "g", "train", "m:f", {}, cost=10.0),
+            Job("master", "m", "train", "m:f", {}, deps=("global",), cost=10.0),
+            Job("eval", "e", "eval", "m:f", {}, deps=("master",), cost=1.0),
+            Job("cached", "c", "train", "m:f", {}, cost=100.0, ready=True),
+            Job("single", "s", "train", "m:f", {}, cost=30.0),
+            Job("trace", "t", "trace", "m:f", {}, cost=1.0)]
+    assert critical_path_order(jobs) == ["single", "global", "master", "eval", "trace", "cached"]
