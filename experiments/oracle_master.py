@@ -5,7 +5,8 @@
 ``plmr/Master-v0`` under the chosen interface (``bolt``: spin tightening, sub-goal periods, A26, A30).
 Episode i is reset with seed ``--seed`` + i (default 1,000,000, the validation episodes of
 ``plmr policies ship``), so a candidate sub-policy can be chosen on where the hierarchy takes it, never on the
-held-out (3,000,000) or Table 2 (2,000,000) episodes. Prints the success, collision, physics-fault and time-out rates.
+held-out (3,000,000) or Table 2 (2,000,000) episodes. Prints the success, collision, physics-fault and time-out rates,
+and each failure by the sub-policy that was acting when it happened (``failures``, e.g. ``collision@tighten``).
 
     python experiments/oracle_master.py GLOBAL.pt APPROACH.pt TIGHTEN.pt EPISODES [--damper FD-5 --difficulty low]
 """
@@ -13,8 +14,10 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections import Counter
 
 SEED0 = 1_000_000
+MAX_DECISIONS = 100  #: the 100 s episode cap, at one decision a second
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -32,7 +35,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     # Package imports after the arguments, so --help answers without loading torch.
-    from agents.evaluate import evaluate_policy
     from agents.trainer import EnvFactory
     from sim2d.interface import interface_kwargs
     from sim2d.scripted import ScriptedMaster
@@ -40,10 +42,27 @@ def main(argv: list[str] | None = None) -> None:
     subs = {"global": getattr(args, "global"), "approach": args.approach, "tighten": args.tighten}
     env = EnvFactory(policy="master", damper=args.damper, difficulty=args.difficulty, sub_policies=subs,
                      env_kwargs=interface_kwargs("master", args.interface))()
-    res = evaluate_policy(ScriptedMaster(env), lambda: env, args.episodes, args.seed, max_steps=100)
-    out = {k: res[k] for k in ("success_rate", "collision_rate", "physics_fault_rate", "episodes")}
-    out["timeout_rate"] = round(1.0 - out["success_rate"] - out["collision_rate"] - out["physics_fault_rate"], 6)
+    master = ScriptedMaster(env)
+    outcomes = Counter(run_episode(master, env, args.seed + i) for i in range(args.episodes))
+    out = {f"{k}_rate": round(sum(v for (o, _), v in outcomes.items() if o == k) / args.episodes, 6)
+           for k in ("success", "collision", "physics_fault", "timeout")}
+    out["failures"] = {f"{o}@{stage}": v for (o, stage), v in sorted(outcomes.items()) if o != "success"}
     print(json.dumps({**vars(args), **out}))
+
+
+def run_episode(master, env, seed: int, max_steps: int = MAX_DECISIONS) -> tuple[str, str]:
+    """One episode under the oracle master: its outcome and the sub-policy acting at its end."""
+    from sim2d.envs import SUB_POLICIES
+
+    obs, info = env.reset(seed=seed)
+    option = 0
+    for _ in range(max_steps):
+        option = int(master.predict(obs))
+        obs, _, terminated, truncated, info = env.step(option)
+        if terminated or truncated:
+            break
+    outcome = next((k for k in ("success", "collision", "physics_fault") if info.get(k)), "timeout")
+    return outcome, SUB_POLICIES[option + 1]
 
 
 if __name__ == "__main__":
