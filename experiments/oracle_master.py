@@ -35,34 +35,37 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     # Package imports after the arguments, so --help answers without loading torch.
+    from agents.evaluate import run_episode
     from agents.trainer import EnvFactory
+    from sim2d.envs import SUB_POLICIES
     from sim2d.interface import interface_kwargs
     from sim2d.scripted import ScriptedMaster
 
     subs = {"global": getattr(args, "global"), "approach": args.approach, "tighten": args.tighten}
     env = EnvFactory(policy="master", damper=args.damper, difficulty=args.difficulty, sub_policies=subs,
                      env_kwargs=interface_kwargs("master", args.interface))()
-    master = ScriptedMaster(env)
-    outcomes = Counter(run_episode(master, env, args.seed + i) for i in range(args.episodes))
+    master = LastOption(ScriptedMaster(env))
+    outcomes = Counter()
+    for i in range(args.episodes):
+        row = run_episode(master, env, args.seed + i, max_steps=MAX_DECISIONS)
+        outcome = next((k for k in ("success", "collision", "physics_fault") if row[k]), "timeout")
+        outcomes[outcome, SUB_POLICIES[master.last + 1]] += 1
     out = {f"{k}_rate": round(sum(v for (o, _), v in outcomes.items() if o == k) / args.episodes, 6)
            for k in ("success", "collision", "physics_fault", "timeout")}
     out["failures"] = {f"{o}@{stage}": v for (o, stage), v in sorted(outcomes.items()) if o != "success"}
     print(json.dumps({**vars(args), **out}))
 
 
-def run_episode(master, env, seed: int, max_steps: int = MAX_DECISIONS) -> tuple[str, str]:
-    """One episode under the oracle master: its outcome and the sub-policy acting at its end."""
-    from sim2d.envs import SUB_POLICIES
+class LastOption:
+    """The oracle master, remembering the option (-1 global, 0 approach, 1 tighten) it chose last: the sub-policy
+    acting when an episode ends."""
 
-    obs, info = env.reset(seed=seed)
-    option = 0
-    for _ in range(max_steps):
-        option = int(master.predict(obs))
-        obs, _, terminated, truncated, info = env.step(option)
-        if terminated or truncated:
-            break
-    outcome = next((k for k in ("success", "collision", "physics_fault") if info.get(k)), "timeout")
-    return outcome, SUB_POLICIES[option + 1]
+    def __init__(self, master) -> None:
+        self.master, self.last = master, 0
+
+    def predict(self, obs, deterministic: bool = True) -> int:
+        self.last = int(self.master.predict(obs, deterministic))
+        return self.last
 
 
 if __name__ == "__main__":

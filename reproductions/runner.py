@@ -129,7 +129,7 @@ def describe_plan(artefact: str, preset: Preset, out: str | Path, *, cache_dir: 
     imitating = [j.kwargs["config"] for j in planned.jobs
                  if j.stage == "train" and j.kwargs.get("config", {}).get("init") == "imitation" and not j.ready]
     if imitating:
-        episodes = max(int(c.get("imitation", {}).get("episodes", 800)) for c in imitating)
+        episodes = max(int(c["imitation"]["episodes"]) for c in imitating)  # a TrainConfig dump has them all
         lo, hi = (episodes * s / 60 for s in PLANNER_EPISODE_CPU_S)
         lines.append(f"  not in it: the imitation expert's data set and forest, built once per setting unless cached "
                      f"({episodes} planner episodes: ~{lo:.0f}-{hi:.0f} CPU-minutes); its cloning and DAgger are "
